@@ -1,0 +1,1 @@
+"""Benchmarks behind ``arm-nbv bench NAME``: each prints a table, then one JSON line."""

@@ -1,0 +1,118 @@
+"""The ``arm-nbv`` command line: ``run | data | train | eval | bench | demo``.
+
+Each sub-command lives in the module of the stage it drives; that module provides
+``add_arguments(parser)`` and ``main(args) -> int``. ``bench NAME`` and ``eval NAME``
+dispatch to ``arm_nbv.bench.<name>`` and ``arm_nbv.evaluation`` in the same way.
+Errors of arm-nbv (:class:`~arm_nbv.errors.ArmNbvError`) end the command with their
+message and exit code 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import os
+import sys
+
+from .errors import ArmNbvError
+
+# command -> (module, one-line help)
+COMMANDS = {
+    "run": ("arm_nbv.mission", "run a next-best-view mission: robot, object, planner, budget"),
+    "data": ("arm_nbv.data", "render the multi-view training and test data"),
+    "train": ("arm_nbv.train", "train the uncertainty renderer"),
+    "eval": ("arm_nbv.evaluation", "the paper's experiments: calibration, planners"),
+    "demo": ("arm_nbv.demo", "run one of the numbered examples"),
+}
+# bench NAME -> module under arm_nbv.bench
+BENCHES = {
+    "reach": "IK + collision reachability filter vs PyBullet IK",
+    "motion": "OMPL planning + simplification + Ruckig timing vs TOPPRA",
+    "sim": "wrist-camera capture and trajectory execution speed",
+    "render": "scoring 50 candidates with the uncertainty renderer",
+    "mission": "a whole 20-view UR5 car mission",
+}
+
+
+def _silence_native_exit_noise() -> None:
+    """nanobind (OMPL, Ruckig) reports 'leaked' objects on stderr at interpreter exit.
+
+    They are module-level singletons, not real leaks; the CLI closes stderr's file
+    descriptor just before exit so that its output stays clean.
+    """
+    import atexit
+
+    def _close():
+        try:
+            sys.stderr.flush()
+            sys.stdout.flush()
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, 2)
+        except OSError:
+            pass
+
+    atexit.register(_close)
+
+
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The full parser; only the sub-command named in ``argv`` imports its module
+    (so that ``arm-nbv run`` does not import the training code, and ``--help`` is quick).
+    ``argv=None`` loads every sub-command's arguments."""
+    words = None if argv is None else [a for a in argv if not a.startswith("-")]
+
+    def wanted(*names: str) -> bool:
+        return words is None or (len(words) >= len(names) and tuple(words[: len(names)]) == names)
+
+    parser = argparse.ArgumentParser(prog="arm-nbv", description=__doc__.splitlines()[0])
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="log more (-v info, -vv debug)")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name, (module, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        p.set_defaults(_module=module)
+        if wanted(name):
+            _add_module_arguments(p, module)
+    bench = sub.add_parser("bench", help="speed benchmarks (table, then a last-line JSON object)")
+    bench_sub = bench.add_subparsers(dest="bench", metavar="NAME", required=True)
+    for name, help_text in BENCHES.items():
+        p = bench_sub.add_parser(name, help=help_text, description=help_text)
+        module = f"arm_nbv.bench.{name}"
+        p.set_defaults(_module=module)
+        if wanted("bench", name):
+            _add_module_arguments(p, module)
+    return parser
+
+
+def _add_module_arguments(parser: argparse.ArgumentParser, module: str) -> None:
+    try:
+        mod = importlib.import_module(module)
+    except ModuleNotFoundError as exc:
+        if exc.name != module:
+            raise
+        parser.set_defaults(_missing=True)
+        return
+    mod.add_arguments(parser)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(argv)
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=[logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)],
+                        format="%(levelname)s %(name)s: %(message)s")
+    if getattr(args, "_missing", False):
+        parser.error(f"'{args.command}' is not available in this build")
+    _silence_native_exit_noise()
+    mod = importlib.import_module(args._module)
+    try:
+        return int(mod.main(args) or 0)
+    except ArmNbvError as exc:
+        print(f"arm-nbv: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("arm-nbv: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
