@@ -1,0 +1,63 @@
+"""The model's configuration: every size, resolution and step count of the network.
+
+It is stored inside each checkpoint, so that loading a checkpoint needs nothing else.
+Distances (``near``, ``far``) are in the *normalised scene frame*: world points minus the
+hemisphere centre, divided by the hemisphere radius, so a camera on the hemisphere is one
+unit from the centre whatever the object's real size.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["ModelConfig"]
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Architecture of the uncertainty renderer (paper Sec. III-A)."""
+
+    input_height: int = 64
+    """Reference images are resized (area interpolation) to this height [px] before encoding."""
+    input_width: int = 64
+    """... and to this width [px]."""
+    encoder_channels: tuple[int, ...] = (32, 48, 64)
+    """Channels of the CNN encoder's stages; stage k works at 1/2^(k+1) of the input size."""
+    feature_dim: int = 48
+    """L: channels of the encoder's feature volume (at half the input resolution)."""
+    use_reference_rgb: bool = True
+    """Feed the bilinear-sampled raw reference colour to MLP_feat beside the CNN feature."""
+    pe_frequencies: int = 6
+    """Octaves of the positional encoding γ of the point in each reference's frame."""
+    feat_hidden: int = 64
+    """Width of MLP_feat's hidden layers."""
+    feat_layers: int = 2
+    """Number of hidden layers of MLP_feat."""
+    agg_dim: int = 48
+    """Size of the per-reference feature f'_n that is pooled (weighted mean and variance)."""
+    lstm_hidden: int = 48
+    """Hidden size of the LSTM ray marcher."""
+    out_hidden: int = 64
+    """Width of MLP_out's hidden layer."""
+    steps: int = 16
+    """LSTM iterations along each ray (the paper's 16)."""
+    near: float = 0.2
+    """Start of every ray, in normalised units (hemisphere radius = 1)."""
+    far: float = 3.5
+    """The marcher never goes past this distance (normalised); must reach the table/floor."""
+    logvar_min: float = -9.0
+    """Lower bound of the predicted logit log-variance (soft-clamped)."""
+    logvar_max: float = 5.0
+    """Upper bound of the predicted logit log-variance (soft-clamped)."""
+
+    def __post_init__(self):
+        if self.input_height < 8 or self.input_width < 8:
+            raise ValueError(f"input size must be at least 8×8 px, got {self.input_height}×{self.input_width}")
+        if not self.encoder_channels:
+            raise ValueError("encoder_channels must name at least one stage")
+        if self.steps < 1:
+            raise ValueError(f"steps must be ≥ 1, got {self.steps}")
+        if not 0.0 < self.near < self.far:
+            raise ValueError(f"need 0 < near < far, got near={self.near}, far={self.far}")
+        if self.logvar_min >= self.logvar_max:
+            raise ValueError("logvar_min must be below logvar_max")

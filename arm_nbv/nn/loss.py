@@ -1,0 +1,58 @@
+"""The logistic-normal colour model (paper Sec. III-B, Eq. 1–2).
+
+Each RGB channel c ∈ (0, 1) is modelled as ``sigmoid(z)`` with ``z ~ N(μ, σ²)``. Training
+minimises the negative log-likelihood of the ground truth ``y`` (clamped to
+[0.001, 0.999]); inference draws samples of ``z`` through a sigmoid, whose mean is the
+colour and whose variance (mean over channels) is the pixel's uncertainty in [0, 0.25].
+"""
+
+from __future__ import annotations
+
+import torch
+
+__all__ = ["CLAMP", "logistic_normal_nll", "sample_colour"]
+
+CLAMP = (0.001, 0.999)
+"""Ground-truth channel values are clamped to this range before the logit."""
+
+
+def logistic_normal_nll(mu: torch.Tensor, logvar: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Per-pixel loss of Eq. 2, summed over the 3 channels.
+
+    ``L = Σ_i ½ log σ_i² + log(y_i (1 − y_i)) + (logit(y_i) − μ_i)² / (2 σ_i²)``
+
+    Args:
+        mu: logit means μ ``(..., 3)``.
+        logvar: logit log-variances log σ² ``(..., 3)``.
+        target: ground-truth colour y ``(..., 3)`` in [0, 1].
+
+    Returns:
+        the loss of every pixel ``(...)``; average it for a batch.
+    """
+    y = target.clamp(*CLAMP)
+    logit_y = torch.log(y) - torch.log1p(-y)
+    per_channel = 0.5 * logvar + torch.log(y * (1.0 - y)) + (logit_y - mu) ** 2 / (2.0 * torch.exp(logvar))
+    return per_channel.sum(-1)
+
+
+def sample_colour(
+    mu: torch.Tensor, logvar: torch.Tensor, samples: int = 100, generator: torch.Generator | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Colour and uncertainty from ``samples`` draws of the logit normal.
+
+    Args:
+        mu, logvar: ``(..., 3)``.
+        samples: number of draws (the paper's 100).
+        generator: seeds the draws (same generator state → same result).
+
+    Returns:
+        rgb ``(..., 3)`` (mean of the sigmoid samples) and uncertainty ``(...)``, the
+        population variance of the samples averaged over channels, in [0, 0.25].
+    """
+    if samples < 1:
+        raise ValueError(f"samples must be ≥ 1, got {samples}")
+    eps = torch.randn((samples, *mu.shape), generator=generator, dtype=mu.dtype, device=mu.device)
+    c = torch.sigmoid(mu + torch.exp(0.5 * logvar) * eps)
+    rgb = c.mean(0)
+    var = c.var(0, unbiased=False) if samples > 1 else torch.zeros_like(rgb)
+    return rgb, var.mean(-1).clamp(0.0, 0.25)

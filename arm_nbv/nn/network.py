@@ -1,0 +1,199 @@
+"""The image-based uncertainty renderer (paper Sec. III-A, Fig. 3).
+
+A shared CNN :class:`Encoder` maps every reference image to a feature volume. For a point
+on a target ray, :meth:`UncertaintyNetwork.aggregate` projects it into every reference,
+samples that reference's feature (and raw colour) bilinearly at the projection, appends
+the positional-encoded point and the ray direction *in that reference's camera frame*, and
+runs MLP_feat to get a feature f'_n and a weight w_n ∈ [0, 1] per reference; the weighted
+mean and variance over references are the aggregated feature, so the result does not
+depend on the order or the number of references. An LSTM reads the aggregated feature and
+predicts the jump Δt to the next point along the ray, ``steps`` times from the near bound;
+MLP_out turns the aggregated feature at the final point into the logit mean μ and
+log-variance log σ² of the colour (the depth is the final t).
+
+All geometry is in the normalised scene frame (see :mod:`arm_nbv.nn.config`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from .config import ModelConfig
+
+__all__ = ["Encoder", "References", "UncertaintyNetwork", "positional_encoding", "project_points"]
+
+
+class Encoder(nn.Module):
+    """Shared CNN: images ``(B, 3, H, W)`` in [0, 1] → features ``(B, L, H/2, W/2)``.
+
+    Each stage halves the resolution; every stage's output is upsampled to the first
+    stage's resolution and concatenated (as PixelNeRF's multi-scale features), then fused
+    by a 1×1 convolution to ``feature_dim`` channels.
+    """
+
+    def __init__(self, config: ModelConfig):
+        super().__init__()
+        stages = []
+        cin = 3
+        for c in config.encoder_channels:
+            stages.append(
+                nn.Sequential(
+                    nn.Conv2d(cin, c, 3, stride=2, padding=1), nn.ReLU(inplace=True),
+                    nn.Conv2d(c, c, 3, padding=1), nn.ReLU(inplace=True),
+                )
+            )
+            cin = c
+        self.stages = nn.ModuleList(stages)
+        self.fuse = nn.Conv2d(sum(config.encoder_channels), config.feature_dim, 1)
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        x = images * 2.0 - 1.0
+        outs = []
+        for stage in self.stages:
+            x = stage(x)
+            outs.append(x)
+        size = outs[0].shape[-2:]
+        ups = [outs[0]] + [F.interpolate(o, size=size, mode="bilinear", align_corners=False) for o in outs[1:]]
+        return self.fuse(torch.cat(ups, 1))
+
+
+@dataclass(frozen=True)
+class References:
+    """The references of a batch of ``V`` target views, ``K`` per view (padded with ``mask``).
+
+    Attributes:
+        features: encoder features ``(V*K, L, Hf, Wf)`` (view-major).
+        rgb: the resized reference images ``(V*K, 3, H, W)`` in [0, 1].
+        rotation: world → camera rotations ``(V, K, 3, 3)`` (normalised frame).
+        translation: world → camera translations ``(V, K, 3)`` (normalised units).
+        intrinsics: ``(V, K, 4)``: fx, fy, cx, cy in pixels of the ``(H, W)`` images.
+        mask: ``(V, K)`` bool, False for padding.
+    """
+
+    features: torch.Tensor
+    rgb: torch.Tensor
+    rotation: torch.Tensor
+    translation: torch.Tensor
+    intrinsics: torch.Tensor
+    mask: torch.Tensor
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        return int(self.rgb.shape[-2]), int(self.rgb.shape[-1])
+
+
+def positional_encoding(x: torch.Tensor, frequencies: int) -> torch.Tensor:
+    """γ(x) = (x, sin(2^k π x), cos(2^k π x)) for k < ``frequencies``: ``(..., 3)`` → ``(..., 3 + 6F)``."""
+    if frequencies == 0:
+        return x
+    scales = (2.0 ** torch.arange(frequencies, dtype=x.dtype, device=x.device)) * math.pi
+    xs = (x[..., None, :] * scales[:, None]).flatten(-2)
+    return torch.cat([x, torch.sin(xs), torch.cos(xs)], -1)
+
+
+def project_points(points_camera: torch.Tensor, intrinsics: torch.Tensor, image_size: tuple[int, int]):
+    """Pinhole projection of camera-frame points ``(..., 3)`` with ``intrinsics (..., 4)``.
+
+    Returns:
+        pixel coordinates ``(..., 2)`` (continuous, pixel centres at +0.5), the
+        ``grid_sample`` coordinates ``(..., 2)`` in [-1, 1] (``align_corners=False``)
+        and a validity mask ``(...)``: in front of the camera and inside the image.
+    """
+    h, w = image_size
+    z = points_camera[..., 2]
+    zc = z.clamp(min=1e-4)
+    u = intrinsics[..., 0] * points_camera[..., 0] / zc + intrinsics[..., 2]
+    v = intrinsics[..., 1] * points_camera[..., 1] / zc + intrinsics[..., 3]
+    uv = torch.stack([u, v], -1)
+    grid = torch.stack([u / w * 2.0 - 1.0, v / h * 2.0 - 1.0], -1)
+    valid = (z > 1e-4) & (grid.abs() <= 1.0).all(-1)
+    return uv, grid, valid
+
+
+def _mlp(sizes: list[int]) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i in range(len(sizes) - 1):
+        layers.append(nn.Linear(sizes[i], sizes[i + 1]))
+        if i < len(sizes) - 2:
+            layers.append(nn.ReLU(inplace=True))
+    return nn.Sequential(*layers)
+
+
+class UncertaintyNetwork(nn.Module):
+    """Encoder + MLP_feat + pooling + LSTM marcher + MLP_out (see the module docstring)."""
+
+    def __init__(self, config: ModelConfig | None = None):
+        super().__init__()
+        self.config = config = config or ModelConfig()
+        self.encoder = Encoder(config)
+        pe_dim = 3 * (1 + 2 * config.pe_frequencies)
+        in_dim = config.feature_dim + (3 if config.use_reference_rgb else 0) + pe_dim + 3
+        self.mlp_feat = _mlp([in_dim] + [config.feat_hidden] * config.feat_layers + [config.agg_dim + 1])
+        self.lstm = nn.LSTMCell(2 * config.agg_dim, config.lstm_hidden)
+        self.step_head = nn.Linear(config.lstm_hidden, 1)
+        self.mlp_out = _mlp([2 * config.agg_dim, config.out_hidden, config.out_hidden, 6])
+        # Δt = step_head(h) · step_scale; initialised so that `steps` equal jumps end at the
+        # hemisphere centre (distance 1), the prior guess for where the object is.
+        self.step_scale = (config.far - config.near) / config.steps
+        with torch.no_grad():
+            self.step_head.weight.mul_(0.1)
+            self.step_head.bias.fill_((1.0 - config.near) / config.steps / self.step_scale)
+
+    def encode(self, images: torch.Tensor) -> torch.Tensor:
+        """Feature volumes ``(B, L, Hf, Wf)`` of images ``(B, 3, H, W)`` in [0, 1]."""
+        return self.encoder(images)
+
+    def aggregate(self, points: torch.Tensor, directions: torch.Tensor, refs: References) -> torch.Tensor:
+        """Pooled feature ``(V, R, 2·agg_dim)`` (weighted mean ‖ variance) at ``points (V, R, 3)``."""
+        cfg = self.config
+        V, R, _ = points.shape
+        K = refs.mask.shape[1]
+        x_ref = torch.einsum("vkij,vrj->vkri", refs.rotation, points) + refs.translation[:, :, None, :]
+        d_ref = torch.einsum("vkij,vrj->vkri", refs.rotation, directions)
+        _, grid, valid = project_points(x_ref, refs.intrinsics[:, :, None, :], refs.image_size)
+        valid = valid & refs.mask[:, :, None]
+        grid = grid.clamp(-2.0, 2.0).reshape(V * K, R, 1, 2)
+        f = F.grid_sample(refs.features, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+        parts = [f[..., 0].transpose(1, 2).reshape(V, K, R, -1)]
+        if cfg.use_reference_rgb:
+            c = F.grid_sample(refs.rgb, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+            parts.append(c[..., 0].transpose(1, 2).reshape(V, K, R, 3))
+        parts += [positional_encoding(x_ref, cfg.pe_frequencies), d_ref]
+        h = self.mlp_feat(torch.cat(parts, -1))
+        feat = h[..., : cfg.agg_dim]
+        w = torch.sigmoid(h[..., cfg.agg_dim]) * valid.to(h.dtype)  # (V, K, R)
+        w = w / (w.sum(1, keepdim=True) + 1e-6)
+        mean = (w[..., None] * feat).sum(1)
+        var = (w[..., None] * (feat - mean[:, None]) ** 2).sum(1)
+        return torch.cat([mean, var], -1)
+
+    def forward(self, origins: torch.Tensor, directions: torch.Tensor, refs: References, steps: int | None = None):
+        """March rays ``(V, R, 3)`` (normalised frame, unit directions).
+
+        Returns:
+            mu ``(V, R, 3)``, logvar ``(V, R, 3)`` (logit space) and t ``(V, R)`` the final
+            distance along each ray (normalised units).
+        """
+        cfg = self.config
+        steps = cfg.steps if steps is None else int(steps)
+        V, R, _ = origins.shape
+        t = torch.full((V, R, 1), cfg.near, dtype=origins.dtype, device=origins.device)
+        h = torch.zeros(V * R, cfg.lstm_hidden, dtype=origins.dtype, device=origins.device)
+        c = torch.zeros_like(h)
+        for _ in range(steps):
+            agg = self.aggregate(origins + t * directions, directions, refs)
+            h, c = self.lstm(agg.reshape(V * R, -1), (h, c))
+            dt = self.step_head(h).reshape(V, R, 1) * self.step_scale
+            t = (t + dt).clamp(cfg.near, cfg.far)
+        agg = self.aggregate(origins + t * directions, directions, refs)
+        out = self.mlp_out(agg)
+        mu = out[..., :3]
+        raw = out[..., 3:]
+        logvar = cfg.logvar_min + F.softplus(raw - cfg.logvar_min)
+        logvar = cfg.logvar_max - F.softplus(cfg.logvar_max - logvar)
+        return mu, logvar, t[..., 0]

@@ -1,0 +1,327 @@
+"""Rendering colour, uncertainty and depth at novel views; scoring candidate views.
+
+:class:`Renderer` splits the work the way a planner needs it: :meth:`Renderer.encode`
+runs the CNN encoder once per reference image, :meth:`Renderer.render` and
+:meth:`Renderer.utility` reuse those features for any number of target views (each with
+its own subset of references, by default the ``max_references`` nearest by view
+direction). :func:`render` is the one-call form.
+
+Scene scale: the network works in a normalised frame (world minus ``scene_center``,
+divided by ``scene_radius``, the hemisphere radius). Pass both; when they are omitted they
+are estimated from the reference cameras (the point nearest to all optical axes, and the
+mean distance of the cameras to it).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import torch
+
+from ..camera import Intrinsics, invert_pose, rays
+from .checkpoint import load_model
+from .loss import sample_colour
+from .network import References, UncertaintyNetwork
+
+log = logging.getLogger(__name__)
+
+__all__ = ["EncodedReferences", "RenderResult", "Renderer", "render", "nearest_references", "estimate_scene",
+           "resize_images", "normalise_poses"]
+
+
+@dataclass(frozen=True)
+class RenderResult:
+    """Per target view: ``rgb (M, h, w, 3)`` in [0, 1], ``uncertainty (M, h, w)`` in
+    [0, 0.25], ``depth (M, h, w)`` [m] along the optical axis (z-depth, as the sim's)."""
+
+    rgb: np.ndarray
+    uncertainty: np.ndarray
+    depth: np.ndarray
+
+    @property
+    def utility(self) -> np.ndarray:
+        """Mean uncertainty of each view ``(M,)``."""
+        return self.uncertainty.reshape(len(self.uncertainty), -1).mean(1)
+
+
+@dataclass(frozen=True)
+class EncodedReferences:
+    """Reference images encoded once (:meth:`Renderer.encode`).
+
+    Attributes:
+        features: ``(N, L, Hf, Wf)`` encoder features.
+        rgb: ``(N, 3, H, W)`` the images resized to the model's input size.
+        world_to_camera: ``(N, 4, 4)`` float32, normalised scene frame.
+        intrinsics: ``(N, 4)`` fx, fy, cx, cy in pixels of the resized images.
+        camera_to_world: ``(N, 4, 4)`` the reference poses as given (world frame) [m].
+        source_intrinsics: the intrinsics of the given images.
+        scene_center: ``(3,)`` [m]; scene_radius [m].
+    """
+
+    features: torch.Tensor
+    rgb: torch.Tensor
+    world_to_camera: torch.Tensor
+    intrinsics: torch.Tensor
+    camera_to_world: np.ndarray
+    source_intrinsics: Intrinsics
+    scene_center: np.ndarray
+    scene_radius: float
+
+    def __len__(self) -> int:
+        return int(self.features.shape[0])
+
+
+def estimate_scene(camera_to_world: np.ndarray) -> tuple[np.ndarray, float]:
+    """Centre ``(3,)`` [m] nearest (least squares) to every optical axis, and the mean
+    camera distance to it [m]. With one camera (or parallel axes) the centre is put one
+    unit... the mean camera-to-origin distance in front of the first camera."""
+    T = np.asarray(camera_to_world, dtype=float)
+    c = T[:, :3, 3]
+    z = T[:, :3, 2]
+    A = np.zeros((3, 3))
+    b = np.zeros(3)
+    for ci, zi in zip(c, z):
+        P = np.eye(3) - np.outer(zi, zi)
+        A += P
+        b += P @ ci
+    if len(T) >= 2 and np.linalg.cond(A) < 1e6:
+        center = np.linalg.solve(A, b)
+    else:
+        center = c[0] + z[0] * max(np.linalg.norm(c[0]), 1e-3)
+    radius = float(np.mean(np.linalg.norm(c - center, axis=1)))
+    return center, max(radius, 1e-6)
+
+
+def normalise_poses(camera_to_world: np.ndarray, center: np.ndarray, radius: float) -> np.ndarray:
+    """Poses ``(N, 4, 4)`` in the normalised scene frame (translation − centre) / radius."""
+    T = np.array(camera_to_world, dtype=float, copy=True)
+    T[..., :3, 3] = (T[..., :3, 3] - np.asarray(center, dtype=float)) / float(radius)
+    return T
+
+
+def resize_images(images: np.ndarray, height: int, width: int) -> np.ndarray:
+    """Images ``(N, H, W, 3)`` (float in [0, 1] or uint8) → float32 ``(N, height, width, 3)``
+    by area interpolation (the training data is downsampled the same way)."""
+    images = np.asarray(images)
+    if images.ndim != 4 or images.shape[-1] != 3:
+        raise ValueError(f"reference images must be (N, H, W, 3), got shape {images.shape}")
+    if images.dtype == np.uint8:
+        images = images.astype(np.float32) / 255.0
+    images = images.astype(np.float32, copy=False)
+    if images.shape[1:3] == (height, width):
+        return np.ascontiguousarray(images)
+    interp = cv2.INTER_AREA if images.shape[1] >= height else cv2.INTER_LINEAR
+    return np.stack([cv2.resize(im, (width, height), interpolation=interp) for im in images])
+
+
+def nearest_references(reference_poses: np.ndarray, target_poses: np.ndarray, center: np.ndarray,
+                       k: int) -> np.ndarray:
+    """Indices ``(M, min(k, N))`` of the ``k`` references nearest to each target by view
+    direction (angle between the camera positions seen from ``center``), nearest first."""
+    ref = np.asarray(reference_poses)[:, :3, 3] - center
+    tgt = np.asarray(target_poses)[:, :3, 3] - center
+    ref = ref / np.maximum(np.linalg.norm(ref, axis=1, keepdims=True), 1e-12)
+    tgt = tgt / np.maximum(np.linalg.norm(tgt, axis=1, keepdims=True), 1e-12)
+    angle = np.arccos(np.clip(tgt @ ref.T, -1.0, 1.0))
+    k = min(int(k), len(ref))
+    return np.argsort(angle, axis=1, kind="stable")[:, :k]
+
+
+def _as_intrinsics(intrinsics) -> Intrinsics:
+    if isinstance(intrinsics, Intrinsics):
+        return intrinsics
+    if isinstance(intrinsics, dict):
+        return Intrinsics(**intrinsics)
+    raise TypeError(f"intrinsics must be an arm_nbv.camera.Intrinsics, got {type(intrinsics).__name__}")
+
+
+class Renderer:
+    """Encodes references once and renders or scores many target views with them.
+
+    Args:
+        model: the network; None loads the shipped default.
+        device: torch device (CPU by default).
+        chunk_rays: rays × references evaluated together (bounds memory).
+    """
+
+    def __init__(self, model: UncertaintyNetwork | None = None, device: str | torch.device = "cpu",
+                 chunk_rays: int = 60_000):
+        self.device = torch.device(device)
+        self.model = (model if model is not None else load_model(device=self.device)).to(self.device).eval()
+        self.chunk_rays = int(chunk_rays)
+
+    @property
+    def config(self):
+        return self.model.config
+
+    @torch.inference_mode()
+    def encode(self, images: np.ndarray, camera_to_world: np.ndarray, intrinsics: Intrinsics,
+               scene_center: Sequence[float] | None = None, scene_radius: float | None = None) -> EncodedReferences:
+        """Encode reference ``images (N, H, W, 3)`` (float [0, 1] or uint8) taken at
+        ``camera_to_world (N, 4, 4)`` [m] with ``intrinsics`` (of the given images)."""
+        intrinsics = _as_intrinsics(intrinsics)
+        poses = np.asarray(camera_to_world, dtype=float)
+        images = np.asarray(images)
+        if poses.ndim != 3 or poses.shape[1:] != (4, 4):
+            raise ValueError(f"reference poses must be (N, 4, 4) camera_to_world, got shape {poses.shape}")
+        if len(images) != len(poses) or len(poses) == 0:
+            raise ValueError(f"need one pose per reference image and at least one of each, "
+                             f"got {len(images)} images and {len(poses)} poses")
+        if images.ndim == 4 and images.shape[1:3] != (intrinsics.height, intrinsics.width):
+            raise ValueError(f"reference images are {images.shape[2]}×{images.shape[1]} px but the intrinsics "
+                             f"describe {intrinsics.width}×{intrinsics.height} px")
+        if scene_center is None or scene_radius is None:
+            c, r = estimate_scene(poses)
+            center = np.asarray(scene_center, dtype=float) if scene_center is not None else c
+            radius = float(scene_radius) if scene_radius is not None else r
+            log.info("scene centre/radius estimated from the reference cameras: %s, %.3f m", center, radius)
+        else:
+            center, radius = np.asarray(scene_center, dtype=float), float(scene_radius)
+        if not radius > 0:
+            raise ValueError(f"scene_radius must be positive [m], got {radius}")
+        cfg = self.config
+        small = resize_images(images, cfg.input_height, cfg.input_width)
+        rgb = torch.from_numpy(small).permute(0, 3, 1, 2).contiguous().to(self.device)
+        feats = self.model.encode(rgb)
+        k = intrinsics.scaled(cfg.input_width, cfg.input_height)
+        w2c = invert_pose(normalise_poses(poses, center, radius))
+        return EncodedReferences(
+            features=feats, rgb=rgb,
+            world_to_camera=torch.as_tensor(w2c, dtype=torch.float32, device=self.device),
+            intrinsics=torch.tensor([[k.fx, k.fy, k.cx, k.cy]] * len(poses), dtype=torch.float32, device=self.device),
+            camera_to_world=poses, source_intrinsics=intrinsics, scene_center=center, scene_radius=radius,
+        )
+
+    def _reference_indices(self, encoded: EncodedReferences, target_poses: np.ndarray, reference_indices,
+                           max_references: int | None) -> tuple[np.ndarray, np.ndarray]:
+        M = len(target_poses)
+        if reference_indices is None:
+            k = len(encoded) if max_references is None else max(1, min(int(max_references), len(encoded)))
+            idx = nearest_references(encoded.camera_to_world, target_poses, encoded.scene_center, k)
+            return idx, np.ones(idx.shape, dtype=bool)
+        rows = [list(np.atleast_1d(np.asarray(r, dtype=int))) for r in reference_indices]
+        if len(rows) == 1 and M > 1:
+            rows = rows * M
+        if len(rows) != M:
+            raise ValueError(f"reference_indices must give one list per target view ({M}), got {len(rows)}")
+        K = max(len(r) for r in rows)
+        if K == 0 or any(len(r) == 0 for r in rows):
+            raise ValueError("every target view needs at least one reference index")
+        idx = np.zeros((M, K), dtype=int)
+        mask = np.zeros((M, K), dtype=bool)
+        for i, r in enumerate(rows):
+            bad = [j for j in r if not 0 <= j < len(encoded)]
+            if bad:
+                raise ValueError(f"reference index {bad[0]} out of range: {len(encoded)} references are encoded")
+            idx[i, : len(r)] = r
+            mask[i, : len(r)] = True
+        return idx, mask
+
+    def _gather(self, encoded: EncodedReferences, idx: np.ndarray, mask: np.ndarray) -> References:
+        t = torch.as_tensor(idx, device=self.device).reshape(-1)
+        V, K = idx.shape
+        w2c = encoded.world_to_camera[t].reshape(V, K, 4, 4)
+        return References(
+            features=encoded.features[t], rgb=encoded.rgb[t],
+            rotation=w2c[..., :3, :3].contiguous(), translation=w2c[..., :3, 3].contiguous(),
+            intrinsics=encoded.intrinsics[t].reshape(V, K, 4),
+            mask=torch.as_tensor(mask, device=self.device),
+        )
+
+    @torch.inference_mode()
+    def render(self, encoded: EncodedReferences, target_poses: np.ndarray, resolution: tuple[int, int] | None = None,
+               intrinsics: Intrinsics | None = None, reference_indices=None, max_references: int | None = 5,
+               steps: int | None = None, samples: int = 100, seed: int = 0) -> RenderResult:
+        """Colour, uncertainty and depth at ``target_poses (M, 4, 4)`` camera_to_world [m].
+
+        Args:
+            resolution: ``(h, w)`` of the output; the target camera is ``intrinsics``
+                (default: the references') resampled to it.
+            reference_indices: per target view, the references to use (a list of index
+                lists, or one list for all); None picks the ``max_references`` nearest by
+                view direction (all references when ``max_references`` is None).
+            steps: LSTM steps (default: the model's).
+            samples: logit-normal draws per channel for colour and uncertainty.
+            seed: seeds those draws.
+        """
+        targets = np.asarray(target_poses, dtype=float)
+        if targets.ndim == 2:
+            targets = targets[None]
+        if targets.ndim != 3 or targets.shape[1:] != (4, 4):
+            raise ValueError(f"target poses must be (M, 4, 4) camera_to_world, got shape {targets.shape}")
+        cam = _as_intrinsics(intrinsics) if intrinsics is not None else encoded.source_intrinsics
+        h, w = (cam.height, cam.width) if resolution is None else (int(resolution[0]), int(resolution[1]))
+        if h < 1 or w < 1:
+            raise ValueError(f"resolution must be positive (h, w), got {resolution}")
+        cam = cam.scaled(w, h)
+        idx, mask = self._reference_indices(encoded, targets, reference_indices, max_references)
+        norm = normalise_poses(targets, encoded.scene_center, encoded.scene_radius)
+        M, K = idx.shape
+        R = h * w
+        gen = torch.Generator(device=self.device).manual_seed(int(seed))
+        views_per_chunk = max(1, self.chunk_rays // max(1, R * K))
+        rays_per_chunk = R if views_per_chunk > 1 else max(1, self.chunk_rays // K)
+        rgb_out = np.zeros((M, R, 3), np.float32)
+        unc_out = np.zeros((M, R), np.float32)
+        depth_out = np.zeros((M, R), np.float32)
+        all_o = np.zeros((M, R, 3), np.float32)
+        all_d = np.zeros((M, R, 3), np.float32)
+        for m in range(M):
+            o, d = rays(norm[m], cam)
+            all_o[m], all_d[m] = o.reshape(-1, 3), d.reshape(-1, 3)
+        axis = norm[:, :3, 2]  # optical axes (M, 3)
+        for v0 in range(0, M, views_per_chunk):
+            v1 = min(M, v0 + views_per_chunk)
+            refs = self._gather(encoded, idx[v0:v1], mask[v0:v1])
+            for r0 in range(0, R, rays_per_chunk):
+                r1 = min(R, r0 + rays_per_chunk)
+                o = torch.from_numpy(all_o[v0:v1, r0:r1]).to(self.device)
+                d = torch.from_numpy(all_d[v0:v1, r0:r1]).to(self.device)
+                mu, logvar, t = self.model(o, d, refs, steps=steps)
+                rgb, unc = sample_colour(mu, logvar, samples, gen)
+                rgb_out[v0:v1, r0:r1] = rgb.cpu().numpy()
+                unc_out[v0:v1, r0:r1] = unc.cpu().numpy()
+                cos = (all_d[v0:v1, r0:r1] * axis[v0:v1, None, :]).sum(-1)
+                depth_out[v0:v1, r0:r1] = t.cpu().numpy() * cos * encoded.scene_radius
+        return RenderResult(rgb_out.reshape(M, h, w, 3), unc_out.reshape(M, h, w), depth_out.reshape(M, h, w))
+
+    def utility(self, encoded: EncodedReferences, target_poses: np.ndarray, reference_indices=None,
+                max_references: int | None = 5, rays_per_view: int | None = 144,
+                resolution: tuple[int, int] = (60, 60), steps: int | None = None, samples: int = 100,
+                seed: int = 0, intrinsics: Intrinsics | None = None) -> np.ndarray:
+        """Mean predicted uncertainty of each target view ``(M,)`` (the paper's Eq. 3).
+
+        With ``rays_per_view`` set, the mean is taken over a regular, stratified grid of
+        about that many rays (one ray at the centre of each block of the ``resolution``
+        image); None renders every pixel of ``resolution``.
+        """
+        h, w = int(resolution[0]), int(resolution[1])
+        if rays_per_view is not None:
+            if rays_per_view < 1:
+                raise ValueError(f"rays_per_view must be ≥ 1 (or None for every pixel), got {rays_per_view}")
+            side = math.sqrt(rays_per_view * w / h)
+            w_s = max(1, min(w, round(side)))
+            h_s = max(1, min(h, round(rays_per_view / w_s)))
+            h, w = h_s, w_s
+        res = self.render(encoded, target_poses, (h, w), intrinsics=intrinsics, reference_indices=reference_indices,
+                          max_references=max_references, steps=steps, samples=samples, seed=seed)
+        return res.utility
+
+
+def render(reference_images: np.ndarray, reference_poses: np.ndarray, intrinsics: Intrinsics, target_poses: np.ndarray,
+           resolution: tuple[int, int] | None = None, model: UncertaintyNetwork | None = None, *,
+           scene_center: Sequence[float] | None = None, scene_radius: float | None = None,
+           reference_indices=None, max_references: int | None = None, steps: int | None = None,
+           samples: int = 100, seed: int = 0, device: str = "cpu") -> RenderResult:
+    """One call: encode ``reference_images (N, H, W, 3)`` at ``reference_poses (N, 4, 4)``
+    and render ``target_poses (M, 4, 4)`` at ``resolution (h, w)`` (see :class:`Renderer`).
+    By default every reference is used for every target."""
+    renderer = Renderer(model, device=device)
+    encoded = renderer.encode(reference_images, reference_poses, intrinsics, scene_center, scene_radius)
+    return renderer.render(encoded, target_poses, resolution, reference_indices=reference_indices,
+                           max_references=max_references, steps=steps, samples=samples, seed=seed)

@@ -1,0 +1,186 @@
+"""The uncertainty renderer: loss, sampling, projection, reference-order invariance."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from arm_nbv.camera import Intrinsics, invert_pose, look_at, project
+from arm_nbv.nn import (ModelConfig, Renderer, UncertaintyNetwork, estimate_scene, logistic_normal_nll,
+                        nearest_references, project_points, render, sample_colour)
+
+TINY = ModelConfig(input_height=16, input_width=16, encoder_channels=(8, 8), feature_dim=8, pe_frequencies=2,
+                   feat_hidden=16, agg_dim=8, lstm_hidden=8, out_hidden=16, steps=4)
+
+
+def _poses(n: int, center=(0.5, 0.0, 0.1), radius=0.4, seed=0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        az, el = rng.uniform(0, 2 * np.pi), rng.uniform(0.3, 1.3)
+        eye = np.asarray(center) + radius * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+        out.append(look_at(eye, center))
+    return np.stack(out)
+
+
+def test_loss_equals_hand_computed_logistic_normal_nll():
+    mu = torch.tensor([[0.3, -1.2, 2.0]])
+    logvar = torch.tensor([[-0.5, 0.7, -2.0]])
+    y = torch.tensor([[0.6, 0.0, 1.0]])  # 0 and 1 are clamped to 0.001 / 0.999
+    expected = 0.0
+    for m, lv, yi in zip(mu[0].tolist(), logvar[0].tolist(), [0.6, 0.001, 0.999]):
+        var = math.exp(lv)
+        logit = math.log(yi / (1 - yi))
+        expected += 0.5 * lv + math.log(yi * (1 - yi)) + (logit - m) ** 2 / (2 * var)
+    got = logistic_normal_nll(mu, logvar, y)
+    assert got.shape == (1,)
+    assert got.item() == pytest.approx(expected, rel=1e-5)
+
+
+def test_loss_is_minimal_at_the_true_logit_mean():
+    y = torch.full((1, 3), 0.7)
+    logit = math.log(0.7 / 0.3)
+    logvar = torch.zeros(1, 3)
+    at = logistic_normal_nll(torch.full((1, 3), logit), logvar, y)
+    for off in (-0.3, 0.2):
+        assert logistic_normal_nll(torch.full((1, 3), logit + off), logvar, y) > at
+
+
+def test_uncertainty_within_bounds_and_matches_logit_normal():
+    g = torch.Generator().manual_seed(0)
+    mu = torch.randn(500, 3, generator=g) * 3
+    logvar = torch.randn(500, 3, generator=g) * 3
+    rgb, unc = sample_colour(mu, logvar, 100, torch.Generator().manual_seed(1))
+    assert rgb.shape == (500, 3) and unc.shape == (500,)
+    assert float(unc.min()) >= 0.0 and float(unc.max()) <= 0.25
+    assert float(rgb.min()) >= 0.0 and float(rgb.max()) <= 1.0
+    # tiny variance: colour = sigmoid(mu), no uncertainty; huge variance: near Bernoulli(½) → 0.25
+    rgb0, unc0 = sample_colour(torch.tensor([[1.0, 0.0, -2.0]]), torch.full((1, 3), -20.0), 100)
+    assert torch.allclose(rgb0, torch.sigmoid(torch.tensor([[1.0, 0.0, -2.0]])), atol=1e-4)
+    assert float(unc0) < 1e-6
+    _, unc_big = sample_colour(torch.zeros(1, 3), torch.full((1, 3), 8.0), 2000, torch.Generator().manual_seed(2))
+    assert 0.2 < float(unc_big) <= 0.25
+    # same generator seed -> same result
+    a = sample_colour(mu, logvar, 100, torch.Generator().manual_seed(5))[1]
+    b = sample_colour(mu, logvar, 100, torch.Generator().manual_seed(5))[1]
+    assert torch.equal(a, b)
+
+
+def test_point_projects_where_the_pinhole_model_says():
+    intr = Intrinsics.from_fov(64, 48, 50.0)
+    pose = look_at([0.3, -0.2, 0.5], [0.0, 0.1, 0.0], roll=0.2)
+    pts = np.array([[0.0, 0.1, 0.0], [0.05, 0.12, -0.03], [-0.1, 0.0, 0.05]])
+    uv_ref, z_ref = project(pts, pose, intr)
+    w2c = invert_pose(pose)
+    p_cam = torch.tensor(pts @ w2c[:3, :3].T + w2c[:3, 3], dtype=torch.float64)
+    k = torch.tensor([intr.fx, intr.fy, intr.cx, intr.cy], dtype=torch.float64)
+    uv, grid, valid = project_points(p_cam, k, (intr.height, intr.width))
+    np.testing.assert_allclose(uv.numpy(), uv_ref, atol=1e-9)
+    # the target point is on the optical axis: the image centre
+    np.testing.assert_allclose(uv.numpy()[0], [intr.cx, intr.cy], atol=1e-9)
+    # grid_sample coordinates: pixel u maps to u / W * 2 - 1 (align_corners=False)
+    np.testing.assert_allclose(grid.numpy()[:, 0], uv_ref[:, 0] / 64 * 2 - 1, atol=1e-9)
+    assert valid.all()
+    # a point behind the camera is invalid
+    behind = torch.tensor([[0.0, 0.0, -1.0]], dtype=torch.float64)
+    assert not project_points(behind, k, (48, 64))[2].any()
+
+
+def test_sampled_feature_is_the_pixel_the_point_projects_to():
+    """A reference image whose every pixel has a distinct colour: the raw colour the
+    network samples at a point equals the pixel the pinhole model says."""
+    torch.manual_seed(0)
+    model = UncertaintyNetwork(TINY).eval()
+    intr = Intrinsics.from_fov(16, 16, 60.0)
+    pose = look_at([0.0, 0.0, 1.0], [0.0, 0.0, 0.0])
+    img = np.random.default_rng(0).random((1, 16, 16, 3)).astype(np.float32)
+    r = Renderer(model)
+    enc = r.encode(img, pose[None], intr, scene_center=(0, 0, 0), scene_radius=1.0)
+    refs = r._gather(enc, np.zeros((1, 1), int), np.ones((1, 1), bool))
+    u, v = 5, 11  # pixel centre (5.5, 11.5)
+    d_cam = np.array([(u + 0.5 - intr.cx) / intr.fx, (v + 0.5 - intr.cy) / intr.fy, 1.0])
+    point = (pose[:3, :3] @ (0.7 * d_cam) + pose[:3, 3])[None, None].astype(np.float32)
+    x_ref = torch.einsum("vkij,vrj->vkri", refs.rotation, torch.from_numpy(point)) + refs.translation[:, :, None]
+    _, grid, valid = project_points(x_ref, refs.intrinsics[:, :, None], refs.image_size)
+    sampled = torch.nn.functional.grid_sample(refs.rgb, grid.reshape(1, 1, 1, 2), align_corners=False)
+    np.testing.assert_allclose(sampled[0, :, 0, 0].numpy(), img[0, v, u], atol=1e-5)
+    assert valid.all()
+
+
+@pytest.fixture(scope="module")
+def tiny_setup():
+    torch.manual_seed(0)
+    model = UncertaintyNetwork(TINY).eval()
+    intr = Intrinsics.from_fov(24, 24, 60.0)
+    poses = _poses(7)
+    imgs = np.random.default_rng(1).random((7, 24, 24, 3)).astype(np.float32)
+    return model, intr, poses, imgs
+
+
+def test_reference_order_does_not_change_the_output(tiny_setup):
+    model, intr, poses, imgs = tiny_setup
+    center, radius = (0.5, 0.0, 0.1), 0.4
+    a = render(imgs[:5], poses[:5], intr, poses[5:], (8, 8), model, scene_center=center, scene_radius=radius)
+    perm = [3, 0, 4, 2, 1]
+    b = render(imgs[perm], poses[perm], intr, poses[5:], (8, 8), model, scene_center=center, scene_radius=radius)
+    np.testing.assert_allclose(a.rgb, b.rgb, atol=1e-5)
+    np.testing.assert_allclose(a.uncertainty, b.uncertainty, atol=1e-6)
+    np.testing.assert_allclose(a.depth, b.depth, atol=1e-5)
+
+
+@pytest.mark.parametrize("n_refs", [1, 2, 3, 4, 5, 6])
+def test_any_number_of_references_works(tiny_setup, n_refs):
+    model, intr, poses, imgs = tiny_setup
+    res = render(imgs[:n_refs], poses[:n_refs], intr, poses[6:], (6, 5), model,
+                 scene_center=(0.5, 0.0, 0.1), scene_radius=0.4)
+    assert res.rgb.shape == (1, 6, 5, 3) and res.uncertainty.shape == (1, 6, 5) and res.depth.shape == (1, 6, 5)
+    assert np.isfinite(res.rgb).all() and np.isfinite(res.depth).all()
+    assert (res.uncertainty >= 0).all() and (res.uncertainty <= 0.25).all()
+    # depth lies between the model's near and far bounds (normalised units × radius)
+    assert (res.depth <= TINY.far * 0.4 + 1e-6).all() and (res.depth > 0).all()
+
+
+def test_utility_with_padded_reference_lists_matches_per_view_calls(tiny_setup):
+    model, intr, poses, imgs = tiny_setup
+    r = Renderer(model)
+    enc = r.encode(imgs[:5], poses[:5], intr, scene_center=(0.5, 0.0, 0.1), scene_radius=0.4)
+    lists = [[0, 1, 2], [3, 4], [1, 2, 3, 4]]
+    together = r.utility(enc, poses[:3], reference_indices=lists, rays_per_view=16, seed=3)
+    alone = [r.utility(enc, poses[i : i + 1], reference_indices=[lists[i]], rays_per_view=16, seed=3)[0]
+             for i in range(3)]
+    assert together.shape == (3,)
+    # the sampling noise differs between calls, the network output does not
+    np.testing.assert_allclose(together, alone, rtol=0.1)
+    full = r.utility(enc, poses[:3], reference_indices=lists, rays_per_view=None, resolution=(8, 8))
+    assert full.shape == (3,) and (full >= 0).all() and (full <= 0.25).all()
+
+
+def test_nearest_references_by_view_direction():
+    center = np.zeros(3)
+    refs = np.stack([look_at([np.cos(a), np.sin(a), 0.0], center) for a in np.radians([0, 90, 180, 270])])
+    tgt = look_at([np.cos(np.radians(100)), np.sin(np.radians(100)), 0.0], center)[None]
+    idx = nearest_references(refs, tgt, center, 2)
+    assert idx.tolist() == [[1, 2]]
+
+
+def test_scene_estimate_recovers_centre_and_radius():
+    center = np.array([0.5, -0.1, 0.2])
+    poses = _poses(6, center=center, radius=0.35)
+    c, r = estimate_scene(poses)
+    np.testing.assert_allclose(c, center, atol=1e-6)
+    assert r == pytest.approx(0.35, rel=1e-6)
+
+
+def test_bad_inputs_are_clear_errors(tiny_setup):
+    model, intr, poses, imgs = tiny_setup
+    r = Renderer(model)
+    with pytest.raises(ValueError, match="one pose per reference"):
+        r.encode(imgs[:3], poses[:2], intr)
+    with pytest.raises(ValueError, match="intrinsics describe"):
+        r.encode(imgs[:2, :10], poses[:2], intr)
+    enc = r.encode(imgs[:2], poses[:2], intr, (0.5, 0, 0.1), 0.4)
+    with pytest.raises(ValueError, match="out of range"):
+        r.utility(enc, poses[:1], reference_indices=[[0, 5]])
