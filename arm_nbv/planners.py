@@ -1,0 +1,290 @@
+"""Next-best-view strategies over reachable candidate views.
+
+A planner preset (``planners/<name>.yaml``, :class:`PlannerConfig`) says which strategy
+picks the next view and how the loop around it samples candidates. Every strategy is a
+small class with one verb, ``select(candidates, collection, rng) -> Ranking``: it ranks
+the candidates it is given, best first. Candidates are :class:`~arm_nbv.reach.ReachResult`
+values that were already found reachable; a planner never sees an unreachable view.
+
+Strategies (the paper's three, Sec. IV-C):
+
+- ``uncertainty``: the candidate with the highest utility, the mean per-pixel
+  uncertainty the renderer predicts there from the nearest collected images (paper
+  Eq. 3). Scored by :func:`arm_nbv.scorer.rank_by_utility`, the same code the
+  :class:`~arm_nbv.scorer.ReachableViewScorer` uses, so both rank identically.
+- ``max-view-distance``: the candidate whose view direction (from the hemisphere
+  centre) is farthest from the views already taken. Distance to the collection is the
+  smallest angle to any collected view [rad]; ties are broken by the sum of angles.
+- ``random``: a uniformly random order.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from . import config as config_io
+from .camera import Intrinsics
+from .errors import ArmNbvError
+from .presets import preset_names, preset_path
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "PlannerConfig",
+    "load_planner_config",
+    "known_planners",
+    "Collection",
+    "Ranking",
+    "RandomPlanner",
+    "MaxViewDistancePlanner",
+    "UncertaintyPlanner",
+    "make_planner",
+    "STRATEGIES",
+]
+
+STRATEGIES = ("uncertainty", "max-view-distance", "random")
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """One NBV planner preset (``planners/<name>.yaml``); defaults are the paper's setting."""
+
+    strategy: Literal["uncertainty", "max-view-distance", "random"]
+    """How the next view is chosen among the reachable candidates."""
+    name: str = ""
+    """Name of the preset (the file stem; filled in by the loader)."""
+    initial_views: int = 2
+    """Views taken at random reachable poses on the whole hemisphere before planning."""
+    budget: int = 20
+    """Total number of images of a mission, the initial views included."""
+    candidates: int = 50
+    """Reachable candidates wanted per planning step (K)."""
+    min_angle_deg: float = 0.0
+    """Smallest view change of a candidate from the current view [deg]."""
+    max_angle_deg: float = 60.0
+    """Largest view change of a candidate from the current view [deg]."""
+    max_references: int = 5
+    """At most this many nearest collected images condition the renderer per candidate (N)."""
+    resolution: tuple[int, int] = (60, 60)
+    """(height, width) [px] at which candidate uncertainty is rendered (the paper's 60 × 60)."""
+    rays_per_view: int | None = 144
+    """Rays averaged per candidate for its utility (a stratified grid over ``resolution``);
+    null renders every pixel."""
+    steps: int | None = None
+    """LSTM marching steps at inference; null keeps the model's (the paper's 16)."""
+    max_samples: int = 250
+    """Cap on candidates sampled per step while fewer than ``candidates`` are reachable."""
+    motion_attempts: int = 5
+    """Ranked candidates tried in turn when motion planning finds no path to the best one."""
+    save_uncertainty: bool = True
+    """Render and save the uncertainty map of each chosen view (the ``uncertainty`` strategy
+    has it anyway; the others pay one extra rendering per step)."""
+    source: str = ""
+    """File the preset was read from (filled in by the loader)."""
+
+    def __post_init__(self):
+        if self.initial_views < 1:
+            raise ValueError(f"initial_views must be at least 1, got {self.initial_views}")
+        if self.budget < self.initial_views:
+            raise ValueError(f"budget ({self.budget}) must be at least initial_views ({self.initial_views})")
+        if self.candidates < 1:
+            raise ValueError(f"candidates must be at least 1, got {self.candidates}")
+        if not 0.0 <= self.min_angle_deg < self.max_angle_deg <= 180.0:
+            raise ValueError(f"need 0 <= min_angle_deg < max_angle_deg <= 180, got "
+                             f"{self.min_angle_deg} and {self.max_angle_deg}")
+        if self.max_references < 1:
+            raise ValueError(f"max_references must be at least 1, got {self.max_references}")
+        if min(self.resolution) < 1:
+            raise ValueError(f"resolution must be positive, got {self.resolution}")
+        if self.rays_per_view is not None and self.rays_per_view < 1:
+            raise ValueError(f"rays_per_view must be at least 1 (or null for every pixel), got {self.rays_per_view}")
+        if self.max_samples < self.candidates:
+            raise ValueError(f"max_samples ({self.max_samples}) must be at least candidates ({self.candidates})")
+        if self.motion_attempts < 1:
+            raise ValueError(f"motion_attempts must be at least 1, got {self.motion_attempts}")
+
+
+def known_planners() -> list[str]:
+    """Names of the planner presets shipped in ``planners/`` (motion settings excluded)."""
+    return [n for n in preset_names("planners") if n != "motion"]
+
+
+def load_planner_config(name_or_path: str | os.PathLike, **overrides) -> PlannerConfig:
+    """Read a planner preset by name (``uncertainty``) or path; ``overrides`` replace keys
+    (``budget=4``) and are checked like the file's own."""
+    path = Path(name_or_path)
+    if path.suffix not in (".yaml", ".yml"):
+        if str(name_or_path) == "motion":
+            from .errors import UnknownNameError
+
+            raise UnknownNameError("planner", "motion", known_planners(), "'motion' holds the motion-planning settings")
+        path = preset_path("planners", str(name_or_path), "planner")
+    data = config_io.load_yaml(path)
+    data.setdefault("name", path.stem)
+    data.update({k: v for k, v in overrides.items() if v is not None})
+    data["source"] = str(path)
+    return config_io.from_dict(PlannerConfig, data, source=str(path))
+
+
+@dataclass
+class Collection:
+    """The images taken so far, with their poses: what conditions the next choice.
+
+    Attributes:
+        intrinsics: Camera of every image.
+        images: ``(H, W, 3)`` float32 in [0, 1], one per view.
+        camera_to_world: ``(4, 4)`` OpenCV poses, one per view.
+    """
+
+    intrinsics: Intrinsics
+    images: list[np.ndarray] = field(default_factory=list)
+    camera_to_world: list[np.ndarray] = field(default_factory=list)
+
+    def add(self, image: np.ndarray, camera_to_world: np.ndarray) -> None:
+        image = np.asarray(image, np.float32)
+        if image.shape != (self.intrinsics.height, self.intrinsics.width, 3):
+            raise ValueError(f"image of shape {image.shape} does not match the camera "
+                             f"({self.intrinsics.height}, {self.intrinsics.width}, 3)")
+        self.images.append(image)
+        self.camera_to_world.append(np.asarray(camera_to_world, float).copy())
+
+    def __len__(self) -> int:
+        return len(self.images)
+
+    @property
+    def image_array(self) -> np.ndarray:
+        """``(N, H, W, 3)`` float32."""
+        return np.stack(self.images).astype(np.float32)
+
+    @property
+    def pose_array(self) -> np.ndarray:
+        """``(N, 4, 4)`` camera_to_world."""
+        return np.stack(self.camera_to_world)
+
+
+@dataclass(frozen=True)
+class Ranking:
+    """A planner's verdict on the candidates it was given.
+
+    Attributes:
+        order: Positions in the candidate list, best first (every candidate once).
+        scores: ``(M,)`` the strategy's score per candidate (higher is better), in the
+            order the candidates were given.
+        score_name: What ``scores`` are ("utility", "view_distance_rad", "random").
+        uncertainty: ``(M, h, w)`` per-pixel uncertainty of each candidate when the
+            strategy rendered it, else ``None``.
+        score_s: Wall time the scoring took [s].
+    """
+
+    order: tuple[int, ...]
+    scores: np.ndarray
+    score_name: str
+    uncertainty: np.ndarray | None = None
+    score_s: float = 0.0
+
+    @property
+    def best(self) -> int:
+        return self.order[0]
+
+    def __len__(self) -> int:
+        return len(self.order)
+
+
+def _poses_of(candidates: Sequence) -> np.ndarray:
+    return np.stack([np.asarray(c.camera_to_world, float) for c in candidates]) if len(candidates) else np.zeros((0, 4, 4))
+
+
+def _order_desc(scores: np.ndarray) -> tuple[int, ...]:
+    """Indices sorted by decreasing score (stable: earlier candidates win exact ties)."""
+    return tuple(int(i) for i in np.lexsort((np.arange(len(scores)), -np.asarray(scores, float))))
+
+
+class RandomPlanner:
+    """A uniformly random order of the reachable candidates."""
+
+    name = "random"
+
+    def select(self, candidates: Sequence, collection: Collection, rng: np.random.Generator) -> Ranking:
+        scores = rng.random(len(candidates))
+        return Ranking(_order_desc(scores), scores, "random")
+
+
+class MaxViewDistancePlanner:
+    """The candidate farthest (in view angle about the hemisphere centre) from the views taken."""
+
+    name = "max-view-distance"
+
+    def __init__(self, hemisphere):
+        self.hemisphere = hemisphere
+
+    def select(self, candidates: Sequence, collection: Collection, rng: np.random.Generator) -> Ranking:
+        scores, sums = self.view_distances(_poses_of(candidates), collection.pose_array)
+        return Ranking(_order_max_then_sum(scores, sums), scores, "view_distance_rad")
+
+    def view_distances(self, candidate_poses: np.ndarray, taken_poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Smallest and summed angle [rad] from each candidate ``(M, 4, 4)`` to the taken views ``(N, 4, 4)``."""
+        from .views import angular_distance, view_direction
+
+        if len(candidate_poses) == 0:
+            return np.zeros(0), np.zeros(0)
+        if len(taken_poses) == 0:
+            raise ValueError("max-view-distance needs at least one view taken")
+        c = view_direction(np.asarray(candidate_poses, float), self.hemisphere)  # (M, 3)
+        t = view_direction(np.asarray(taken_poses, float), self.hemisphere)  # (N, 3)
+        angles = np.asarray(angular_distance(c[:, None, :], t[None, :, :])).reshape(len(c), len(t))  # (M, N) [rad]
+        return angles.min(axis=1), angles.sum(axis=1)
+
+
+def _order_max_then_sum(mins: np.ndarray, sums: np.ndarray) -> tuple[int, ...]:
+    # lexsort: last key is primary
+    return tuple(int(i) for i in np.lexsort((np.arange(len(mins)), -sums, -mins)))
+
+
+class UncertaintyPlanner:
+    """The candidate with the highest utility (mean predicted uncertainty), paper Eq. 3.
+
+    Args:
+        renderer: An :class:`arm_nbv.nn.Renderer` (the network, ready to score).
+        hemisphere: The scene's :class:`~arm_nbv.views.Hemisphere`; its centre and radius
+            normalise the network's frame.
+        config: The planner preset (``max_references``, ``resolution``).
+    """
+
+    name = "uncertainty"
+
+    def __init__(self, renderer, hemisphere, config: PlannerConfig):
+        self.renderer = renderer
+        self.hemisphere = hemisphere
+        self.config = config
+
+    def select(self, candidates: Sequence, collection: Collection, rng: np.random.Generator,
+               return_maps: bool = False) -> Ranking:
+        from .scorer import rank_by_utility
+
+        return rank_by_utility(
+            self.renderer, collection.image_array, collection.pose_array, collection.intrinsics,
+            _poses_of(candidates), scene_center=np.asarray(self.hemisphere.center, float),
+            scene_radius=float(self.hemisphere.radius), max_references=self.config.max_references,
+            resolution=self.config.resolution, rays_per_view=self.config.rays_per_view, steps=self.config.steps,
+            return_maps=return_maps,
+        )
+
+
+def make_planner(config: PlannerConfig, hemisphere, renderer=None):
+    """The strategy object of ``config``; ``uncertainty`` needs a ``renderer``."""
+    if config.strategy == "random":
+        return RandomPlanner()
+    if config.strategy == "max-view-distance":
+        return MaxViewDistancePlanner(hemisphere)
+    if config.strategy == "uncertainty":
+        if renderer is None:
+            raise ArmNbvError("the 'uncertainty' planner needs the renderer (arm_nbv.nn.Renderer)")
+        return UncertaintyPlanner(renderer, hemisphere, config)
+    raise ArmNbvError(f"unknown strategy '{config.strategy}'; known: {', '.join(STRATEGIES)}")

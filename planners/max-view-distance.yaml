@@ -1,0 +1,15 @@
+# Baseline of the paper (Sec. IV-C): the reachable candidate whose view direction is
+# farthest from every view taken (largest smallest angle about the hemisphere centre).
+strategy: max-view-distance
+initial_views: 2
+budget: 20
+candidates: 50
+min_angle_deg: 0.0
+max_angle_deg: 60.0
+max_references: 5         # used only to render the chosen view's uncertainty map
+resolution: [60, 60]
+rays_per_view: 144
+steps: null
+max_samples: 250
+motion_attempts: 5
+save_uncertainty: true

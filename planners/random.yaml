@@ -1,0 +1,14 @@
+# Baseline of the paper (Sec. IV-C): a uniformly random reachable candidate.
+strategy: random
+initial_views: 2
+budget: 20
+candidates: 50
+min_angle_deg: 0.0
+max_angle_deg: 60.0
+max_references: 5         # used only to render the chosen view's uncertainty map
+resolution: [60, 60]
+rays_per_view: 144
+steps: null
+max_samples: 250
+motion_attempts: 5
+save_uncertainty: true

@@ -1,0 +1,137 @@
+"""NBV strategies: presets load strictly, orders are permutations, scores match hand-computed angles."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from arm_nbv.camera import Intrinsics
+from arm_nbv.errors import ConfigError, UnknownNameError
+from arm_nbv.planners import (
+    Collection,
+    MaxViewDistancePlanner,
+    PlannerConfig,
+    RandomPlanner,
+    known_planners,
+    load_planner_config,
+    make_planner,
+)
+from arm_nbv.views import Hemisphere, sample_global, view_pose
+
+HEMI = Hemisphere(center=(0.5, 0.0, 0.1), radius=0.4, min_elevation_deg=10.0)
+CAM = Intrinsics.from_fov(16, 12, 50.0)
+
+
+def _candidates(poses):
+    from arm_nbv.reach import Reason, ReachResult
+
+    return [ReachResult(index=i, target=p, reason=Reason.REACHABLE, q=np.zeros(6), roll=0.0, camera_to_world=p)
+            for i, p in enumerate(poses)]
+
+
+def _direction(azimuth_deg, elevation_deg):
+    a, e = math.radians(azimuth_deg), math.radians(elevation_deg)
+    return np.array([math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e)])
+
+
+def _collection(directions):
+    col = Collection(CAM)
+    for d in directions:
+        col.add(np.zeros((12, 16, 3), np.float32), view_pose(HEMI, d))
+    return col
+
+
+def test_shipped_presets_are_the_papers_setting():
+    assert set(known_planners()) == {"uncertainty", "max-view-distance", "random"}
+    for name in known_planners():
+        cfg = load_planner_config(name)
+        assert cfg.strategy == name and cfg.name == name
+        assert (cfg.initial_views, cfg.budget, cfg.candidates, cfg.max_angle_deg, cfg.max_references) == (2, 20, 50, 60.0, 5)
+
+
+def test_unknown_key_and_wrong_type_name_the_file_and_key(tmp_path):
+    bad = tmp_path / "mine.yaml"
+    bad.write_text("strategy: random\nbudgte: 4\n")
+    with pytest.raises(ConfigError) as err:
+        load_planner_config(bad)
+    assert err.value.key == "budgte" and str(bad) in str(err.value) and "budget" in str(err.value)
+    bad.write_text("strategy: random\nbudget: four\n")
+    with pytest.raises(ConfigError, match="budget"):
+        load_planner_config(bad)
+    bad.write_text("strategy: greedy\n")
+    with pytest.raises(ConfigError, match="strategy"):
+        load_planner_config(bad)
+    with pytest.raises(ConfigError, match="initial_views"):
+        load_planner_config("random", budget=1)
+
+
+def test_unknown_planner_lists_the_known_ones():
+    with pytest.raises(UnknownNameError) as err:
+        load_planner_config("greedy")
+    assert "uncertainty" in str(err.value) and "max-view-distance" in str(err.value)
+
+
+def test_overrides_replace_preset_values():
+    cfg = load_planner_config("uncertainty", budget=4, candidates=8, max_samples=40)
+    assert (cfg.budget, cfg.candidates, cfg.max_samples, cfg.strategy) == (4, 8, 40, "uncertainty")
+
+
+def test_random_is_a_seeded_permutation():
+    poses = sample_global(HEMI, 12, np.random.default_rng(0))
+    cands = _candidates(poses)
+    col = _collection([_direction(0, 45)])
+    a = RandomPlanner().select(cands, col, np.random.default_rng(3))
+    b = RandomPlanner().select(cands, col, np.random.default_rng(3))
+    c = RandomPlanner().select(cands, col, np.random.default_rng(4))
+    assert sorted(a.order) == list(range(12))
+    assert a.order == b.order and a.order != c.order
+    # best first: scores decrease along the order
+    assert np.all(np.diff(a.scores[list(a.order)]) <= 0)
+
+
+def test_max_view_distance_scores_are_the_smallest_angle_to_the_taken_views():
+    taken = [_direction(0, 30), _direction(90, 30)]
+    col = _collection(taken)
+    # candidates on the 30° elevation circle at known azimuths
+    azimuths = [10, 45, 200, 300, 115]
+    cands = _candidates([view_pose(HEMI, _direction(a, 30)) for a in azimuths])
+    ranking = MaxViewDistancePlanner(HEMI).select(cands, col, np.random.default_rng(0))
+
+    def angle(u, v):
+        return math.acos(np.clip(np.dot(u, v), -1, 1))
+
+    expected = [min(angle(_direction(a, 30), t) for t in taken) for a in azimuths]
+    np.testing.assert_allclose(ranking.scores, expected, atol=1e-9)
+    assert ranking.best == 2  # azimuth 200 is farthest from both 0 and 90
+    assert list(np.argsort(-np.asarray(expected), kind="stable")) == list(ranking.order)
+
+
+def test_max_view_distance_breaks_ties_by_the_sum_of_angles():
+    col = _collection([_direction(0, 90), _direction(0, 10)])
+    # both candidates are 60° from the top view; the second is farther from the other one
+    cands = _candidates([view_pose(HEMI, _direction(90, 30)), view_pose(HEMI, _direction(180, 30))])
+    ranking = MaxViewDistancePlanner(HEMI).select(cands, col, np.random.default_rng(0))
+    np.testing.assert_allclose(ranking.scores, [math.radians(60), math.radians(60)], atol=1e-9)
+    assert ranking.order == (1, 0)
+    # an exact tie in both keys keeps the given order
+    same = view_pose(HEMI, _direction(60, 30))
+    cands = _candidates([view_pose(HEMI, _direction(10, 30)), same, same])
+    assert MaxViewDistancePlanner(HEMI).select(cands, col, np.random.default_rng(0)).order == (1, 2, 0)
+
+
+def test_make_planner_needs_a_renderer_for_uncertainty():
+    from arm_nbv.errors import ArmNbvError
+
+    cfg = PlannerConfig(strategy="uncertainty")
+    with pytest.raises(ArmNbvError, match="renderer"):
+        make_planner(cfg, HEMI)
+    assert make_planner(PlannerConfig(strategy="random"), HEMI).name == "random"
+    assert make_planner(PlannerConfig(strategy="max-view-distance"), HEMI).name == "max-view-distance"
+
+
+def test_collection_refuses_images_of_the_wrong_size():
+    col = Collection(CAM)
+    with pytest.raises(ValueError, match="does not match"):
+        col.add(np.zeros((10, 10, 3)), np.eye(4))
