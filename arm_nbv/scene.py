@@ -1,0 +1,917 @@
+"""What the camera looks at: the object(s), the table they stand on, the ground, the hemisphere.
+
+A scene is described declaratively. ``sim/scene.yaml`` holds the shared layout (table,
+ground, pedestal, object size and place, hemisphere, camera-independent defaults); each
+``sim/objects/<name>.yaml`` names its source mesh(es) and only what differs. The merged
+mapping is loaded strictly into a :class:`SceneConfig`, and :func:`load_scene` resolves it
+into a :class:`Scene`: every visible piece as an :class:`ObjectPart` with its mesh file,
+scale and pose in the world, normalised so that each object's bounding sphere has the
+configured radius and its lowest point rests on the support (table top, or the ground).
+
+The same parts are what the simulator renders and collides with (``arm_nbv.sim`` creates
+one static PyBullet body per part from the part's file and scale) and what the planner's
+coal model checks (:attr:`Scene.obstacles`): one source of truth for geometry.
+
+This module never imports pybullet: the reach filter, the motion planner and the scorer
+use :attr:`Scene.obstacles` and :attr:`Scene.hemisphere` without a simulator.
+
+Object sources:
+
+* ``pybullet_data:<relative path>`` — a file of pybullet_data (``racecar/racecar.urdf``);
+* ``random:NNN`` — pybullet_data's procedural ``random_urdfs/NNN/NNN.urdf`` (000–999),
+  resolved from the template ``sim/objects/random.yaml``;
+* a path to a user's ``.obj``, ``.stl`` or ``.urdf`` (relative paths are taken from the
+  working directory, or from the YAML file that names them).
+
+Frames: world = robot base at the origin, z up; the object stands in front of the robot
+(+x). Units: metres, degrees only in keys named ``*_deg``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import re
+import struct
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field, replace
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from . import config as config_io
+from .errors import AssetError, ConfigError, UnknownNameError
+from .geometry import Box, Mesh, Obstacle, pose_matrix
+from .presets import preset_dir, preset_names
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "ObjectSpec",
+    "TableConfig",
+    "GroundConfig",
+    "PedestalConfig",
+    "HemisphereConfig",
+    "SceneConfig",
+    "ObjectPart",
+    "Scene",
+    "CameraConfig",
+    "load_scene",
+    "load_scene_config",
+    "load_camera_config",
+    "known_objects",
+    "MESH_SUFFIXES",
+]
+
+MESH_SUFFIXES = (".obj", ".stl")
+"""Mesh formats that both PyBullet and coal read (and this module can measure)."""
+USER_SUFFIXES = MESH_SUFFIXES + (".urdf",)
+RANDOM_PATTERN = re.compile(r"^random:(\d{3})$")
+PYBULLET_PREFIX = "pybullet_data:"
+
+Rgba = tuple[float, float, float, float]
+
+
+# ---------------------------------------------------------------------------- configs
+@dataclass(frozen=True)
+class ObjectSpec:
+    """One object of a scene: where its geometry comes from and how it is placed."""
+
+    source: str
+    """``pybullet_data:<path>``, ``random:NNN``, or a path to an ``.obj``/``.stl``/``.urdf``."""
+    name: str = ""
+    """Name of the object in the scene (body names, obstacle names); the source's stem when empty."""
+    rpy_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Orientation [deg] (URDF roll-pitch-yaw) applied to the source before normalising,
+    e.g. to stand a y-up mesh upright."""
+    radius: float | None = None
+    """Bounding-sphere radius [m] after normalisation; the scene's ``object_radius`` when omitted."""
+    offset: tuple[float, float] = (0.0, 0.0)
+    """Position [m] of the object's footprint centre relative to the scene's ``object_xy``."""
+    color: tuple[float, float, float, float] | None = None
+    """RGBA in [0, 1] for every part of this object, overriding the file's colours."""
+    stands_on: str = ""
+    """Name of an object listed before this one to stand on (the top of its bounding box,
+    e.g. a table); empty = the scene's support (table top or floor)."""
+
+
+@dataclass(frozen=True)
+class TableConfig:
+    """The table in front of the robot; its top carries the checkerboard texture."""
+
+    size: tuple[float, float, float] = (0.8, 1.0, 0.04)
+    """Edge lengths [m] of the table top slab (x, y, thickness)."""
+    center_xy: tuple[float, float] = (0.55, 0.0)
+    """Centre of the top [m] in the world."""
+    top_z: float = -0.01
+    """Height of the top surface [m] (the robot base is at z = 0)."""
+    color: tuple[float, float, float, float] = (0.55, 0.42, 0.3, 1.0)
+    """RGBA of the slab's sides."""
+    legs: bool = True
+    """Draw (and collide with) four legs down to the ground."""
+
+
+@dataclass(frozen=True)
+class GroundConfig:
+    """The floor: a large checkerboard plane."""
+
+    z: float = -0.75
+    """Height of the floor [m]."""
+    size: float = 6.0
+    """Edge length [m] of the square floor."""
+    square: float = 0.25
+    """Edge length [m] of one checkerboard square on the floor."""
+
+
+@dataclass(frozen=True)
+class PedestalConfig:
+    """The column the robot stands on, from the floor up to the robot base (z = 0)."""
+
+    size_xy: tuple[float, float] = (0.3, 0.3)
+    """Footprint [m]."""
+    color: tuple[float, float, float, float] = (0.35, 0.35, 0.38, 1.0)
+    """RGBA."""
+
+
+@dataclass(frozen=True)
+class HemisphereConfig:
+    """The view hemisphere, centred on the bounding-sphere centre of the object(s)."""
+
+    radius: float = 0.4
+    """Distance [m] from the centre to the camera."""
+    min_elevation_deg: float = 15.0
+    """Lowest view elevation above the horizontal [deg]."""
+    max_elevation_deg: float = 90.0
+    """Highest view elevation [deg] (90 = straight above)."""
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """A whole scene: ``sim/scene.yaml`` merged with ``sim/objects/<name>.yaml``."""
+
+    objects: tuple[ObjectSpec, ...]
+    """The object(s) to photograph (the object file provides them)."""
+    name: str = ""
+    """Name of the scene (the object file's stem, or the user path)."""
+    description: str = ""
+    """One line for listings."""
+    object_radius: float = 0.12
+    """Default bounding-sphere radius [m] every object is normalised to."""
+    object_xy: tuple[float, float] = (0.5, 0.0)
+    """Where [m] the object (group) stands on its support, in the world."""
+    default_color: tuple[float, float, float, float] = (0.75, 0.75, 0.75, 1.0)
+    """RGBA of meshes whose file gives no colour."""
+    table: TableConfig | None = field(default_factory=TableConfig)
+    """The table the object stands on; ``null`` puts the object on the floor."""
+    ground: GroundConfig = field(default_factory=GroundConfig)
+    """The floor."""
+    pedestal: PedestalConfig | None = field(default_factory=PedestalConfig)
+    """The robot's pedestal; ``null`` for none."""
+    checker_square: float = 0.05
+    """Edge length [m] of one checkerboard square on the table top."""
+    hemisphere: HemisphereConfig = field(default_factory=HemisphereConfig)
+    """The view hemisphere."""
+    source: str = ""
+    """Files the scene was read from (filled in by the loader)."""
+
+    def __post_init__(self):
+        if not self.objects:
+            raise ValueError("a scene needs at least one object under 'objects'")
+        if self.object_radius <= 0:
+            raise ValueError(f"object_radius must be positive [m], got {self.object_radius}")
+        h = self.hemisphere
+        if h.radius <= 0 or not (-90.0 <= h.min_elevation_deg < h.max_elevation_deg <= 90.0):
+            raise ValueError(f"hemisphere needs radius > 0 and -90 <= min_elevation_deg < max_elevation_deg <= 90, got {h}")
+        for spec in self.objects:
+            if spec.radius is not None and spec.radius <= 0:
+                raise ValueError(f"object '{spec.name or spec.source}' radius must be positive [m], got {spec.radius}")
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """The wrist camera's image (``sim/camera.yaml``); its mount is in the robot YAML."""
+
+    width: int = 200
+    """Image width [px]."""
+    height: int = 200
+    """Image height [px]."""
+    fov_deg: float = 60.0
+    """Vertical field of view [deg]."""
+    near: float = 0.02
+    """Near clipping distance [m]."""
+    far: float = 3.0
+    """Far clipping distance [m]; depth beyond it reads as ``far``."""
+    noise_std: float = 0.0
+    """Standard deviation of additive Gaussian noise on RGB, on the 0–1 scale (the paper's
+    simulator used 2/255)."""
+    source: str = ""
+    """File it was read from."""
+
+    def __post_init__(self):
+        if self.width <= 0 or self.height <= 0:
+            raise ValueError(f"image size must be positive, got {self.width}×{self.height}")
+        if not 0.0 < self.fov_deg < 180.0:
+            raise ValueError(f"fov_deg must be in (0, 180), got {self.fov_deg}")
+        if not 0.0 < self.near < self.far:
+            raise ValueError(f"need 0 < near < far [m], got near={self.near}, far={self.far}")
+        if self.noise_std < 0:
+            raise ValueError(f"noise_std must be >= 0, got {self.noise_std}")
+
+    @property
+    def intrinsics(self):
+        """:class:`arm_nbv.camera.Intrinsics` of this camera."""
+        from .camera import Intrinsics
+
+        return Intrinsics.from_fov(self.width, self.height, self.fov_deg)
+
+
+# ------------------------------------------------------------------------ resolved scene
+@dataclass(frozen=True)
+class ObjectPart:
+    """One rigid visual/collision piece of an object, placed in the world.
+
+    ``kind`` is ``"mesh"`` (``path`` + ``scale``), ``"box"`` (``size`` = edge lengths [m]),
+    ``"cylinder"`` (``size`` = (radius, radius, length) [m], axis = local z) or ``"sphere"``
+    (``size`` = (r, r, r) [m]).
+    """
+
+    name: str
+    """Unique name within the scene (``<object>/<link>/<index>``)."""
+    object_name: str
+    """The object this part belongs to."""
+    kind: str
+    path: str = ""
+    """Mesh file (absolute) for ``kind == "mesh"``."""
+    scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    """Per-axis scale of the mesh's vertices (file units → metres after normalisation)."""
+    size: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Primitive dimensions [m] (see the class docstring)."""
+    part_to_world: tuple[float, ...] = tuple(np.eye(4).ravel())
+    """Pose of the part's frame in the world, row-major 4×4."""
+    rgba: Rgba = (0.75, 0.75, 0.75, 1.0)
+    """Colour; multiplies the texture where the mesh's material has one."""
+    textured: bool = False
+    """The mesh's material names a texture (PyBullet loads it with the mesh)."""
+
+    @property
+    def pose(self) -> np.ndarray:
+        """``part_to_world`` as a 4×4 matrix."""
+        return np.reshape(self.part_to_world, (4, 4))
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A resolved scene: parts in the world, support, hemisphere.
+
+    Build it with :func:`load_scene`; :meth:`with_overrides` derives variants (training
+    data: random colour and size) without re-reading files.
+    """
+
+    config: SceneConfig
+    parts: tuple[ObjectPart, ...]
+    table: Box | None
+    """The table top slab (the checkerboard is drawn on its top face)."""
+    table_legs: tuple[Box, ...]
+    pedestal: Box | None
+    ground: Box
+    """A thin slab whose top face is the floor."""
+    object_center: np.ndarray
+    """Centre [m] of the bounding sphere of all object parts (the hemisphere's centre)."""
+    object_radius: float
+    """Radius [m] of that bounding sphere."""
+    support_z: float
+    """Height [m] of the surface the objects stand on."""
+
+    def __hash__(self) -> int:
+        return hash((self.config, self.parts))
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, Scene) and self.config == other.config and self.parts == other.parts
+
+    @property
+    def name(self) -> str:
+        return self.config.name
+
+    @property
+    def hemisphere(self):
+        """The view hemisphere (:class:`arm_nbv.views.Hemisphere`) around the object."""
+        from .views import Hemisphere
+
+        h = self.config.hemisphere
+        return Hemisphere(
+            center=np.asarray(self.object_center, float).copy(),
+            radius=h.radius,
+            min_elevation_deg=h.min_elevation_deg,
+            max_elevation_deg=h.max_elevation_deg,
+        )
+
+    @property
+    def object_names(self) -> tuple[str, ...]:
+        return tuple(dict.fromkeys(p.object_name for p in self.parts))
+
+    @property
+    def static_boxes(self) -> tuple[Box, ...]:
+        """Table, legs, pedestal and ground: the furniture, in that order."""
+        out = []
+        if self.table is not None:
+            out.append(self.table)
+            out.extend(self.table_legs)
+        if self.pedestal is not None:
+            out.append(self.pedestal)
+        out.append(self.ground)
+        return tuple(out)
+
+    @property
+    def obstacles(self) -> tuple[Obstacle, ...]:
+        """Everything the arm must not touch, exactly as the simulator builds it:
+        furniture boxes, then one obstacle per object part (mesh parts as :class:`Mesh`
+        with the same file and scale, boxes as :class:`Box`, cylinders and spheres as the
+        shipped unit meshes scaled to size)."""
+        return self.static_boxes + tuple(part_obstacle(p) for p in self.parts)
+
+    def with_overrides(self, color: Rgba | None = None, scale: float = 1.0) -> "Scene":
+        """The same scene with every object part recoloured to ``color`` and/or the
+        objects scaled by ``scale`` about the bottom of their bounding sphere's footprint
+        (they stay on the support). Used by the training-data generator."""
+        if scale <= 0:
+            raise ValueError(f"scale must be positive, got {scale}")
+        c = np.asarray(self.object_center, float)
+        anchor = np.array([c[0], c[1], self.support_z])
+        parts = []
+        for p in self.parts:
+            T = p.pose.copy()
+            T[:3, 3] = anchor + scale * (T[:3, 3] - anchor)
+            parts.append(
+                replace(
+                    p,
+                    part_to_world=tuple(T.ravel()),
+                    scale=tuple(scale * s for s in p.scale),
+                    size=tuple(scale * s for s in p.size),
+                    rgba=tuple(color) if color is not None else p.rgba,
+                )
+            )
+        center = anchor + scale * (c - anchor)
+        center.setflags(write=False)
+        return replace(self, parts=tuple(parts), object_center=center, object_radius=self.object_radius * scale)
+
+
+def part_obstacle(part: ObjectPart) -> Obstacle:
+    """The planner's obstacle for one object part (same geometry PyBullet gets)."""
+    name = f"object:{part.name}"
+    if part.kind == "mesh":
+        return Mesh(name, part.path, part.scale, part.part_to_world)
+    if part.kind == "box":
+        return Box(name, part.size, part.part_to_world, part.rgba)
+    return Mesh(name, str(primitive_mesh_path(part.kind)), part.size, part.part_to_world)
+
+
+def primitive_mesh_path(kind: str) -> Path:
+    """The shipped unit mesh for a primitive: ``cylinder`` (radius 1, length 1 along z)
+    or ``sphere`` (radius 1)."""
+    if kind not in ("cylinder", "sphere"):
+        raise ValueError(f"no unit mesh for primitive '{kind}'")
+    return preset_dir("sim") / "assets" / f"unit_{kind}.obj"
+
+
+# ------------------------------------------------------------------------------ loading
+def known_objects() -> list[str]:
+    """Catalogue names (``sim/objects/*.yaml`` minus the template) plus ``random:000``–``random:999``."""
+    names = [n for n in preset_names("sim", "objects") if n != "random"]
+    return names + ["random:000–random:999"]
+
+
+def _scene_defaults_path() -> Path:
+    return preset_dir("sim") / "scene.yaml"
+
+
+def _deep_merge(base: dict, top: dict) -> dict:
+    out = dict(base)
+    for k, v in top.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _deep_merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def load_scene_config(name_or_path: str | os.PathLike, **overrides) -> SceneConfig:
+    """The :class:`SceneConfig` for a catalogue name, ``random:NNN``, a scene YAML path,
+    or a user mesh path (``.obj``, ``.stl``, ``.urdf``), merged over ``sim/scene.yaml``.
+
+    ``overrides`` are top-level keys of :class:`SceneConfig` (mappings merge deeply).
+
+    Raises:
+        UnknownNameError: an unknown name (the message lists the known ones).
+        AssetError: a user mesh path that does not exist or has an unsupported format.
+        ConfigError: a YAML file with an unknown key or a wrong value.
+    """
+    defaults_path = _scene_defaults_path()
+    data = config_io.load_yaml(defaults_path)
+    text = str(name_or_path)
+    sources = [str(defaults_path)]
+    m = RANDOM_PATTERN.match(text)
+    path = Path(text).expanduser()
+    if m:
+        template_path = preset_dir("sim") / "objects" / "random.yaml"
+        top = config_io.load_yaml(template_path)
+        nnn = m.group(1)
+        top = _substitute(top, {"NNN": nnn})
+        top.setdefault("name", f"random:{nnn}")
+        sources.append(str(template_path))
+    elif path.suffix.lower() in (".yaml", ".yml"):
+        top = config_io.load_yaml(path)
+        top.setdefault("name", path.stem)
+        top["objects"] = [_relative_source(o, path.parent) for o in top.get("objects", []) or []]
+        sources.append(str(path))
+    elif path.suffix.lower() in USER_SUFFIXES or os.sep in text or text.startswith("."):
+        if not path.is_file():
+            raise AssetError(text, "no such file; give an existing .obj, .stl or .urdf, or one of the known objects: "
+                             + ", ".join(known_objects()))
+        if path.suffix.lower() not in USER_SUFFIXES:
+            raise AssetError(text, f"unsupported file type '{path.suffix}'; use one of {', '.join(USER_SUFFIXES)}")
+        top = {"name": path.stem, "objects": [{"source": str(path.resolve()), "name": path.stem}],
+               "description": f"user mesh {path}"}
+        sources.append(str(path))
+    else:
+        if text == "random" or text not in preset_names("sim", "objects"):
+            raise UnknownNameError("object", text, known_objects(),
+                                   hint="or give a path to an .obj, .stl or .urdf file")
+        p = preset_dir("sim") / "objects" / f"{text}.yaml"
+        top = config_io.load_yaml(p)
+        top.setdefault("name", text)
+        sources.append(str(p))
+    data = _deep_merge(data, top)
+    data = _deep_merge(data, overrides)
+    data["source"] = " + ".join(sources)
+    return config_io.from_dict(SceneConfig, data, source=sources[-1])
+
+
+def _substitute(obj, mapping: dict[str, str]):
+    if isinstance(obj, str):
+        for k, v in mapping.items():
+            obj = obj.replace(k, v)
+        return obj
+    if isinstance(obj, dict):
+        return {k: _substitute(v, mapping) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_substitute(v, mapping) for v in obj]
+    return obj
+
+
+def _relative_source(obj, base: Path):
+    if isinstance(obj, dict) and isinstance(obj.get("source"), str):
+        src = obj["source"]
+        if not src.startswith(PYBULLET_PREFIX) and not RANDOM_PATTERN.match(src) and not os.path.isabs(src):
+            candidate = base / src
+            if candidate.exists():
+                obj = {**obj, "source": str(candidate.resolve())}
+    return obj
+
+
+def load_camera_config(path: str | os.PathLike | None = None, **overrides) -> CameraConfig:
+    """The wrist camera's image settings from ``sim/camera.yaml`` (or ``path``)."""
+    path = Path(path) if path is not None else preset_dir("sim") / "camera.yaml"
+    data = config_io.load_yaml(path)
+    data.update(overrides)
+    data["source"] = str(path)
+    return config_io.from_dict(CameraConfig, data, source=str(path))
+
+
+def load_scene(name_or_path: str | os.PathLike | SceneConfig = "car", **overrides) -> Scene:
+    """Resolve a scene (see :func:`load_scene_config` for what ``name_or_path`` may be)."""
+    cfg = name_or_path if isinstance(name_or_path, SceneConfig) else load_scene_config(name_or_path, **overrides)
+    return _resolve(cfg)
+
+
+@lru_cache(maxsize=64)
+def _resolve(cfg: SceneConfig) -> Scene:
+    support_z = cfg.table.top_z if cfg.table is not None else cfg.ground.z
+    parts: list[ObjectPart] = []
+    used_names: set[str] = set()
+    tops: dict[str, float] = {}
+    for spec in cfg.objects:
+        raw = _raw_parts(spec.source, cfg.source)
+        obj_name = spec.name or _default_name(spec.source)
+        base = obj_name
+        k = 1
+        while obj_name in used_names:
+            k += 1
+            obj_name = f"{base}_{k}"
+        used_names.add(obj_name)
+        if spec.stands_on and spec.stands_on not in tops:
+            raise ConfigError(cfg.source, f"objects.{obj_name}.stands_on",
+                              f"'{spec.stands_on}' is not an object listed before this one; listed: {', '.join(tops) or '(none)'}")
+        placed = _place(raw, spec, obj_name, cfg, tops[spec.stands_on] if spec.stands_on else support_z)
+        tops[obj_name] = float(np.concatenate([_part_world_points(p) for p in placed])[:, 2].max())
+        parts.extend(placed)
+    table = legs = pedestal = None
+    if cfg.table is not None:
+        t = cfg.table
+        table = Box("table", t.size, pose_matrix((t.center_xy[0], t.center_xy[1], t.top_z - t.size[2] / 2)), t.color)
+        legs = _table_legs(t, cfg.ground.z)
+    if cfg.pedestal is not None:
+        ph = 0.0 - cfg.ground.z
+        pedestal = Box("pedestal", (*cfg.pedestal.size_xy, ph), pose_matrix((0.0, 0.0, cfg.ground.z + ph / 2)),
+                       cfg.pedestal.color)
+    g = cfg.ground
+    ground = Box("ground", (g.size, g.size, 0.02), pose_matrix((0.0, 0.0, g.z - 0.01)), (0.8, 0.8, 0.8, 1.0))
+    center, radius = _bounding_sphere(np.concatenate([_part_world_points(p) for p in parts]))
+    center.setflags(write=False)
+    return Scene(cfg, tuple(parts), table, tuple(legs or ()), pedestal, ground, center, radius, support_z)
+
+
+def _table_legs(t: TableConfig, ground_z: float) -> list[Box]:
+    if not t.legs:
+        return []
+    h = (t.top_z - t.size[2]) - ground_z
+    if h <= 0:
+        return []
+    w = 0.05
+    out = []
+    for i, (sx, sy) in enumerate(((-1, -1), (-1, 1), (1, -1), (1, 1))):
+        x = t.center_xy[0] + sx * (t.size[0] / 2 - w)
+        y = t.center_xy[1] + sy * (t.size[1] / 2 - w)
+        out.append(Box(f"table_leg_{i}", (w, w, h), pose_matrix((x, y, ground_z + h / 2)), t.color))
+    return out
+
+
+def _default_name(source: str) -> str:
+    m = RANDOM_PATTERN.match(source)
+    if m:
+        return f"random_{m.group(1)}"
+    return Path(source.removeprefix(PYBULLET_PREFIX)).stem
+
+
+# --------------------------------------------------------------- raw parts from files
+@dataclass(frozen=True)
+class _RawPart:
+    """A part in the source's own frame (before orientation and normalisation)."""
+
+    link: str
+    kind: str
+    path: str
+    scale: tuple[float, float, float]
+    size: tuple[float, float, float]
+    pose: np.ndarray  # part_to_source (4, 4)
+    rgba: Rgba | None
+    textured: bool
+
+
+def _pybullet_data_dir() -> Path:
+    try:
+        import pybullet_data  # a data-only package: no simulator is imported
+    except ImportError:  # pragma: no cover - pybullet is a dependency
+        raise AssetError("pybullet_data", "the pybullet package (which ships pybullet_data) is not installed") from None
+    return Path(pybullet_data.getDataPath())
+
+
+def resolve_source(source: str, origin: str = "") -> Path:
+    """The file a source string names (see the module docstring)."""
+    m = RANDOM_PATTERN.match(source)
+    if m:
+        nnn = m.group(1)
+        return _pybullet_data_dir() / "random_urdfs" / nnn / f"{nnn}.urdf"
+    if source.startswith(PYBULLET_PREFIX):
+        rel = source[len(PYBULLET_PREFIX):].lstrip("/")
+        path = _pybullet_data_dir() / rel
+        if not path.is_file():
+            raise AssetError(str(path), f"pybullet_data has no file '{rel}' (named in {origin or 'the scene'})")
+        return path
+    path = Path(source).expanduser()
+    if not path.is_file():
+        raise AssetError(source, f"no such file (named in {origin or 'the scene'}); give an existing "
+                         f".obj, .stl or .urdf, or one of the known objects: {', '.join(known_objects())}")
+    return path.resolve()
+
+
+@lru_cache(maxsize=256)
+def _raw_parts(source: str, origin: str = "") -> tuple[_RawPart, ...]:
+    path = resolve_source(source, origin)
+    suffix = path.suffix.lower()
+    if suffix == ".urdf":
+        parts = _urdf_parts(path)
+    elif suffix in MESH_SUFFIXES:
+        rgba, textured = _mesh_material(path)
+        parts = [_RawPart("mesh", "mesh", str(path), (1.0, 1.0, 1.0), (0, 0, 0), np.eye(4), rgba, textured)]
+    else:
+        raise AssetError(str(path), f"unsupported file type '{path.suffix}'; use one of {', '.join(USER_SUFFIXES)}")
+    if not parts:
+        raise AssetError(str(path), "the URDF has no visual geometry (nothing to see)")
+    for p in parts:
+        if p.kind == "mesh":
+            mesh_vertices(p.path)  # fails early on an empty or unreadable mesh
+    return tuple(parts)
+
+
+def _floats(text: str | None, n: int, default: tuple[float, ...], where: str) -> tuple[float, ...]:
+    if text is None:
+        return default
+    try:
+        vals = tuple(float(v) for v in text.split())
+    except ValueError:
+        raise AssetError(where, f"expected {n} numbers, got '{text}'") from None
+    if len(vals) == 1 and n == 3:
+        vals = vals * 3
+    if len(vals) != n:
+        raise AssetError(where, f"expected {n} numbers, got '{text}'")
+    return vals
+
+
+def _origin(el, where: str) -> np.ndarray:
+    o = el.find("origin") if el is not None else None
+    if o is None:
+        return np.eye(4)
+    return pose_matrix(_floats(o.get("xyz"), 3, (0.0, 0.0, 0.0), where), _floats(o.get("rpy"), 3, (0.0, 0.0, 0.0), where))
+
+
+def _urdf_parts(path: Path) -> list[_RawPart]:
+    """Visual geometry of every link of a URDF, posed at the joints' zero positions."""
+    where = str(path)
+    try:
+        root = ET.parse(path).getroot()
+    except (ET.ParseError, OSError) as exc:
+        raise AssetError(where, f"not a readable URDF ({exc})") from None
+    if root.tag != "robot":
+        raise AssetError(where, f"not a URDF: the root element is <{root.tag}>, expected <robot>")
+    materials: dict[str, Rgba] = {}
+    for mat in root.findall("material"):
+        c = mat.find("color")
+        if mat.get("name") and c is not None and c.get("rgba"):
+            materials[mat.get("name")] = _floats(c.get("rgba"), 4, (1, 1, 1, 1), where)
+    links = {ln.get("name"): ln for ln in root.findall("link")}
+    parent_of: dict[str, tuple[str, np.ndarray]] = {}
+    for j in root.findall("joint"):
+        parent = j.find("parent")
+        child = j.find("child")
+        if parent is None or child is None:
+            raise AssetError(where, f"joint '{j.get('name')}' lacks a parent or child")
+        parent_of[child.get("link")] = (parent.get("link"), _origin(j, where))
+
+    @lru_cache(maxsize=None)
+    def link_to_root(name: str) -> tuple[float, ...]:
+        if name not in parent_of:
+            return tuple(np.eye(4).ravel())
+        parent, T = parent_of[name]
+        return tuple((np.reshape(link_to_root(parent), (4, 4)) @ T).ravel())
+
+    parts = []
+    for lname, link in links.items():
+        T_link = np.reshape(link_to_root(lname), (4, 4))
+        for vis in link.findall("visual"):
+            geom = vis.find("geometry")
+            if geom is None or len(geom) == 0:
+                continue
+            g = geom[0]
+            rgba = None
+            mat = vis.find("material")
+            if mat is None:
+                mat = geom.find("material")  # misplaced in some files (racecar's laser)
+            if mat is not None:
+                c = mat.find("color")
+                if c is not None and c.get("rgba"):
+                    rgba = _floats(c.get("rgba"), 4, (1, 1, 1, 1), where)
+                elif mat.get("name") in materials:
+                    rgba = materials[mat.get("name")]
+            pose = T_link @ _origin(vis, where)
+            if g.tag == "mesh":
+                fn = g.get("filename", "")
+                fn = re.sub(r"^package://[^/]+/", "", fn).removeprefix("file://")
+                mpath = (path.parent / fn).resolve() if not os.path.isabs(fn) else Path(fn)
+                if mpath.suffix.lower() not in MESH_SUFFIXES:
+                    raise AssetError(str(mpath), f"mesh format '{mpath.suffix}' (in {path.name}, link '{lname}') is "
+                                     f"not supported; convert it to one of {', '.join(MESH_SUFFIXES)}")
+                if not mpath.is_file():
+                    raise AssetError(str(mpath), f"mesh named by {path.name} (link '{lname}') does not exist")
+                scale = _floats(g.get("scale"), 3, (1.0, 1.0, 1.0), where)
+                mrgba, textured = _mesh_material(mpath)
+                parts.append(_RawPart(lname, "mesh", str(mpath), scale, (0, 0, 0), pose, rgba or mrgba, textured))
+            elif g.tag == "box":
+                size = _floats(g.get("size"), 3, (1.0, 1.0, 1.0), where)
+                parts.append(_RawPart(lname, "box", "", (1, 1, 1), size, pose, rgba, False))
+            elif g.tag == "cylinder":
+                r, length = float(g.get("radius", 0)), float(g.get("length", 0))
+                parts.append(_RawPart(lname, "cylinder", "", (1, 1, 1), (r, r, length), pose, rgba, False))
+            elif g.tag == "sphere":
+                r = float(g.get("radius", 0))
+                parts.append(_RawPart(lname, "sphere", "", (1, 1, 1), (r, r, r), pose, rgba, False))
+    return parts
+
+
+def _mesh_material(path: Path) -> tuple[Rgba | None, bool]:
+    """(diffuse colour, has a texture) of an OBJ's first material; (None, False) otherwise."""
+    if path.suffix.lower() != ".obj":
+        return None, False
+    try:
+        with open(path, "r", errors="replace") as f:
+            mtllib = None
+            for line in f:
+                if line.startswith("mtllib"):
+                    mtllib = line.split(None, 1)[1].strip()
+                    break
+                if line.startswith(("v ", "f ")):
+                    break
+    except OSError as exc:
+        raise AssetError(str(path), f"cannot read the mesh ({exc.strerror})") from None
+    if not mtllib or not (path.parent / mtllib).is_file():
+        return None, False
+    kd = None
+    textured = False
+    for line in (path.parent / mtllib).read_text(errors="replace").splitlines():
+        words = line.split()
+        if not words:
+            continue
+        if words[0] == "Kd" and kd is None and len(words) >= 4:
+            try:
+                kd = tuple(float(v) for v in words[1:4])
+            except ValueError:
+                pass
+        elif words[0] == "map_Kd" and len(words) >= 2:
+            textured = (path.parent / words[-1]).is_file()
+    if textured:
+        return None, True  # the texture carries the colour
+    return ((*kd, 1.0) if kd is not None else None), False
+
+
+# ------------------------------------------------------------------- mesh measurement
+@lru_cache(maxsize=512)
+def _mesh_vertices_cached(path: str, mtime: float) -> np.ndarray:
+    p = Path(path)
+    suffix = p.suffix.lower()
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise AssetError(path, f"cannot read the mesh ({exc.strerror})") from None
+    if suffix == ".obj":
+        verts = _obj_vertices(data, path)
+    elif suffix == ".stl":
+        verts = _stl_vertices(data, path)
+    else:
+        raise AssetError(path, f"unsupported mesh format '{p.suffix}'; use one of {', '.join(MESH_SUFFIXES)}")
+    if verts.shape[0] < 3 or not np.all(np.isfinite(verts)):
+        raise AssetError(path, "the mesh is empty (fewer than 3 finite vertices)")
+    extent = verts.max(0) - verts.min(0)
+    if np.count_nonzero(extent > 0) < 2:
+        raise AssetError(path, "the mesh is degenerate (all vertices on a line or a point)")
+    verts.setflags(write=False)
+    return verts
+
+
+def mesh_vertices(path: str | os.PathLike) -> np.ndarray:
+    """Vertices ``(V, 3)`` of an ``.obj`` or ``.stl`` file, in file units (read without pybullet).
+
+    Raises:
+        AssetError: the file is missing, unreadable, of another format, or empty.
+    """
+    path = str(path)
+    try:
+        mtime = os.path.getmtime(path)
+    except OSError:
+        raise AssetError(path, "mesh file does not exist") from None
+    return _mesh_vertices_cached(path, mtime)
+
+
+def _obj_vertices(data: bytes, path: str) -> np.ndarray:
+    rows = []
+    n_faces = 0
+    for line in data.decode("utf-8", errors="replace").splitlines():
+        if line.startswith("v "):
+            w = line.split()
+            try:
+                rows.append((float(w[1]), float(w[2]), float(w[3])))
+            except (ValueError, IndexError):
+                raise AssetError(path, f"malformed vertex line '{line.strip()}'") from None
+        elif line.startswith("f "):
+            n_faces += 1
+    if n_faces == 0:
+        raise AssetError(path, "the OBJ has no faces (an empty or point-cloud mesh)")
+    return np.asarray(rows, float).reshape(-1, 3)
+
+
+def _stl_vertices(data: bytes, path: str) -> np.ndarray:
+    if len(data) >= 84:
+        (n,) = struct.unpack_from("<I", data, 80)
+        if 84 + 50 * n == len(data):
+            if n == 0:
+                raise AssetError(path, "the STL has no triangles")
+            rec = np.frombuffer(data, dtype=np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")]),
+                                count=n, offset=84)
+            return rec["v"].reshape(-1, 3).astype(float)
+    text = data.decode("utf-8", errors="replace")
+    if not text.lstrip().startswith("solid"):
+        raise AssetError(path, "not a valid STL file (neither binary nor ASCII)")
+    rows = [tuple(float(v) for v in line.split()[1:4]) for line in text.splitlines() if line.strip().startswith("vertex")]
+    if not rows:
+        raise AssetError(path, "the STL has no triangles")
+    return np.asarray(rows, float)
+
+
+_PRIMITIVE_POINTS: dict[str, np.ndarray] = {}
+
+
+def _primitive_points(kind: str) -> np.ndarray:
+    """Points on the surface of the unit primitive (enough to bound it)."""
+    if kind not in _PRIMITIVE_POINTS:
+        if kind == "box":
+            pts = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)])
+        elif kind == "cylinder":
+            a = np.linspace(0, 2 * np.pi, 32, endpoint=False)
+            ring = np.stack([np.cos(a), np.sin(a)], -1)
+            pts = np.concatenate([np.c_[ring, np.full(32, -0.5)], np.c_[ring, np.full(32, 0.5)]])
+        else:
+            g = np.random.default_rng(0).normal(size=(256, 3))  # fixed point set, not a random choice of the scene
+            pts = g / np.linalg.norm(g, axis=1, keepdims=True)
+        _PRIMITIVE_POINTS[kind] = pts
+    return _PRIMITIVE_POINTS[kind]
+
+
+def _local_points(kind: str, path: str, scale, size) -> np.ndarray:
+    if kind == "mesh":
+        return mesh_vertices(path) * np.asarray(scale, float)
+    return _primitive_points(kind) * np.asarray(size, float)
+
+
+def _part_world_points(p: ObjectPart) -> np.ndarray:
+    pts = _local_points(p.kind, p.path, p.scale, p.size)
+    T = p.pose
+    return pts @ T[:3, :3].T + T[:3, 3]
+
+
+def _bounding_sphere(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """Centre and radius of a sphere enclosing ``points`` (Ritter's algorithm, refined)."""
+    pts = np.asarray(points, float)
+    lo, hi = pts.min(0), pts.max(0)
+    center = (lo + hi) / 2
+    radius = float(np.max(np.linalg.norm(pts - center, axis=1)))
+    # Ritter: start from the two far points, grow to include everything; keep the smaller
+    a = pts[np.argmax(np.linalg.norm(pts - pts[0], axis=1))]
+    b = pts[np.argmax(np.linalg.norm(pts - a, axis=1))]
+    c2, r2 = (a + b) / 2, float(np.linalg.norm(b - a) / 2)
+    d = np.linalg.norm(pts - c2, axis=1)
+    for i in np.flatnonzero(d > r2):
+        di = float(np.linalg.norm(pts[i] - c2))
+        if di > r2:
+            new_r = (r2 + di) / 2
+            c2 = c2 + (di - new_r) / di * (pts[i] - c2)
+            r2 = new_r
+    r2 = float(np.max(np.linalg.norm(pts - c2, axis=1)))
+    if r2 < radius:
+        center, radius = c2, r2
+    return center, radius
+
+
+def _place(raw: tuple[_RawPart, ...], spec: ObjectSpec, obj_name: str, cfg: SceneConfig,
+           support_z: float) -> list[ObjectPart]:
+    """Orient, normalise to the bounding-sphere radius and stand the object on the support."""
+    R0 = pose_matrix((0, 0, 0), np.radians(spec.rpy_deg))
+    pts = []
+    for r in raw:
+        T = R0 @ r.pose
+        local = _local_points(r.kind, r.path, r.scale, r.size)
+        pts.append(local @ T[:3, :3].T + T[:3, 3])
+    pts = np.concatenate(pts)
+    center, radius = _bounding_sphere(pts)
+    if radius <= 1e-9:
+        raise AssetError(spec.source, "the object has no extent (all its geometry is one point)")
+    target = spec.radius if spec.radius is not None else cfg.object_radius
+    s = target / radius
+    lo, hi = pts.min(0), pts.max(0)
+    # world = t + s * (R0 @ pose) @ (scale * v): footprint centre to object_xy + offset, bottom on the support
+    t = np.array([cfg.object_xy[0] + spec.offset[0] - s * (lo[0] + hi[0]) / 2,
+                  cfg.object_xy[1] + spec.offset[1] - s * (lo[1] + hi[1]) / 2,
+                  support_z - s * lo[2]])
+    out = []
+    for i, r in enumerate(raw):
+        T = R0 @ r.pose
+        W = np.eye(4)
+        W[:3, :3] = T[:3, :3]
+        W[:3, 3] = t + s * T[:3, 3]
+        rgba = spec.color or r.rgba or ((1.0, 1.0, 1.0, 1.0) if r.textured else cfg.default_color)
+        out.append(
+            ObjectPart(
+                name=f"{obj_name}/{r.link}/{i}",
+                object_name=obj_name,
+                kind=r.kind,
+                path=r.path,
+                scale=tuple(float(s * v) for v in r.scale),
+                size=tuple(float(s * v) for v in r.size),
+                part_to_world=tuple(float(v) for v in W.ravel()),
+                rgba=tuple(float(v) for v in rgba),
+                textured=r.textured,
+            )
+        )
+    log.debug("object '%s' from %s: %d parts, scale %.4g", obj_name, spec.source, len(out), s)
+    return out
+
+
+def checker_texture(n_squares: int = 8, pixels_per_square: int = 16,
+                    colors=((0.9, 0.9, 0.9), (0.25, 0.25, 0.25))) -> np.ndarray:
+    """A checkerboard image ``(H, W, 3)`` uint8 with ``n_squares`` × ``n_squares`` squares."""
+    n = n_squares * pixels_per_square
+    ij = (np.arange(n) // pixels_per_square)
+    mask = (ij[:, None] + ij[None, :]) % 2 == 0
+    a = np.asarray(colors[0], float)
+    b = np.asarray(colors[1], float)
+    img = np.where(mask[..., None], a, b)
+    return np.round(img * 255).astype(np.uint8)
