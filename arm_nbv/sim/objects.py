@@ -1,0 +1,197 @@
+"""Put a :class:`~arm_nbv.scene.Scene` into a PyBullet client: floor, pedestal, table, object(s).
+
+Every object part becomes one static body built from the part's own mesh file and scale
+(visual *and* collision shape, the collision as the concave triangle mesh itself), the
+furniture boxes become box bodies of the same size and pose: exactly the geometry that
+:attr:`Scene.obstacles` hands to the planner's coal model.
+
+The table top and the floor carry a checkerboard texture (``sim/assets/checker.png``)
+drawn on a thin visual-only quad just above their top faces; squares are
+``scene.config.checker_square`` (table) and ``scene.config.ground.square`` (floor) wide.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+import pybullet as p
+from scipy.spatial.transform import Rotation
+
+from ..errors import AssetError
+from ..geometry import Box
+from ..presets import preset_dir
+from ..scene import ObjectPart, Scene, primitive_mesh_path
+
+log = logging.getLogger(__name__)
+
+__all__ = ["SceneBodies", "load_into", "remove", "recolor", "checker_texture_path"]
+
+_QUAD_LIFT = 5e-4  # [m] the textured quad floats this far above the face it decorates
+_TEXTURE_SQUARES = 8  # squares per side in sim/assets/checker.png
+
+
+@dataclass
+class SceneBodies:
+    """The PyBullet bodies of a scene in one client.
+
+    Attributes:
+        client_id: The PyBullet client.
+        part_bodies: One body id per object part, in ``scene.parts`` order.
+        object_bodies: Object name → its body ids.
+        furniture: Furniture name (``table``, ``table_leg_0``, ``pedestal``, ``ground``) → body id.
+        decorations: Visual-only bodies (the checkerboard quads).
+        names: Body id → name, for every body above (contact reports use it).
+    """
+
+    client_id: int
+    part_bodies: list[int] = field(default_factory=list)
+    object_bodies: dict[str, list[int]] = field(default_factory=dict)
+    furniture: dict[str, int] = field(default_factory=dict)
+    decorations: list[int] = field(default_factory=list)
+    names: dict[int, str] = field(default_factory=dict)
+
+    @property
+    def object_ids(self) -> np.ndarray:
+        """Body ids of every object part (for segmentation masks)."""
+        return np.asarray(self.part_bodies, dtype=np.int64)
+
+    @property
+    def collision_bodies(self) -> list[int]:
+        """Every body the robot may touch: object parts and furniture."""
+        return list(self.part_bodies) + list(self.furniture.values())
+
+
+def checker_texture_path() -> str:
+    """The shipped checkerboard texture (8 × 8 squares)."""
+    path = preset_dir("sim") / "assets" / "checker.png"
+    if not path.is_file():
+        raise AssetError(str(path), "the checkerboard texture is missing; reinstall arm-nbv")
+    return str(path)
+
+
+def _pos_quat(T: np.ndarray) -> tuple[list[float], list[float]]:
+    return list(map(float, T[:3, 3])), list(map(float, Rotation.from_matrix(T[:3, :3]).as_quat()))
+
+
+def _box_body(cid: int, box: Box) -> int:
+    half = [s / 2 for s in box.size]
+    vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=list(box.color), physicsClientId=cid)
+    col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid)
+    pos, quat = _pos_quat(box.pose)
+    return p.createMultiBody(0, col, vis, basePosition=pos, baseOrientation=quat, physicsClientId=cid)
+
+
+def _textured_quad(cid: int, center: np.ndarray, size_xy, squares_xy, texture: int) -> int:
+    """A visual-only rectangle in the xy plane at ``center``, tiled with the checker texture."""
+    hx, hy = size_xy[0] / 2, size_xy[1] / 2
+    ux, uy = squares_xy[0] / _TEXTURE_SQUARES, squares_xy[1] / _TEXTURE_SQUARES
+    verts = [[-hx, -hy, 0.0], [hx, -hy, 0.0], [hx, hy, 0.0], [-hx, hy, 0.0]]
+    uvs = [[0.0, 0.0], [ux, 0.0], [ux, uy], [0.0, uy]]
+    vis = p.createVisualShape(p.GEOM_MESH, vertices=verts, indices=[0, 1, 2, 0, 2, 3], uvs=uvs,
+                              normals=[[0, 0, 1]] * 4, rgbaColor=[1, 1, 1, 1], physicsClientId=cid)
+    body = p.createMultiBody(0, -1, vis, basePosition=list(map(float, center)), physicsClientId=cid)
+    p.changeVisualShape(body, -1, textureUniqueId=texture, physicsClientId=cid)
+    return body
+
+
+def _part_body(cid: int, part: ObjectPart) -> int:
+    pos, quat = _pos_quat(part.pose)
+    if part.kind == "box":
+        half = [s / 2 for s in part.size]
+        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=list(part.rgba), physicsClientId=cid)
+        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid)
+    else:
+        if part.kind == "mesh":
+            path, scale = part.path, list(part.scale)
+        else:
+            path, scale = str(primitive_mesh_path(part.kind)), list(part.size)
+        vis = p.createVisualShape(p.GEOM_MESH, fileName=path, meshScale=scale, rgbaColor=list(part.rgba),
+                                  physicsClientId=cid)
+        col = p.createCollisionShape(p.GEOM_MESH, fileName=path, meshScale=scale,
+                                     flags=p.GEOM_FORCE_CONCAVE_TRIMESH, physicsClientId=cid)
+        if vis < 0 or col < 0:
+            raise AssetError(path, f"PyBullet could not load the mesh of part '{part.name}'")
+    return p.createMultiBody(0, col, vis, basePosition=pos, baseOrientation=quat, physicsClientId=cid)
+
+
+def load_into(client_id: int, scene: Scene, furniture: bool = True) -> SceneBodies:
+    """Create the scene's bodies in PyBullet client ``client_id``.
+
+    Args:
+        client_id: A connected PyBullet client (DIRECT or GUI).
+        scene: The resolved scene.
+        furniture: Also create floor, pedestal and table (with their checkerboards).
+
+    Returns:
+        The bodies, by role and name.
+    """
+    cid = client_id
+    out = SceneBodies(cid)
+    for part in scene.parts:
+        body = _part_body(cid, part)
+        out.part_bodies.append(body)
+        out.object_bodies.setdefault(part.object_name, []).append(body)
+        out.names[body] = f"object:{part.name}"
+    if furniture:
+        texture = p.loadTexture(checker_texture_path(), physicsClientId=cid)
+        for box in scene.static_boxes:
+            body = _box_body(cid, box)
+            out.furniture[box.name] = body
+            out.names[body] = box.name
+        if scene.table is not None:
+            t = scene.table
+            sq = scene.config.checker_square
+            top = t.pose[:3, 3] + np.array([0.0, 0.0, t.size[2] / 2 + _QUAD_LIFT])
+            body = _textured_quad(cid, top, t.size[:2], (t.size[0] / sq, t.size[1] / sq), texture)
+            out.decorations.append(body)
+            out.names[body] = "table_checkerboard"
+        g = scene.config.ground
+        center = np.array([0.0, 0.0, g.z + _QUAD_LIFT])
+        body = _textured_quad(cid, center, (g.size, g.size), (g.size / g.square, g.size / g.square), texture)
+        out.decorations.append(body)
+        out.names[body] = "ground_checkerboard"
+    log.debug("scene '%s' in client %d: %d object bodies, %d furniture", scene.name, cid, len(out.part_bodies),
+              len(out.furniture))
+    return out
+
+
+def remove(bodies: SceneBodies) -> None:
+    """Remove every body of ``bodies`` from its client."""
+    for body in list(bodies.names):
+        p.removeBody(body, physicsClientId=bodies.client_id)
+    bodies.part_bodies.clear()
+    bodies.object_bodies.clear()
+    bodies.furniture.clear()
+    bodies.decorations.clear()
+    bodies.names.clear()
+
+
+def recolor(bodies: SceneBodies, rng: np.random.Generator, per_part: bool = False,
+            saturation: tuple[float, float] = (0.3, 1.0), value: tuple[float, float] = (0.35, 1.0)) -> list[tuple]:
+    """Give the object parts random colours (training-data augmentation).
+
+    Colours are drawn in HSV (hue uniform, saturation and value in the given ranges) from
+    ``rng``; one colour per object, or one per part with ``per_part``. Textures stay and are
+    tinted by the colour.
+
+    Returns:
+        The RGBA applied to each part, in ``part_bodies`` order.
+    """
+    import colorsys
+
+    applied = []
+    per_object: dict[str, tuple] = {}
+    names = [bodies.names[b] for b in bodies.part_bodies]
+    for body, name in zip(bodies.part_bodies, names):
+        key = name if per_part else name.split("/")[0]
+        if key not in per_object:
+            h = rng.uniform(0.0, 1.0)
+            s = rng.uniform(*saturation)
+            v = rng.uniform(*value)
+            per_object[key] = (*colorsys.hsv_to_rgb(h, s, v), 1.0)
+        rgba = per_object[key]
+        p.changeVisualShape(body, -1, rgbaColor=list(rgba), physicsClientId=bodies.client_id)
+        applied.append(rgba)
+    return applied
