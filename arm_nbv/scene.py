@@ -159,7 +159,7 @@ class SceneConfig:
     """One line for listings."""
     object_radius: float = 0.12
     """Default bounding-sphere radius [m] every object is normalised to."""
-    object_xy: tuple[float, float] = (0.5, 0.0)
+    object_xy: tuple[float, float] = (0.45, 0.0)
     """Where [m] the object (group) stands on its support, in the world."""
     default_color: tuple[float, float, float, float] = (0.75, 0.75, 0.75, 1.0)
     """RGBA of meshes whose file gives no colour."""

@@ -4,10 +4,13 @@
 # The robot stands on a pedestal whose top is the base (z = 0). The table top is 1 cm
 # below the base, 0.8 m deep and 1 m wide, its near edge 15 cm in front of the base.
 # The object is normalised to a bounding sphere of 12 cm radius and stands on the table
-# 0.5 m in front of the base; the camera looks at it from a hemisphere of 0.4 m radius
+# 0.45 m in front of the base; the camera looks at it from a hemisphere of 0.4 m radius
 # (the paper's 2 m hemisphere around a ~0.6 m ShapeNet object, scaled to a UR5's reach).
+# Measured share of reachable views (arm_nbv.reach.filter from home, 150 views of
+# views.sample_global, seed 0, scene obstacles): car UR5 0.81, Panda 0.73; UR10 ~0.95.
+# The unreachable ones are the far side at low elevation.
 object_radius: 0.12           # [m]
-object_xy: [0.5, 0.0]         # [m]
+object_xy: [0.45, 0.0]        # [m]
 default_color: [0.75, 0.75, 0.75, 1.0]   # meshes whose file gives no colour
 table:
   size: [0.8, 1.0, 0.04]      # [m] x (depth), y (width), thickness

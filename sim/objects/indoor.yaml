@@ -1,7 +1,8 @@
 description: a small indoor scene on the table (a coffee table with a mug and a duck, a teddy beside it, a box)
 object_radius: 0.06
 hemisphere:
-  radius: 0.45                  # [m] the group is larger than one object
+  radius: 0.42                  # [m] the group is larger than one object
+# Measured share of reachable views (as in scene.yaml): UR5 0.75, Panda 0.65.
 objects:
   - source: pybullet_data:table/table.urdf
     name: coffee_table
