@@ -59,6 +59,11 @@ class RobotConfig:
     """Narrowed upper position limits [rad]; the URDF's when omitted."""
     velocity_limits: tuple[float, ...] | None = None
     """Velocity limits [rad/s]; the URDF's when omitted."""
+    camera_box_size: tuple[float, float, float] | None = None
+    """Edge lengths [m] of the camera housing, a box added to the collision model on the
+    tool's link (x, y along the image axes, z along the optical axis). It extends from the
+    camera origin (the lens) backwards along the optical axis, so that the camera itself can
+    be driven neither into the object nor into the table. ``None``: no housing."""
     srdf: str | None = None
     """SRDF for disabled collision pairs, relative to example-robot-data's ``robots``
     folder; the loader's own SRDF when omitted."""
@@ -175,6 +180,9 @@ class Robot:
         self.world_to_base = np.linalg.inv(self.base_to_world)
 
         self.geom_model = geom
+        self.camera_geom_id: int | None = None
+        if config.camera_box_size is not None:
+            self._add_camera_box(pin, tool.parentJoint, tool.placement * tool_to_camera)
         self._set_self_collision_pairs(pin)
         self._checkers: dict[tuple, CollisionChecker] = {}
 
@@ -196,6 +204,17 @@ class Robot:
                 raise ConfigError(src, key, f"expected {n} values (joints {', '.join(self.joint_names)}), got {len(value)}")
             if key in ("acceleration_limits", "jerk_limits", "velocity_limits") and value is not None and min(value) <= 0:
                 raise ConfigError(src, key, "limits must be positive")
+
+    def _add_camera_box(self, pin, joint_id: int, joint_to_camera):
+        import coal
+
+        size = np.asarray(self.config.camera_box_size, float)
+        if np.any(size <= 0):
+            raise ConfigError(self.config.source, "camera_box_size", f"edge lengths must be positive [m], got {list(size)}")
+        camera_to_box = pin.SE3(np.eye(3), np.array([0.0, 0.0, -size[2] / 2.0]))
+        obj = pin.GeometryObject("camera_housing", joint_id, self.camera_frame_id, joint_to_camera * camera_to_box,
+                                 coal.Box(*size))
+        self.camera_geom_id = self.geom_model.addGeometryObject(obj)
 
     def _set_self_collision_pairs(self, pin):
         geom = self.geom_model
@@ -277,6 +296,14 @@ class Robot:
     def check_collision(self, q: np.ndarray, obstacles=()) -> CollisionResult:
         """Self- and environment collision at ``q`` (see :class:`CollisionChecker`)."""
         return self.collision_checker(obstacles).check(q)
+
+    def is_free(self, q: np.ndarray, obstacles=()) -> bool:
+        """True when ``q`` touches neither the arm itself nor ``obstacles``."""
+        return self.collision_checker(obstacles).is_free(q)
+
+    def is_valid(self, q: np.ndarray, obstacles=()) -> bool:
+        """Within the position limits and collision-free among ``obstacles``."""
+        return self.collision_checker(obstacles).is_valid(q)
 
     def __repr__(self) -> str:
         return f"Robot('{self.config.name}', nq={self.nq}, urdf='{Path(self.urdf_path).name}')"

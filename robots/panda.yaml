@@ -3,7 +3,12 @@ loader: panda                   # example_robot_data.load("panda")
 tool_frame: panda_hand          # its z axis points out between the fingers
 tool_to_camera:                 # camera on the hand, 5 cm off-axis, looking along the fingers
   xyz: [0.05, 0.0, 0.04]        # [m] in panda_hand axes
-  rpy_deg: [0.0, 0.0, -90.0]    # image x along the hand's y axis, optical axis = hand z
+  rpy_deg: [0.0, 0.0, -90.0]    # image x along the hand's −y axis, optical axis = hand z
+# Camera housing for collision checking: a box of these edge lengths [m] (image x, image y,
+# optical axis) behind the lens, on the tool's link, so the camera cannot be driven into
+# the object or the table. A small industrial RGB camera (e.g. an Intel RealSense D405 is
+# 42 × 42 × 23 mm) fits inside.
+camera_box_size: [0.04, 0.04, 0.03]
 base_pose:
   xyz: [0.0, 0.0, 0.0]
   rpy_deg: [0.0, 0.0, 0.0]

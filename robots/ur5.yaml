@@ -4,6 +4,11 @@ tool_frame: tool0               # flange frame; its z axis is the approach axis
 tool_to_camera:                 # camera 4 cm in front of the flange, 3 cm off-axis
   xyz: [0.0, -0.03, 0.04]       # [m] in tool0 axes
   rpy_deg: [0.0, 0.0, 0.0]      # OpenCV camera axes = tool0 axes: optical axis = tool z
+# Camera housing for collision checking: a box of these edge lengths [m] (image x, image y,
+# optical axis) behind the lens, on the tool's link, so the camera cannot be driven into
+# the object or the table. A small industrial RGB camera (e.g. an Intel RealSense D405 is
+# 42 × 42 × 23 mm) fits inside.
+camera_box_size: [0.04, 0.04, 0.03]
 base_pose:
   xyz: [0.0, 0.0, 0.0]
   rpy_deg: [0.0, 0.0, 0.0]
