@@ -1,0 +1,330 @@
+"""The volume-rendering variant of the renderer (PixelNeRF-style) and the *Entropy*
+uncertainty of Lee et al. (RA-L 2022), the paper's first calibration baseline.
+
+Same encoder, same MLP_feat and same weighted mean/variance pooling as
+:class:`~arm_nbv.nn.network.UncertaintyNetwork` (inherited, not copied); instead of the
+LSTM marcher, a density + colour head reads the pooled feature at points sampled along
+each ray, and the colour is alpha-composited (Mildenhall et al. 2020):
+
+- coarse: ``coarse_samples`` (64) stratified samples in ``[near, far]`` (normalised
+  frame, see :mod:`arm_nbv.nn.config`); jittered in training, bin centres at inference;
+- fine: ``fine_samples`` (32) more, importance-sampled from the coarse weights by
+  inverse-CDF sampling; the head is evaluated on all 96 points. One head serves both
+  passes (the brief's "density and colour from the same encoder and feature MLP"), so the
+  coarse points' pooled features are reused instead of recomputed — the cheaper, fairer
+  side of the speed comparison;
+- ``w_i = T_i (1 − exp(−σ_i δ_i))``, ``T_i = Π_{j<i} exp(−σ_j δ_j)``; colour ``Σ w_i c_i``;
+  depth ``Σ w_i t_i / Σ w_i``; the last interval extends to infinity (NeRF's 1e10).
+
+Training (PixelNeRF): mean squared colour error of the coarse plus the fine rendering.
+Uncertainty (*Entropy*): the entropy of the normalised weights along the ray,
+``H = −Σ p_i log p_i``, ``p_i = w_i / Σ_j w_j`` over the 96 samples: 0 when one sample
+holds all the weight, ``log n`` when n samples share it evenly. It measures how unsure the
+density is about *where* the surface is, not how wrong the colour will be (the paper's
+point in Sec. IV-B).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from .. import config as config_io
+from ..errors import CheckpointError, ConfigError
+from .config import ModelConfig
+from .network import References, UncertaintyNetwork
+from .render import EncodedReferences, Renderer, RenderResult, normalise_poses, _as_intrinsics  # noqa: F401
+
+log = logging.getLogger(__name__)
+
+__all__ = ["VolumeConfig", "VolumeNetwork", "VolumeOutput", "VolumeRenderer", "ray_entropy", "composite",
+           "sample_pdf", "volume_loss", "training_loss", "save_volume_checkpoint", "load_volume_model", "VOLUME_FORMAT"]
+
+VOLUME_FORMAT = "arm-nbv-volume-renderer"
+
+
+@dataclass(frozen=True)
+class VolumeConfig:
+    """Sampling and head of the volume-rendering variant."""
+
+    coarse_samples: int = 64
+    """Stratified samples per ray of the coarse pass (PixelNeRF's 64)."""
+    fine_samples: int = 32
+    """Importance samples per ray of the fine pass (PixelNeRF's 32)."""
+    head_hidden: int = 64
+    """Width of the two hidden layers of the density + colour head."""
+    entropy_eps: float = 1e-10
+    """Guards the logarithm of the entropy and the weight normalisation."""
+
+    def __post_init__(self):
+        if self.coarse_samples < 2:
+            raise ValueError(f"coarse_samples must be ≥ 2, got {self.coarse_samples}")
+        if self.fine_samples < 0:
+            raise ValueError(f"fine_samples must be ≥ 0, got {self.fine_samples}")
+
+    @property
+    def total_samples(self) -> int:
+        return self.coarse_samples + self.fine_samples
+
+
+def ray_entropy(weights: torch.Tensor, eps: float = 1e-10) -> torch.Tensor:
+    """Entropy [nats] of the weights along the last axis, normalised to sum to 1.
+
+    ``weights (..., S)`` ≥ 0 → ``(...)``; a ray with no weight at all has entropy 0.
+    """
+    w = weights.clamp(min=0.0)
+    p = w / (w.sum(-1, keepdim=True) + eps)
+    return -(p * torch.log(p + eps)).sum(-1)
+
+
+def composite(sigma: torch.Tensor, rgb: torch.Tensor, t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Alpha compositing of samples sorted along each ray.
+
+    Args:
+        sigma: densities ``(..., S)`` ≥ 0 [1 / normalised unit].
+        rgb: colours ``(..., S, 3)`` in [0, 1].
+        t: sample distances ``(..., S)``, increasing.
+
+    Returns:
+        colour ``(..., 3)``, depth ``(...)`` (weight-averaged t) and weights ``(..., S)``.
+    """
+    delta = torch.cat([t[..., 1:] - t[..., :-1], torch.full_like(t[..., :1], 1e10)], -1)
+    alpha = 1.0 - torch.exp(-sigma * delta)
+    trans = torch.cumprod(torch.cat([torch.ones_like(alpha[..., :1]), 1.0 - alpha[..., :-1] + 1e-10], -1), -1)
+    weights = alpha * trans
+    colour = (weights[..., None] * rgb).sum(-2)
+    depth = (weights * t).sum(-1) / (weights.sum(-1) + 1e-10)
+    return colour, depth, weights
+
+
+def sample_pdf(bins: torch.Tensor, weights: torch.Tensor, n: int, generator: torch.Generator | None = None,
+               deterministic: bool = True) -> torch.Tensor:
+    """Inverse-CDF sampling of ``n`` distances per ray from a piecewise-constant density.
+
+    Args:
+        bins: bin edges ``(..., B + 1)``, increasing.
+        weights: mass of each bin ``(..., B)`` ≥ 0 (need not sum to 1).
+        n: samples per ray.
+        deterministic: evenly spaced quantiles (inference); else uniform random ones.
+
+    Returns:
+        sorted distances ``(..., n)`` inside ``[bins[0], bins[-1]]``.
+    """
+    w = weights.clamp(min=0.0) + 1e-5  # never an empty pdf
+    pdf = w / w.sum(-1, keepdim=True)
+    cdf = torch.cat([torch.zeros_like(pdf[..., :1]), torch.cumsum(pdf, -1)], -1).clamp(max=1.0)
+    shape = (*cdf.shape[:-1], n)
+    if deterministic:
+        u = torch.linspace(0.5 / n, 1.0 - 0.5 / n, n, dtype=cdf.dtype, device=cdf.device).expand(shape)
+    else:
+        u = torch.rand(shape, generator=generator, dtype=cdf.dtype, device=cdf.device)
+    u = u.contiguous()
+    idx = torch.searchsorted(cdf, u, right=True)
+    below = (idx - 1).clamp(min=0, max=cdf.shape[-1] - 1)
+    above = idx.clamp(max=cdf.shape[-1] - 1)
+    cdf_lo, cdf_hi = torch.gather(cdf, -1, below), torch.gather(cdf, -1, above)
+    bin_lo, bin_hi = torch.gather(bins, -1, below), torch.gather(bins, -1, above)
+    denom = torch.where(cdf_hi - cdf_lo < 1e-5, torch.ones_like(cdf_hi), cdf_hi - cdf_lo)
+    samples = bin_lo + (u - cdf_lo) / denom * (bin_hi - bin_lo)
+    return torch.sort(samples, -1).values
+
+
+@dataclass(frozen=True)
+class VolumeOutput:
+    """What :meth:`VolumeNetwork.forward` returns for rays ``(V, R)``."""
+
+    rgb: torch.Tensor
+    """fine colour ``(V, R, 3)``."""
+    rgb_coarse: torch.Tensor
+    """coarse colour ``(V, R, 3)``."""
+    depth: torch.Tensor
+    """weight-averaged distance along the ray ``(V, R)`` (normalised units)."""
+    weights: torch.Tensor
+    """compositing weights of the coarse + fine samples ``(V, R, S)``, sorted by distance."""
+    entropy: torch.Tensor
+    """entropy of the normalised weights ``(V, R)`` [nats], in [0, log S]."""
+
+
+class VolumeNetwork(UncertaintyNetwork):
+    """Encoder + MLP_feat + pooling of :class:`UncertaintyNetwork`, with a density +
+    colour head and coarse/fine volume rendering in place of the LSTM marcher."""
+
+    def __init__(self, config: ModelConfig | None = None, volume: VolumeConfig | None = None):
+        super().__init__(config)
+        del self.lstm, self.step_head, self.mlp_out  # the marcher is what this variant replaces
+        self.volume = volume or VolumeConfig()
+        h = self.volume.head_hidden
+        self.head = nn.Sequential(nn.Linear(2 * self.config.agg_dim, h), nn.ReLU(inplace=True),
+                                  nn.Linear(h, h), nn.ReLU(inplace=True), nn.Linear(h, 4))
+
+    def _field(self, t: torch.Tensor, origins: torch.Tensor, directions: torch.Tensor,
+               refs: References) -> tuple[torch.Tensor, torch.Tensor]:
+        """Density ``(V, R, S)`` and colour ``(V, R, S, 3)`` at distances ``t (V, R, S)``."""
+        V, R, S = t.shape
+        points = origins[:, :, None, :] + t[..., None] * directions[:, :, None, :]
+        dirs = directions[:, :, None, :].expand(V, R, S, 3)
+        agg = self.aggregate(points.reshape(V, R * S, 3), dirs.reshape(V, R * S, 3), refs)
+        out = self.head(agg).reshape(V, R, S, 4)
+        return F.softplus(out[..., 0] - 1.0), torch.sigmoid(out[..., 1:])
+
+    def forward(self, origins: torch.Tensor, directions: torch.Tensor, refs: References,
+                generator: torch.Generator | None = None, perturb: bool | None = None) -> VolumeOutput:
+        """Render rays ``(V, R, 3)`` (normalised frame, unit directions).
+
+        ``perturb`` (default: ``self.training``) jitters the coarse samples inside their
+        strata and draws the fine ones at random quantiles.
+        """
+        cfg, vol = self.config, self.volume
+        perturb = self.training if perturb is None else perturb
+        V, R, _ = origins.shape
+        n = vol.coarse_samples
+        edges = torch.linspace(cfg.near, cfg.far, n + 1, dtype=origins.dtype, device=origins.device)
+        if perturb:
+            u = torch.rand((V, R, n), generator=generator, dtype=origins.dtype, device=origins.device)
+        else:
+            u = torch.full((V, R, n), 0.5, dtype=origins.dtype, device=origins.device)
+        t_c = edges[:-1] + (edges[1:] - edges[:-1]) * u
+        sigma_c, rgb_c = self._field(t_c, origins, directions, refs)
+        colour_c, depth_c, weights_c = composite(sigma_c, rgb_c, t_c)
+        if vol.fine_samples == 0:
+            return VolumeOutput(colour_c, colour_c, depth_c, weights_c, ray_entropy(weights_c, vol.entropy_eps))
+        mids = 0.5 * (t_c[..., 1:] + t_c[..., :-1])
+        t_f = sample_pdf(mids, weights_c[..., 1:-1].detach(), vol.fine_samples, generator, deterministic=not perturb)
+        sigma_f, rgb_f = self._field(t_f.detach(), origins, directions, refs)
+        t_all, order = torch.sort(torch.cat([t_c, t_f.detach()], -1), -1)
+        sigma = torch.gather(torch.cat([sigma_c, sigma_f], -1), -1, order)
+        rgb = torch.gather(torch.cat([rgb_c, rgb_f], -2), -2, order[..., None].expand(*order.shape, 3))
+        colour, depth, weights = composite(sigma, rgb, t_all)
+        return VolumeOutput(colour, colour_c, depth, weights, ray_entropy(weights, vol.entropy_eps))
+
+
+def volume_loss(output: VolumeOutput, target: torch.Tensor) -> torch.Tensor:
+    """PixelNeRF's loss: mean squared error of the coarse and of the fine colour ``(..., 3)``."""
+    return F.mse_loss(output.rgb_coarse, target) + F.mse_loss(output.rgb, target)
+
+
+def training_loss(model: VolumeNetwork, origins: torch.Tensor, directions: torch.Tensor, refs: References,
+                  target: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+    """:func:`volume_loss` of rays ``(V, R, 3)`` against their colours ``target (V, R, 3)``
+    (samples jittered when the model is in training mode)."""
+    return volume_loss(model(origins, directions, refs, generator=generator), target)
+
+
+def _render_views(renderer: Renderer, encoded: EncodedReferences, target_poses: np.ndarray,
+                  resolution: tuple[int, int] | None, intrinsics, reference_indices, max_references: int | None,
+                  rays_per_chunk: int, evaluate) -> RenderResult:
+    """The ray loop shared by the baseline renderers: rays of every target view, chunked;
+    ``evaluate(o, d, refs) -> (rgb (v, r, 3), uncertainty (v, r), t (v, r))`` tensors."""
+    from ..camera import rays
+
+    targets = np.asarray(target_poses, dtype=float)
+    if targets.ndim == 2:
+        targets = targets[None]
+    if targets.ndim != 3 or targets.shape[1:] != (4, 4):
+        raise ValueError(f"target poses must be (M, 4, 4) camera_to_world, got shape {targets.shape}")
+    cam = _as_intrinsics(intrinsics) if intrinsics is not None else encoded.source_intrinsics
+    h, w = (cam.height, cam.width) if resolution is None else (int(resolution[0]), int(resolution[1]))
+    if h < 1 or w < 1:
+        raise ValueError(f"resolution must be positive (h, w), got {resolution}")
+    cam = cam.scaled(w, h)
+    idx, mask = renderer._reference_indices(encoded, targets, reference_indices, max_references)
+    norm = normalise_poses(targets, encoded.scene_center, encoded.scene_radius)
+    M, R = len(targets), h * w
+    rgb_out = np.zeros((M, R, 3), np.float32)
+    unc_out = np.zeros((M, R), np.float32)
+    depth_out = np.zeros((M, R), np.float32)
+    rays_per_chunk = max(1, int(rays_per_chunk))
+    for m in range(M):
+        o, d = rays(norm[m], cam)
+        o = o.reshape(-1, 3).astype(np.float32)
+        d = d.reshape(-1, 3).astype(np.float32)
+        refs = renderer._gather(encoded, idx[m : m + 1], mask[m : m + 1])
+        for r0 in range(0, R, rays_per_chunk):
+            r1 = min(R, r0 + rays_per_chunk)
+            ot = torch.from_numpy(o[None, r0:r1]).to(renderer.device)
+            dt = torch.from_numpy(d[None, r0:r1]).to(renderer.device)
+            rgb, unc, t = evaluate(ot, dt, refs)
+            rgb_out[m, r0:r1] = rgb[0].cpu().numpy()
+            unc_out[m, r0:r1] = unc[0].cpu().numpy()
+            cos = d[r0:r1] @ norm[m, :3, 2]
+            depth_out[m, r0:r1] = t[0].cpu().numpy() * cos * encoded.scene_radius
+    return RenderResult(rgb_out.reshape(M, h, w, 3), unc_out.reshape(M, h, w), depth_out.reshape(M, h, w))
+
+
+class VolumeRenderer(Renderer):
+    """:class:`~arm_nbv.nn.render.Renderer` for a :class:`VolumeNetwork`: same ``encode``,
+    ``render`` and ``utility``; the uncertainty is the per-pixel ray entropy [nats].
+
+    Args:
+        model: the volume network (required: no volume model ships with the package).
+        chunk_points: rays × references × samples evaluated together (bounds memory).
+    """
+
+    def __init__(self, model: VolumeNetwork, device: str | torch.device = "cpu", chunk_points: int = 600_000):
+        if not isinstance(model, VolumeNetwork):
+            raise TypeError(f"VolumeRenderer needs a VolumeNetwork, got {type(model).__name__}")
+        super().__init__(model, device=device)
+        self.chunk_points = int(chunk_points)
+
+    @torch.inference_mode()
+    def render(self, encoded: EncodedReferences, target_poses: np.ndarray, resolution: tuple[int, int] | None = None,
+               intrinsics=None, reference_indices=None, max_references: int | None = 5, steps: int | None = None,
+               samples: int = 100, seed: int = 0) -> RenderResult:
+        """Colour, entropy and depth at ``target_poses (M, 4, 4)``; ``steps`` and
+        ``samples`` are ignored (no marcher, no colour draws), kept for the same call."""
+        k = max(1, min(max_references or len(encoded), len(encoded)))
+        per_chunk = self.chunk_points // (k * self.model.volume.total_samples)
+
+        def evaluate(o, d, refs):
+            out = self.model(o, d, refs, perturb=False)
+            return out.rgb, out.entropy, out.depth
+
+        return _render_views(self, encoded, target_poses, resolution, intrinsics, reference_indices, max_references,
+                             per_chunk, evaluate)
+
+
+def save_volume_checkpoint(path: str | os.PathLike, model: VolumeNetwork, meta: dict[str, Any] | None = None,
+                           step: int = 0) -> None:
+    """Write a volume model (weights + both configs) to ``path`` atomically."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    blob = {"format": VOLUME_FORMAT, "version": 1, "config": config_io.to_dict(model.config),
+            "volume": config_io.to_dict(model.volume),
+            "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+            "meta": dict(meta or {}), "step": int(step)}
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    torch.save(blob, tmp)
+    os.replace(tmp, path)
+
+
+def load_volume_model(path: str | os.PathLike, device: str | torch.device = "cpu") -> VolumeNetwork:
+    """The :class:`VolumeNetwork` of a checkpoint written by :func:`save_volume_checkpoint`."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint; train one with `arm-nbv train --method entropy`")
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001
+        raise CheckpointError(f"{path}: not a readable torch checkpoint ({exc})") from None
+    if not isinstance(blob, dict) or blob.get("format") != VOLUME_FORMAT:
+        raise CheckpointError(f"{path}: not a volume-rendering checkpoint (format '{VOLUME_FORMAT}'); "
+                              f"an LSTM renderer checkpoint loads with arm_nbv.nn.load_model")
+    try:
+        cfg = config_io.from_dict(ModelConfig, blob["config"], source=f"{path}:config")
+        vol = config_io.from_dict(VolumeConfig, blob["volume"], source=f"{path}:volume")
+    except ConfigError as exc:
+        raise CheckpointError(f"{path}: its config does not fit this version of arm-nbv: {exc}") from None
+    model = VolumeNetwork(cfg, vol)
+    try:
+        model.load_state_dict(blob["state_dict"])
+    except RuntimeError as exc:
+        raise CheckpointError(f"{path}: weights do not match its config: {exc}") from None
+    return model.to(device).eval()

@@ -1,0 +1,164 @@
+"""The calibration baselines: volume rendering + ray entropy (Lee et al.) and the
+confidence loss (Rosu et al.)."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from arm_nbv.camera import Intrinsics, look_at
+from arm_nbv.nn import ModelConfig, UncertaintyNetwork
+from arm_nbv.nn.confidence import ConfidenceRenderer, confidence_from_head, confidence_loss
+from arm_nbv.nn.confidence import training_loss as confidence_training_loss
+from arm_nbv.nn.volume import (VolumeConfig, VolumeNetwork, VolumeRenderer, composite, load_volume_model, ray_entropy,
+                               sample_pdf, save_volume_checkpoint, training_loss, volume_loss)
+
+SMALL = ModelConfig(input_height=16, input_width=16, encoder_channels=(8, 8), feature_dim=8, pe_frequencies=2,
+                    feat_hidden=16, agg_dim=8, lstm_hidden=8, out_hidden=16, steps=4)
+
+
+@pytest.mark.parametrize("n", [2, 7, 96])
+def test_entropy_of_one_hot_is_zero_and_of_uniform_is_log_n(n):
+    for k in (0, n - 1):
+        assert float(ray_entropy(torch.eye(n, dtype=torch.float64)[k])) == pytest.approx(0.0, abs=1e-8)
+    uniform = torch.full((3, n), 0.37, dtype=torch.float64)  # unnormalised: normalised first
+    assert torch.allclose(ray_entropy(uniform), torch.full((3,), math.log(n), dtype=torch.float64), atol=1e-8)
+    p = torch.softmax(torch.randn(5, n, dtype=torch.float64, generator=torch.Generator().manual_seed(n)), -1)
+    h = ray_entropy(p)
+    assert torch.allclose(h, -(p * p.log()).sum(-1), atol=1e-8)
+    assert bool(((h > 0) & (h < math.log(n))).all())
+
+
+def test_composite_of_an_opaque_sample_and_of_empty_space():
+    t = torch.linspace(0.5, 2.0, 8, dtype=torch.float64)
+    rgb = torch.rand(8, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
+    sigma = torch.zeros(8, dtype=torch.float64)
+    sigma[3] = 1e6  # a wall at t[3]
+    colour, depth, weights = composite(sigma, rgb, t)
+    assert torch.allclose(weights, torch.eye(8, dtype=torch.float64)[3], atol=1e-6)
+    assert torch.allclose(colour, rgb[3], atol=1e-6) and float(depth) == pytest.approx(float(t[3]))
+    colour, _, weights = composite(torch.zeros(8, dtype=torch.float64), rgb, t)
+    assert float(weights.sum()) == pytest.approx(0.0, abs=1e-9) and torch.allclose(colour, torch.zeros(3, dtype=torch.float64))
+    # constant density σ over spacing δ: w_i = exp(-σ δ i)(1 - exp(-σ δ)) before the last sample
+    sigma = torch.full((8,), 0.8, dtype=torch.float64)
+    _, _, weights = composite(sigma, rgb, t)
+    delta = float(t[1] - t[0])
+    expected = [math.exp(-0.8 * delta * i) * (1 - math.exp(-0.8 * delta)) for i in range(7)]
+    assert np.allclose(weights[:7].numpy(), expected, atol=1e-8)
+
+
+def test_importance_samples_follow_the_coarse_weights():
+    bins = torch.linspace(0.0, 4.0, 5, dtype=torch.float64).expand(2, 5)
+    weights = torch.tensor([[0.0, 0.0, 1.0, 0.0], [1.0, 1.0, 1.0, 1.0]], dtype=torch.float64)
+    s = sample_pdf(bins, weights, 16)
+    inside = (s[0] >= 2.0 - 1e-3) & (s[0] <= 3.0 + 1e-3)
+    assert bool(inside.all())
+    # uniform pdf: deterministic quantiles are the inverse CDF of (k + 0.5) / n
+    assert np.allclose(s[1].numpy(), 4.0 * (np.arange(16) + 0.5) / 16, atol=1e-3)
+    r = sample_pdf(bins, weights, 200, torch.Generator().manual_seed(1), deterministic=False)
+    assert bool((r[0] >= 2.0 - 1e-3).all() & (r[0] <= 3.0 + 1e-3).all())
+    assert bool((r[:, 1:] >= r[:, :-1]).all())
+
+
+def _scene(n_refs=3, size=24, seed=0):
+    rng = np.random.default_rng(seed)
+    intr = Intrinsics.from_fov(size, size, 50.0)
+    poses = []
+    for k in range(n_refs + 1):
+        a = 2 * math.pi * k / (n_refs + 1)
+        poses.append(look_at(np.array([0.6 * math.cos(a), 0.6 * math.sin(a), 0.4]), np.zeros(3)))
+    images = rng.random((n_refs, size, size, 3)).astype(np.float32)
+    return images, np.array(poses[:-1]), np.array(poses[-1:]), intr
+
+
+def test_volume_network_renders_through_the_renderer_api_and_round_trips(tmp_path):
+    torch.manual_seed(0)
+    model = VolumeNetwork(SMALL, VolumeConfig(coarse_samples=8, fine_samples=4, head_hidden=16)).eval()
+    assert not hasattr(model, "lstm") and hasattr(model, "encoder") and hasattr(model, "mlp_feat")
+    images, ref_poses, target, intr = _scene()
+    renderer = VolumeRenderer(model, chunk_points=500)
+    enc = renderer.encode(images, ref_poses, intr, scene_center=np.zeros(3), scene_radius=0.75)
+    res = renderer.render(enc, target, resolution=(6, 5))
+    assert res.rgb.shape == (1, 6, 5, 3) and res.uncertainty.shape == (1, 6, 5) and res.depth.shape == (1, 6, 5)
+    assert np.all((res.rgb >= 0) & (res.rgb <= 1))
+    assert np.all((res.uncertainty >= -1e-6) & (res.uncertainty <= math.log(12) + 1e-5))
+    # chunking does not change the result
+    again = VolumeRenderer(model, chunk_points=10_000).render(enc, target, resolution=(6, 5))
+    assert np.allclose(res.rgb, again.rgb, atol=1e-5) and np.allclose(res.uncertainty, again.uncertainty, atol=1e-5)
+    save_volume_checkpoint(tmp_path / "v.pt", model, meta={"method": "entropy"})
+    loaded = load_volume_model(tmp_path / "v.pt")
+    res2 = VolumeRenderer(loaded).render(VolumeRenderer(loaded).encode(images, ref_poses, intr, np.zeros(3), 0.75),
+                                         target, resolution=(6, 5))
+    assert np.allclose(res.rgb, res2.rgb, atol=1e-6) and np.allclose(res.uncertainty, res2.uncertainty, atol=1e-6)
+    from arm_nbv.errors import CheckpointError
+
+    torch.save({"format": "something else"}, tmp_path / "x.pt")
+    with pytest.raises(CheckpointError, match="not a volume-rendering checkpoint"):
+        load_volume_model(tmp_path / "x.pt")
+
+
+def _rays_and_refs(model, seed=0):
+    images, ref_poses, target, intr = _scene(seed=seed)
+    from arm_nbv.nn.render import Renderer
+
+    r = Renderer(model)
+    enc = r.encode(images, ref_poses, intr, np.zeros(3), 0.75)
+    refs = r._gather(enc, np.array([[0, 1, 2]]), np.ones((1, 3), bool))
+    g = torch.Generator().manual_seed(seed)
+    o = torch.zeros(1, 10, 3) + torch.as_tensor(target[0, :3, 3] / 0.75, dtype=torch.float32)
+    d = torch.nn.functional.normalize(-o + 0.1 * torch.randn(1, 10, 3, generator=g), dim=-1)
+    y = torch.rand(1, 10, 3, generator=g)
+    return o, d, refs, y
+
+
+def test_volume_training_reduces_its_loss_and_trains_the_shared_modules():
+    torch.manual_seed(1)
+    model = VolumeNetwork(SMALL, VolumeConfig(coarse_samples=8, fine_samples=4, head_hidden=16)).train()
+    o, d, refs, y = _rays_and_refs(model)
+    opt = torch.optim.Adam(model.parameters(), lr=1e-2)
+    losses = []
+    for _ in range(120):
+        opt.zero_grad()
+        loss = training_loss(model, o, d, refs, y, torch.Generator().manual_seed(0))
+        loss.backward()
+        assert model.mlp_feat[0].weight.grad.abs().sum() > 0 and model.head[0].weight.grad.abs().sum() > 0
+        opt.step()
+        losses.append(float(loss.detach()))
+    assert min(losses[-10:]) < 0.5 * losses[0]
+    with torch.no_grad():
+        out = model.eval()(o, d, refs)
+    assert float(volume_loss(out, y)) == pytest.approx(float(torch.mean((out.rgb_coarse - y) ** 2) + torch.mean((out.rgb - y) ** 2)))
+
+
+def test_confidence_loss_matches_the_hand_computed_value_and_its_minimiser():
+    rgb = torch.tensor([[0.2, 0.5, 0.9]])
+    y = torch.tensor([[0.3, 0.5, 0.6]])
+    q = torch.tensor([0.7])
+    expected = abs(0.7 * (0.2 - 0.3)) / 3 + 0 + abs(0.7 * (0.9 - 0.6)) / 3 + 0.1 * 0.3**2
+    assert float(confidence_loss(rgb, q, y)) == pytest.approx(expected, rel=1e-6)
+    # minimiser over q: 1 - mean|rgb - y| / (2 λ)
+    qs = torch.linspace(0, 1, 10001)
+    losses = confidence_loss(rgb.expand(len(qs), 3), qs, y.expand(len(qs), 3))
+    e = (0.1 + 0.0 + 0.3) / 3
+    assert float(qs[losses.argmin()]) == pytest.approx(1 - e / 0.2, abs=1e-3)
+    assert torch.allclose(confidence_from_head(torch.zeros(2, 3)), torch.full((2,), 0.5))
+
+
+def test_confidence_training_lowers_its_loss_and_renders_uncertainty_in_0_1():
+    torch.manual_seed(2)
+    model = UncertaintyNetwork(SMALL).train()
+    o, d, refs, y = _rays_and_refs(model, seed=3)
+    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
+    first = None
+    for _ in range(80):
+        opt.zero_grad()
+        loss = confidence_training_loss(model, o, d, refs, y)
+        loss.backward()
+        opt.step()
+        first = float(loss.detach()) if first is None else first
+    assert float(loss.detach()) < 0.9 * first
+    images, ref_poses, target, intr = _scene(seed=3)
+    renderer = ConfidenceRenderer(model.eval())
+    res = renderer.render(renderer.encode(images, ref_poses, intr, np.zeros(3), 0.75), target, resolution=(4, 4))
+    assert res.rgb.shape == (1, 4, 4, 3) and np.all((res.uncertainty > 0) & (res.uncertainty < 1))
