@@ -1,0 +1,231 @@
+"""The run directory of a mission, written step by step.
+
+Every file is complete on disk when its step ends: files are written to a temporary
+name in the same folder and moved into place with ``os.replace`` (atomic on POSIX), and
+``steps.jsonl`` gets one line per finished step, flushed and synced. A step counts as
+finished once its line is in ``steps.jsonl``; its images, depth, trajectory and
+uncertainty map are written before that line, so an interrupted run keeps every
+finished step, and files left by an unfinished one are simply overwritten on resume.
+
+Layout::
+
+    config.yaml            the resolved configuration (enough to repeat or resume the run)
+    steps.jsonl            one JSON object per finished step
+    images/NNN.png         wrist-camera RGB, 8 bit
+    depth/NNN.png          depth along the optical axis, 16-bit PNG in millimetres (0 = none)
+    uncertainty/NNN.npy    predicted per-pixel uncertainty (h, w) of the chosen view, before capture
+    uncertainty/NNN.png    the same, colour-mapped (0 … 0.25)
+    trajectories/NNN.npz   the executed joint trajectory (motion.Trajectory.save)
+    third_person/NNN.png   a third-person frame after the step (for mission.gif)
+    transforms.json        instant-ngp / nerfstudio camera file (see arm_nbv.export)
+    summary.png, mission.gif
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from .errors import ArmNbvError
+
+log = logging.getLogger(__name__)
+
+__all__ = ["RunRecorder", "atomic_write_bytes", "atomic_write_text", "image_to_uint8", "quantize", "read_image", "read_depth"]
+
+STEPS = "steps.jsonl"
+CONFIG = "config.yaml"
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` through a temporary file and ``os.replace``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def image_to_uint8(rgb: np.ndarray) -> np.ndarray:
+    """float [0, 1] → uint8, rounded (what a PNG on disk holds)."""
+    return np.clip(np.rint(np.asarray(rgb, np.float32) * 255.0), 0, 255).astype(np.uint8)
+
+
+def quantize(rgb: np.ndarray) -> np.ndarray:
+    """The float32 image that reading its own PNG back gives (so a resumed run sees the
+    same pixels as an uninterrupted one)."""
+    return image_to_uint8(rgb).astype(np.float32) / 255.0
+
+
+def _png_bytes(array: np.ndarray) -> bytes:
+    import cv2
+
+    a = np.asarray(array)
+    if a.ndim == 3:
+        a = a[..., ::-1]  # RGB → BGR for OpenCV
+    ok, buf = cv2.imencode(".png", np.ascontiguousarray(a))
+    if not ok:
+        raise ArmNbvError("could not encode a PNG")
+    return buf.tobytes()
+
+
+def read_image(path: str | os.PathLike) -> np.ndarray:
+    """A PNG written here as ``(H, W, 3)`` float32 in [0, 1]."""
+    import cv2
+
+    a = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if a is None:
+        raise ArmNbvError(f"{path}: not a readable image")
+    return a[..., ::-1].astype(np.float32) / 255.0
+
+
+def read_depth(path: str | os.PathLike) -> np.ndarray:
+    """A depth PNG written here as ``(H, W)`` float32 [m] (0 where there was none)."""
+    import cv2
+
+    a = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if a is None:
+        raise ArmNbvError(f"{path}: not a readable depth image")
+    return a.astype(np.float32) / 1000.0
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, (np.floating,)):
+        return float(obj)
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (np.bool_,)):
+        return bool(obj)
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    if hasattr(obj, "value") and hasattr(obj, "name") and not isinstance(obj, (str, int, float)):  # Enum
+        return obj.name
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+class RunRecorder:
+    """Writes (and, on resume, reads back) one mission's run directory.
+
+    Args:
+        directory: The run directory; created when missing.
+    """
+
+    def __init__(self, directory: str | os.PathLike):
+        self.root = Path(directory)
+        self.root.mkdir(parents=True, exist_ok=True)
+
+    # ---------------------------------------------------------------- config
+    def write_config(self, resolved: dict) -> Path:
+        """The resolved configuration as ``config.yaml``."""
+        return atomic_write_text(self.root / CONFIG, yaml.safe_dump(_jsonable(resolved), sort_keys=False))
+
+    def read_config(self) -> dict:
+        path = self.root / CONFIG
+        if not path.is_file():
+            raise ArmNbvError(f"{self.root} is not a run directory of arm-nbv: it has no {CONFIG}")
+        return yaml.safe_load(path.read_text()) or {}
+
+    # ------------------------------------------------------------ step files
+    def path(self, kind: str, step: int, ext: str) -> Path:
+        return self.root / kind / f"{step:03d}.{ext}"
+
+    def write_image(self, step: int, rgb: np.ndarray) -> str:
+        """Wrist RGB ``(H, W, 3)`` float in [0, 1] as ``images/NNN.png``; returns the relative path."""
+        p = atomic_write_bytes(self.path("images", step, "png"), _png_bytes(image_to_uint8(rgb)))
+        return str(p.relative_to(self.root))
+
+    def write_depth(self, step: int, depth: np.ndarray) -> str:
+        """Depth ``(H, W)`` [m] as a 16-bit PNG in millimetres (non-finite → 0)."""
+        d = np.nan_to_num(np.asarray(depth, float), nan=0.0, posinf=0.0, neginf=0.0)
+        mm = np.clip(np.rint(d * 1000.0), 0, 65535).astype(np.uint16)
+        p = atomic_write_bytes(self.path("depth", step, "png"), _png_bytes(mm))
+        return str(p.relative_to(self.root))
+
+    def write_uncertainty(self, step: int, uncertainty: np.ndarray) -> str:
+        """Per-pixel uncertainty ``(h, w)`` as ``.npy`` and a colour-mapped ``.png``."""
+        import io
+
+        from matplotlib import colormaps
+
+        u = np.asarray(uncertainty, np.float32)
+        buf = io.BytesIO()
+        np.save(buf, u)
+        p = atomic_write_bytes(self.path("uncertainty", step, "npy"), buf.getvalue())
+        rgb = colormaps["inferno"](np.clip(u / 0.25, 0.0, 1.0))[..., :3]
+        atomic_write_bytes(self.path("uncertainty", step, "png"), _png_bytes(image_to_uint8(rgb)))
+        return str(p.relative_to(self.root))
+
+    def write_trajectory(self, step: int, trajectory) -> str:
+        """The executed ``motion.Trajectory`` as ``trajectories/NNN.npz`` (its own ``save``)."""
+        final = self.path("trajectories", step, "npz")
+        final.parent.mkdir(parents=True, exist_ok=True)
+        tmp = final.with_name(f".{final.stem}.tmp.npz")
+        trajectory.save(tmp)
+        os.replace(tmp, final)
+        return str(final.relative_to(self.root))
+
+    def write_third_person(self, step: int, rgb: np.ndarray) -> str:
+        p = atomic_write_bytes(self.path("third_person", step, "png"), _png_bytes(image_to_uint8(rgb)))
+        return str(p.relative_to(self.root))
+
+    def write_json(self, name: str, obj: Any) -> Path:
+        return atomic_write_text(self.root / name, json.dumps(_jsonable(obj), indent=2))
+
+    # ----------------------------------------------------------------- steps
+    def append_step(self, record: dict) -> None:
+        """Append one finished step to ``steps.jsonl`` (flushed and synced: the commit point)."""
+        line = json.dumps(_jsonable(record), separators=(",", ":"))
+        with open(self.root / STEPS, "a", encoding="utf-8") as f:
+            f.write(line + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+
+    def read_steps(self, repair: bool = False) -> list[dict]:
+        """Finished steps, in order. A torn last line (a crash while appending) is
+        ignored, and with ``repair`` cut off the file so that appending continues cleanly."""
+        path = self.root / STEPS
+        if not path.is_file():
+            return []
+        raw = path.read_bytes()
+        steps, good = [], 0
+        for line in raw.splitlines(keepends=True):
+            if not line.endswith(b"\n"):
+                break
+            try:
+                steps.append(json.loads(line))
+            except json.JSONDecodeError:
+                break
+            good += len(line)
+        if good < len(raw):
+            log.warning("%s: ignoring an unfinished last line (%d bytes)", path, len(raw) - good)
+            if repair:
+                with open(path, "r+b") as f:
+                    f.truncate(good)
+        return steps

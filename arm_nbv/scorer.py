@@ -1,0 +1,299 @@
+"""``ReachableViewScorer``: NeU-NBV's view scoring for your own arm stack.
+
+Given the images an arm has taken so far (with their camera poses), candidate camera
+poses and the arm's current joint configuration, the scorer says, for every candidate,
+whether the arm can reach it (Pinocchio IK with joint limits, coal self- and environment
+collision checks: :func:`arm_nbv.reach.filter`) and, for the reachable ones, how uncertain
+the shipped (or your) neural renderer is about that view: its *utility*, the mean
+per-pixel uncertainty (paper Eq. 3). Candidates come back ranked, best first.
+
+Plain numpy in, plain frozen dataclasses out; no simulator, no CLI::
+
+    from arm_nbv import ReachableViewScorer
+
+    scorer = ReachableViewScorer("ur5", obstacles=(table,), scene_center=(0.55, 0, 0.1), scene_radius=0.4)
+    result = scorer.score(images, camera_to_world_poses, candidate_poses, q_now, intrinsics)
+    best = result.best                       # the most uncertain reachable view
+    best.q, best.utility, best.camera_to_world
+
+The mission's ``uncertainty`` planner ranks with :func:`rank_by_utility`, the function
+this class uses, so both make the same choice on the same inputs.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .camera import Intrinsics
+from .errors import ArmNbvError
+from .planners import Ranking
+
+log = logging.getLogger(__name__)
+
+__all__ = ["ReachableViewScorer", "ScoredView", "ScoreResult", "ScorerInputError", "rank_by_utility"]
+
+
+class ScorerInputError(ArmNbvError, ValueError):
+    """An argument of :meth:`ReachableViewScorer.score` has the wrong shape, type or range.
+
+    Attributes:
+        argument: The argument's name.
+    """
+
+    def __init__(self, argument: str, message: str):
+        self.argument = argument
+        super().__init__(f"{argument}: {message}")
+
+
+def rank_by_utility(renderer, images: np.ndarray, camera_to_world: np.ndarray, intrinsics: Intrinsics,
+                    candidate_poses: np.ndarray, *, scene_center: np.ndarray, scene_radius: float,
+                    max_references: int = 5, resolution: tuple[int, int] = (60, 60), rays_per_view: int | None = 144,
+                    steps: int | None = None, return_maps: bool = False) -> Ranking:
+    """Rank ``candidate_poses (M, 4, 4)`` by utility, highest first.
+
+    The references ``images (N, H, W, 3)`` at ``camera_to_world (N, 4, 4)`` are encoded
+    once; each candidate is rendered from its ``max_references`` nearest references (by
+    view direction about ``scene_center``) and its utility is the mean predicted
+    uncertainty over a stratified grid of ``rays_per_view`` rays of the ``resolution``
+    image (every pixel when None). With ``return_maps`` the full ``(M, h, w)``
+    uncertainty maps are rendered too.
+    """
+    t0 = time.perf_counter()
+    M = len(candidate_poses)
+    if M == 0:
+        return Ranking((), np.zeros(0), "utility", None, 0.0)
+    encoded = renderer.encode(images, camera_to_world, intrinsics, scene_center=scene_center, scene_radius=scene_radius)
+    utility = np.asarray(renderer.utility(encoded, candidate_poses, max_references=max_references,
+                                          rays_per_view=rays_per_view, resolution=tuple(resolution), steps=steps),
+                         dtype=float)
+    maps = None
+    if return_maps:
+        maps = renderer.render(encoded, candidate_poses, tuple(resolution), max_references=max_references,
+                               steps=steps).uncertainty
+    order = tuple(int(i) for i in np.lexsort((np.arange(M), -utility)))
+    return Ranking(order, utility, "utility", maps, time.perf_counter() - t0)
+
+
+@dataclass(frozen=True)
+class ScoredView:
+    """One candidate's verdict.
+
+    Attributes:
+        index: Position of the candidate in the ``candidate_poses`` given.
+        target: ``(4, 4)`` the candidate pose asked for (camera_to_world).
+        reason: :class:`arm_nbv.reach.Reason`; ``REACHABLE`` or why not.
+        q: ``(nq,)`` [rad] the joint configuration reaching it (reachable only;
+            for the others the closest attempt the IK made, see ``reach.ReachResult``).
+        roll: [rad] roll about the optical axis the reach filter chose.
+        camera_to_world: ``(4, 4)`` the camera pose at ``q`` (the view actually taken).
+        utility: Mean predicted uncertainty in [0, 0.25]; NaN when unreachable.
+        rank: 0 for the best reachable view, 1 for the next...; -1 when unreachable.
+        uncertainty: ``(h, w)`` per-pixel uncertainty when asked for, else ``None``.
+    """
+
+    index: int
+    target: np.ndarray
+    reason: object
+    q: np.ndarray
+    roll: float
+    camera_to_world: np.ndarray
+    utility: float
+    rank: int
+    uncertainty: np.ndarray | None = None
+
+    @property
+    def reachable(self) -> bool:
+        return self.rank >= 0
+
+
+@dataclass(frozen=True)
+class ScoreResult:
+    """Every candidate, ranked: reachable ones by decreasing utility, then the
+    unreachable ones in the order given.
+
+    Attributes:
+        views: One :class:`ScoredView` per candidate.
+        reach_s: Time of the reachability filter [s].
+        score_s: Time of the rendering (encoding included) [s].
+    """
+
+    views: tuple[ScoredView, ...]
+    reach_s: float = 0.0
+    score_s: float = 0.0
+
+    @property
+    def ranking(self) -> tuple[int, ...]:
+        """Candidate indices of the reachable views, best first."""
+        return tuple(v.index for v in self.views if v.reachable)
+
+    @property
+    def n_reachable(self) -> int:
+        return sum(v.reachable for v in self.views)
+
+    @property
+    def best(self) -> ScoredView:
+        """The most uncertain reachable view.
+
+        Raises:
+            ArmNbvError: when no candidate is reachable (check ``n_reachable`` first).
+        """
+        if not self.views or not self.views[0].reachable:
+            reasons = sorted({getattr(v.reason, "name", str(v.reason)) for v in self.views})
+            raise ArmNbvError(f"none of the {len(self.views)} candidates is reachable (reasons: {', '.join(reasons)}); "
+                              "sample candidates closer to the current view or check the obstacles")
+        return self.views[0]
+
+    def by_index(self, index: int) -> ScoredView:
+        """The verdict on candidate ``index``."""
+        for v in self.views:
+            if v.index == index:
+                return v
+        raise IndexError(f"no candidate {index}; {len(self.views)} were scored")
+
+
+class ReachableViewScorer:
+    """Reachability + uncertainty scoring of candidate views for one arm.
+
+    Args:
+        robot: A robot preset name (``"ur5"``), a YAML path or an :class:`arm_nbv.robot.Robot`.
+        model: A checkpoint path, an :class:`arm_nbv.nn.UncertaintyNetwork`, or None for
+            the shipped model.
+        obstacles: :class:`arm_nbv.geometry.Box` / ``Mesh`` values the arm must not touch.
+        scene_center: Centre [m] of the observed object (what the views look at).
+        scene_radius: Distance [m] of the cameras from it (the view hemisphere's radius):
+            the network works in a frame normalised by it.
+        max_references: At most this many nearest images condition each candidate.
+        resolution: ``(h, w)`` [px] at which uncertainty is rendered.
+        rays_per_view: Rays averaged per candidate for its utility (None: every pixel).
+        steps: LSTM marching steps (None: the model's).
+        reach_options: :class:`arm_nbv.reach.ReachOptions` (None: the defaults).
+        device: torch device of the network.
+    """
+
+    def __init__(self, robot, model=None, obstacles: Sequence = (), *, scene_center: Sequence[float],
+                 scene_radius: float, max_references: int = 5, resolution: tuple[int, int] = (60, 60),
+                 rays_per_view: int | None = 144, steps: int | None = None, reach_options=None, device: str = "cpu",
+                 renderer=None):
+        from .robot import Robot
+
+        self.robot = robot if isinstance(robot, Robot) else Robot(str(robot))
+        self.obstacles = tuple(obstacles)
+        center = np.asarray(scene_center, dtype=float).reshape(-1)
+        if center.shape != (3,) or not np.all(np.isfinite(center)):
+            raise ScorerInputError("scene_center", f"expected 3 finite coordinates [m], got {scene_center!r}")
+        if not (np.isfinite(scene_radius) and scene_radius > 0):
+            raise ScorerInputError("scene_radius", f"expected a positive distance [m], got {scene_radius!r}")
+        self.scene_center = center
+        self.scene_radius = float(scene_radius)
+        if max_references < 1:
+            raise ScorerInputError("max_references", f"must be at least 1, got {max_references}")
+        self.max_references = int(max_references)
+        self.resolution = (int(resolution[0]), int(resolution[1]))
+        self.rays_per_view = rays_per_view
+        self.steps = steps
+        self.reach_options = reach_options
+        if renderer is None:
+            from .nn import Renderer, load_model
+
+            if model is None or isinstance(model, (str, bytes)) or hasattr(model, "__fspath__"):
+                model = load_model(model, device=device)
+            renderer = Renderer(model, device=device)
+        self.renderer = renderer
+
+    @classmethod
+    def for_scene(cls, robot, scene, model=None, **kwargs) -> "ReachableViewScorer":
+        """A scorer for an :class:`arm_nbv.scene.Scene`: its obstacles and hemisphere."""
+        h = scene.hemisphere
+        return cls(robot, model, scene.obstacles, scene_center=h.center, scene_radius=h.radius, **kwargs)
+
+    def score(self, images: np.ndarray, camera_to_world_poses: np.ndarray, candidate_poses: np.ndarray,
+              q_now: np.ndarray, intrinsics: Intrinsics, return_uncertainty: bool = False,
+              rng: np.random.Generator | None = None) -> ScoreResult:
+        """Score ``candidate_poses (M, 4, 4)`` given the images taken so far.
+
+        Args:
+            images: ``(N, H, W, 3)`` float in [0, 1] or uint8, the images taken so far.
+            camera_to_world_poses: ``(N, 4, 4)`` their camera poses (OpenCV axes) [m].
+            candidate_poses: ``(M, 4, 4)`` candidate camera_to_world poses.
+            q_now: ``(nq,)`` [rad] the arm's current configuration (IK seeds from it).
+            intrinsics: :class:`arm_nbv.camera.Intrinsics` of ``images``.
+            return_uncertainty: Also render each reachable candidate's ``(h, w)`` map.
+            rng: Seeds the IK's random restarts (default: seed 0, so a call repeats).
+        """
+        from . import reach
+
+        images, poses, cands, q_now = self._check_inputs(images, camera_to_world_poses, candidate_poses, q_now, intrinsics)
+        rng = np.random.default_rng(0) if rng is None else rng
+        t0 = time.perf_counter()
+        verdicts = reach.filter(self.robot, cands, q_now, self.obstacles, self.reach_options, rng)
+        reach_s = time.perf_counter() - t0
+        reachable = [r for r in verdicts if r.reachable]
+        ranking = rank_by_utility(
+            self.renderer, images, poses, intrinsics, np.stack([r.camera_to_world for r in reachable])
+            if reachable else np.zeros((0, 4, 4)), scene_center=self.scene_center, scene_radius=self.scene_radius,
+            max_references=self.max_references, resolution=self.resolution, rays_per_view=self.rays_per_view,
+            steps=self.steps, return_maps=return_uncertainty,
+        )
+        views = []
+        for rank, k in enumerate(ranking.order):
+            r = reachable[k]
+            views.append(_scored(r, float(ranking.scores[k]), rank,
+                                 None if ranking.uncertainty is None else ranking.uncertainty[k]))
+        views += [_scored(r, float("nan"), -1, None) for r in verdicts if not r.reachable]
+        return ScoreResult(tuple(views), reach_s, ranking.score_s)
+
+    def _check_inputs(self, images, poses, cands, q_now, intrinsics):
+        if not isinstance(intrinsics, Intrinsics):
+            raise ScorerInputError("intrinsics", "expected an arm_nbv.camera.Intrinsics "
+                                   "(e.g. Intrinsics(width, height, fx, fy, cx, cy) or Intrinsics.from_fov)")
+        images = np.asarray(images)
+        if images.ndim != 4 or images.shape[-1] != 3:
+            raise ScorerInputError("images", f"expected (N, H, W, 3) RGB images, got shape {images.shape}")
+        if len(images) == 0:
+            raise ScorerInputError("images", "at least one image taken so far is needed")
+        if images.dtype != np.uint8:
+            images = images.astype(np.float32)
+            if not np.all(np.isfinite(images)) or images.min() < 0.0 or images.max() > 1.0:
+                raise ScorerInputError("images", "float images must lie in [0, 1] (or pass uint8 in 0..255)")
+        if images.shape[1:3] != (intrinsics.height, intrinsics.width):
+            raise ScorerInputError("images", f"images are {images.shape[2]}×{images.shape[1]} px but the intrinsics "
+                                   f"describe {intrinsics.width}×{intrinsics.height} px")
+        poses = _check_poses("camera_to_world_poses", poses)
+        if len(poses) != len(images):
+            raise ScorerInputError("camera_to_world_poses", f"one pose per image: got {len(poses)} poses for "
+                                   f"{len(images)} images")
+        cands = _check_poses("candidate_poses", cands)
+        q_now = np.asarray(q_now, dtype=float).reshape(-1)
+        if q_now.shape != (self.robot.nq,) or not np.all(np.isfinite(q_now)):
+            raise ScorerInputError("q_now", f"expected {self.robot.nq} finite joint values [rad] "
+                                   f"({', '.join(self.robot.joint_names)}), got shape {q_now.shape}")
+        return images, poses, cands, q_now
+
+
+def _check_poses(name: str, poses) -> np.ndarray:
+    poses = np.asarray(poses, dtype=float)
+    if poses.ndim == 2 and poses.shape == (4, 4):
+        poses = poses[None]
+    if poses.ndim != 3 or poses.shape[1:] != (4, 4):
+        raise ScorerInputError(name, f"expected (N, 4, 4) camera_to_world matrices, got shape {poses.shape}")
+    if not np.all(np.isfinite(poses)):
+        raise ScorerInputError(name, "contains NaN or infinite values")
+    R = poses[:, :3, :3]
+    err = np.abs(np.swapaxes(R, 1, 2) @ R - np.eye(3)).max(axis=(1, 2))
+    if np.any(err > 1e-4) or np.any(np.linalg.det(R) < 0) or np.any(np.abs(poses[:, 3] - [0, 0, 0, 1]).max(1) > 1e-9):
+        bad = int(np.argmax(err))
+        raise ScorerInputError(name, f"matrix {bad} is not a rigid transform (rotation part not orthonormal, or last "
+                               "row not [0, 0, 0, 1])")
+    return poses
+
+
+def _scored(r, utility: float, rank: int, uncertainty) -> ScoredView:
+    return ScoredView(index=int(r.index), target=np.asarray(r.target, float), reason=r.reason,
+                      q=np.asarray(r.q, float) if r.q is not None else np.zeros(0), roll=float(r.roll),
+                      camera_to_world=np.asarray(r.camera_to_world, float), utility=utility, rank=rank,
+                      uncertainty=uncertainty)
