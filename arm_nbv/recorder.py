@@ -109,6 +109,8 @@ def read_depth(path: str | os.PathLike) -> np.ndarray:
 
 
 def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, str):
+        return str(obj)  # str subclasses (torch's version) as plain strings
     if isinstance(obj, dict):
         return {str(k): _jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):

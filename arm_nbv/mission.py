@@ -1,0 +1,652 @@
+"""``arm-nbv run``: the next-best-view loop of DESIGN.md, recorded step by step.
+
+::
+
+    init: ``initial_views`` random reachable views on the whole hemisphere, captured
+    repeat until budget:
+      candidates = views.sample_local(current view, K, ≤ max_angle)      (more while < K reachable)
+      reachable  = reach.filter(robot, candidates, q_now, obstacles)
+      ranking    = planner.select(reachable, collection)                  (the uncertainty network)
+      for the best-ranked candidates in turn:                             (next one if no path)
+          path = motion.plan(q_now, q_goal); trajectory = motion.time_parametrize(path)
+          motion.check(trajectory) → sim.execute(trajectory) → sim.capture()
+      recorder.append_step(...)                                           (on disk at once)
+
+A step is one view. Every random choice of step ``k`` draws from generators seeded by
+``(seed, k)``: the same seed gives the same views, and a resumed run (``--resume DIR``),
+which reloads the finished steps' images (from their PNGs, exactly what the run itself
+conditions on) and the last configuration, continues as the uninterrupted run would.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import logging
+import math
+import os
+import sys
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from . import config as config_io
+from .errors import ArmNbvError, ConfigError
+from .geometry import angle_between_rotations
+from .planners import Collection, PlannerConfig, RandomPlanner, Ranking, load_planner_config, make_planner
+from .recorder import RunRecorder, quantize, read_image
+
+log = logging.getLogger(__name__)
+
+__all__ = ["MissionConfig", "MissionError", "Mission", "MissionSummary", "StepOutcome", "STAGES",
+           "add_arguments", "main"]
+
+STAGES = ("sample", "reach", "score", "motion", "execute", "capture", "map", "record")
+"""Timed stages of a step; ``plan_step`` = sample + reach + score + motion."""
+PLAN_STAGES = ("sample", "reach", "score", "motion")
+
+
+class MissionError(ArmNbvError):
+    """A step could not take a view (nothing reachable, no path to any ranked candidate).
+
+    Attributes:
+        step: The step that failed.
+        run_dir: The run directory, which keeps every finished step.
+    """
+
+    def __init__(self, step: int, run_dir: str, message: str):
+        self.step = step
+        self.run_dir = run_dir
+        super().__init__(f"step {step}: {message} (finished steps are kept in {run_dir}; "
+                         f"'arm-nbv run --resume {run_dir}' retries from here)")
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    """Everything that decides what a mission does (saved as ``config.yaml``'s ``mission``)."""
+
+    robot: str = "ur5"
+    """Robot preset name (``robots/``) or YAML path."""
+    object: str = "car"
+    """Object or scene name (``sim/objects/``), ``random:NNN``, or a mesh/URDF path."""
+    planner: PlannerConfig = field(default_factory=lambda: load_planner_config("uncertainty"))
+    """The NBV planner preset, with any overrides applied."""
+    seed: int = 0
+    """Seeds every random choice of the mission."""
+    motion: str = "motion"
+    """Motion settings preset (``planners/motion.yaml``) or YAML path."""
+    execution: Literal["kinematic", "physics"] = "kinematic"
+    """How PyBullet executes trajectories: set joint states, or position-controlled physics."""
+    model: str | None = None
+    """Checkpoint of the uncertainty renderer; null is the shipped model."""
+    noise_std: float | None = None
+    """RGB noise of the wrist camera (0–1 scale); null keeps ``sim/camera.yaml``'s."""
+    position_tolerance: float = 0.005
+    """A chosen view counts as reached when the captured camera is within this [m] ..."""
+    orientation_tolerance: float = 0.02
+    """... and this [rad] of the pose the reach filter solved for."""
+    third_person: bool = True
+    """Save a third-person frame per step (for ``mission.gif``)."""
+    gif: bool = True
+    """Write ``mission.gif`` at the end."""
+    summary: bool = True
+    """Write ``summary.png`` at the end."""
+
+
+@dataclass(frozen=True)
+class StepOutcome:
+    """What one step did (the full record is its line in ``steps.jsonl``)."""
+
+    step: int
+    kind: str
+    utility: float
+    """Planner score of the chosen view (utility for ``uncertainty``; NaN when not scored)."""
+    n_reachable: int
+    reached: bool
+    timings: dict
+
+
+@dataclass(frozen=True)
+class MissionSummary:
+    """A finished run: where it is and how long its stages took."""
+
+    run_dir: Path
+    steps: list[dict]
+    wall_s: float
+
+    @property
+    def views(self) -> int:
+        return len(self.steps)
+
+    def stage_medians(self) -> dict[str, float]:
+        out = {}
+        planned = [s for s in self.steps if s["kind"] == "planned"] or self.steps
+        for st in STAGES + ("plan_step",):
+            vals = [s["timings"].get(f"{st}_s", 0.0) for s in planned]
+            out[st] = float(np.median(vals)) if vals else float("nan")
+        return out
+
+    def stage_totals(self) -> dict[str, float]:
+        return {st: float(sum(s["timings"].get(f"{st}_s", 0.0) for s in self.steps)) for st in STAGES}
+
+    @property
+    def reached_fraction(self) -> float:
+        return float(np.mean([bool(s["reached"]) for s in self.steps])) if self.steps else float("nan")
+
+
+def _execution_ok(result) -> bool:
+    ok = getattr(result, "ok", None)
+    if ok is not None:
+        return bool(ok)
+    status = getattr(result, "status", None)
+    return getattr(status, "name", str(status)).upper() in ("SUCCESS", "OK", "COMPLETED", "REACHED")
+
+
+def _summarise_execution(result) -> dict:
+    out = {"ok": _execution_ok(result)}
+    status = getattr(result, "status", None)
+    if status is not None:
+        out["status"] = getattr(status, "name", str(status))
+    for key in ("tracking_error", "goal_error", "simulated_time", "wall_time", "mode", "message"):
+        if hasattr(result, key):
+            v = getattr(result, key)
+            out[key] = float(v) if isinstance(v, (float, np.floating)) else v
+    contacts = getattr(result, "contacts", ())
+    out["contacts"] = [str(c) for c in (contacts or ())][:10]
+    out["n_contacts"] = len(contacts or ())
+    return out
+
+
+def _summarise_check(report) -> dict:
+    out = {"ok": bool(report.ok)}
+    try:
+        out["summary"] = report.summary()
+    except Exception:  # a summary is a courtesy; never let it end a mission
+        out["summary"] = ""
+    fails = getattr(report, "failures", ()) or ()
+    out["failures"] = [str(f) for f in fails][:10]
+    return out
+
+
+def _import_pybullet_quietly() -> None:
+    """Import pybullet without its "pybullet build time: ..." line on stdout (printed by its
+    C code, so redirected at the file-descriptor level, with C's buffer flushed)."""
+    if "pybullet" in sys.modules:
+        return
+    import ctypes
+
+    try:
+        sys.stdout.flush()
+        saved, devnull = os.dup(1), os.open(os.devnull, os.O_WRONLY)
+    except (OSError, ValueError):  # no real stdout (embedded interpreters): import as is
+        import pybullet  # noqa: F401
+
+        return
+    try:
+        os.dup2(devnull, 1)
+        import pybullet  # noqa: F401
+        try:
+            ctypes.CDLL(None).fflush(None)
+        except (OSError, AttributeError):
+            pass
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+
+
+class Mission:
+    """One NBV mission: builds the stages from a :class:`MissionConfig`, runs the loop,
+    writes the run directory.
+
+    Args:
+        config: What to do.
+        run_dir: Where to write (created; must not hold another run unless resuming).
+        gui: Show PyBullet's window.
+        device: torch device of the network.
+        resume: Continue the run already in ``run_dir`` (its ``config.yaml`` wins).
+    """
+
+    def __init__(self, config: MissionConfig, run_dir: str | os.PathLike, gui: bool = False, device: str = "cpu",
+                 resume: bool = False):
+        from .motion import load_motion_settings
+        from .robot import Robot
+        from .scene import load_camera_config, load_scene
+
+        self.config = config
+        self.gui = gui
+        self.device = device
+        # Everything that can reject user input first, before a directory is written.
+        self.robot = Robot(config.robot)
+        self.scene = load_scene(config.object)
+        self.obstacles = tuple(self.scene.obstacles)
+        self.hemisphere = self.scene.hemisphere
+        camera = load_camera_config()
+        if config.noise_std is not None:
+            camera = dataclasses.replace(camera, noise_std=float(config.noise_std))
+        self.camera = camera
+        self.intrinsics = camera.intrinsics
+        self.motion_settings = load_motion_settings(config.motion)
+        self.planner_config = config.planner
+        self.renderer = None
+        if config.planner.strategy == "uncertainty" or config.planner.save_uncertainty:
+            from .nn import Renderer, load_model
+
+            self.renderer = Renderer(load_model(config.model, device=device), device=device)
+        self.planner = make_planner(config.planner, self.hemisphere, self.renderer)
+        self.recorder = RunRecorder(run_dir)
+        self.run_dir = self.recorder.root
+        self.world = None
+        self.collection = Collection(self.intrinsics)
+        self.q_now = self.robot.home.copy()
+        self.steps: list[dict] = []
+        if resume:
+            self._load_finished_steps()
+        else:
+            self.recorder.write_config(self.resolved_config())
+
+    # ------------------------------------------------------------------ config
+    def resolved_config(self) -> dict:
+        """The configuration as run: the mission, and every preset it resolved."""
+        import platform
+
+        import torch
+
+        from . import __version__
+
+        model_path = self.config.model
+        if model_path is None:
+            from .nn import DEFAULT_CHECKPOINT
+
+            model_path = str(DEFAULT_CHECKPOINT)
+        h = self.hemisphere
+        return {
+            "mission": config_io.to_dict(self.config),
+            "robot": config_io.to_dict(self.robot.config),
+            "scene": config_io.to_dict(self.scene.config),
+            "hemisphere": {"center": list(h.center), "radius": h.radius, "min_elevation_deg": h.min_elevation_deg,
+                           "max_elevation_deg": h.max_elevation_deg},
+            "object_center": np.asarray(self.scene.object_center, float).tolist(),
+            "object_radius": float(self.scene.object_radius),
+            "camera": config_io.to_dict(self.camera),
+            "intrinsics": self.intrinsics.to_dict(),
+            "motion": config_io.to_dict(self.motion_settings),
+            "model": {"path": model_path,
+                      "config": config_io.to_dict(self.renderer.config) if self.renderer is not None else None},
+            "versions": {"arm_nbv": __version__, "python": platform.python_version(), "torch": torch.__version__},
+            "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        }
+
+    @staticmethod
+    def config_of_run(run_dir: str | os.PathLike) -> MissionConfig:
+        """The :class:`MissionConfig` saved in a run directory."""
+        rec = RunRecorder(run_dir)
+        data = rec.read_config().get("mission")
+        if not isinstance(data, dict):
+            raise ConfigError(str(rec.root / "config.yaml"), "mission", "missing: this is not a run directory of arm-nbv run")
+        return config_io.from_dict(MissionConfig, data, source=str(rec.root / "config.yaml"), prefix="mission.")
+
+    def _load_finished_steps(self) -> None:
+        steps = self.recorder.read_steps(repair=True)
+        for s in steps:
+            self.collection.add(read_image(self.run_dir / s["image"]), np.asarray(s["camera_to_world"], float))
+        if steps:
+            self.q_now = np.asarray(steps[-1]["q_final"], float)
+        self.steps = steps
+        log.info("resuming %s after %d finished steps", self.run_dir, len(steps))
+
+    # ------------------------------------------------------------------- loop
+    def _world(self):
+        if self.world is None:
+            _import_pybullet_quietly()
+            from .sim import World
+
+            self.world = World(self.robot, self.scene, camera=self.camera, gui=self.gui,
+                               noise_std=self.camera.noise_std, seed=self.config.seed)
+            self.world.set_configuration(self.q_now)
+        return self.world
+
+    def close(self) -> None:
+        if self.world is not None:
+            self.world.close()
+            self.world = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    @property
+    def budget(self) -> int:
+        return self.planner_config.budget
+
+    def _rngs(self, step: int) -> dict[str, np.random.Generator]:
+        seqs = np.random.SeedSequence([int(self.config.seed), int(step)]).spawn(4)
+        return dict(zip(("sample", "reach", "planner", "motion"), (np.random.default_rng(s) for s in seqs)))
+
+    def run(self, on_step: Callable[[StepOutcome], None] | None = None, max_steps: int | None = None) -> MissionSummary:
+        """Take views until the budget is spent (or ``max_steps`` more were taken).
+
+        ``on_step`` is called after each finished step (the CLI's progress bar).
+        """
+        t0 = time.perf_counter()
+        done = 0
+        while len(self.steps) < self.budget and (max_steps is None or done < max_steps):
+            outcome = self.step()
+            done += 1
+            if on_step is not None:
+                on_step(outcome)
+        if len(self.steps) >= self.budget:
+            self.finish()
+        return MissionSummary(self.run_dir, list(self.steps), time.perf_counter() - t0)
+
+    def finish(self) -> None:
+        """The pictures and the NeRF export of the finished run."""
+        from .plots import write_gif, write_summary
+
+        self._write_transforms()
+        h = self.hemisphere
+        if self.config.summary:
+            write_summary(self.run_dir, h.center, h.radius, math.radians(h.min_elevation_deg))
+        if self.config.gif:
+            write_gif(self.run_dir)
+
+    def _sample(self, step: int, rngs) -> tuple[np.ndarray, list, int]:
+        """Candidates of a step and their reach verdicts: ``(poses (S, 4, 4), verdicts, wanted)``."""
+        from . import reach, views
+
+        cfg = self.planner_config
+        initial = step < cfg.initial_views
+        current = self.robot.camera_pose(self.q_now)
+        poses_all, verdicts_all, n_ok = [], [], 0
+        timings = {"sample_s": 0.0, "reach_s": 0.0}
+        while n_ok < cfg.candidates and sum(len(p) for p in poses_all) < cfg.max_samples:
+            n = min(cfg.candidates if not poses_all else max(cfg.candidates - n_ok, 8),
+                    cfg.max_samples - sum(len(p) for p in poses_all))
+            t = time.perf_counter()
+            if initial:
+                poses = views.sample_global(self.hemisphere, n, rngs["sample"])
+            else:
+                poses = views.sample_local(self.hemisphere, current, n, rngs["sample"], cfg.min_angle_deg,
+                                           cfg.max_angle_deg)
+            timings["sample_s"] += time.perf_counter() - t
+            t = time.perf_counter()
+            verdicts = reach.filter(self.robot, poses, self.q_now, self.obstacles, None, rngs["reach"])
+            timings["reach_s"] += time.perf_counter() - t
+            poses_all.append(poses)
+            verdicts_all.extend(verdicts)
+            n_ok += sum(v.reachable for v in verdicts)
+        poses = np.concatenate(poses_all)
+        # indices relative to the concatenated samples
+        verdicts = [dataclasses.replace(v, index=i) for i, v in enumerate(verdicts_all)]
+        if len(poses) > cfg.candidates:
+            log.info("step %d: %d of %d sampled candidates reachable (%d wanted, cap %d)", step, n_ok, len(poses),
+                     cfg.candidates, cfg.max_samples)
+        if n_ok < cfg.candidates:
+            log.warning("step %d: only %d reachable candidates after sampling %d (cap max_samples=%d)", step, n_ok,
+                        len(poses), cfg.max_samples)
+        return poses, verdicts, timings
+
+    def step(self) -> StepOutcome:
+        """Take the next view; the step is on disk when this returns."""
+        from . import motion
+
+        k = len(self.steps)
+        cfg = self.planner_config
+        kind = "initial" if k < cfg.initial_views else "planned"
+        rngs = self._rngs(k)
+        world = self._world()
+        timings = {f"{s}_s": 0.0 for s in STAGES}
+
+        poses, verdicts, t = self._sample(k, rngs)
+        timings.update(t)
+        reachable = [v for v in verdicts if v.reachable][: cfg.candidates]
+        if not reachable:
+            counts = Counter(v.reason.name for v in verdicts)
+            raise MissionError(k, str(self.run_dir), f"none of {len(verdicts)} sampled candidates is reachable "
+                               f"({dict(counts)}); widen the hemisphere's elevation band or max_angle_deg")
+
+        t = time.perf_counter()
+        if kind == "initial":
+            ranking = RandomPlanner().select(reachable, self.collection, rngs["planner"])
+        else:
+            ranking = self.planner.select(reachable, self.collection, rngs["planner"])
+        timings["score_s"] = ranking.score_s if ranking.score_s > 0 else time.perf_counter() - t
+
+        attempts, chosen, trajectory, execution = [], None, None, None
+        for rank, pos in enumerate(ranking.order[: cfg.motion_attempts]):
+            cand = reachable[pos]
+            t = time.perf_counter()
+            res = motion.plan(self.robot, self.q_now, cand.q, self.obstacles, self.motion_settings, rngs["motion"])
+            attempt = {"candidate": cand.index, "rank": rank, "status": res.status.name, "plan_s": res.plan_s,
+                       "simplify_s": res.simplify_s, "message": res.message, "waypoints": int(len(res.path))}
+            attempts.append(attempt)
+            if not res.ok:
+                timings["motion_s"] += time.perf_counter() - t
+                log.info("step %d: no path to candidate %d (rank %d): %s", k, cand.index, rank, res.message)
+                continue
+            traj = motion.time_parametrize(res.path, self.robot, self.motion_settings, self.obstacles)
+            report = motion.check(traj, self.robot, self.obstacles, world.settings.time_step, self.motion_settings)
+            timings["motion_s"] += time.perf_counter() - t
+            attempt["duration_s"] = float(traj.duration)
+            attempt["check"] = _summarise_check(report)
+            if not report.ok:
+                log.warning("step %d: trajectory to candidate %d failed its check: %s", k, cand.index,
+                            attempt["check"]["summary"])
+                continue
+            t = time.perf_counter()
+            execution = world.execute(traj, mode=self.config.execution, verify=False)  # checked just above
+            timings["execute_s"] += time.perf_counter() - t
+            attempt["execution"] = _summarise_execution(execution)
+            if not _execution_ok(execution):
+                # The arm may have moved: plan the next attempt from where it is.
+                log.warning("step %d: execution to candidate %d failed: %s", k, cand.index, attempt["execution"])
+                self.q_now = np.asarray(getattr(execution, "q_final", self.q_now), float)
+                continue
+            chosen, trajectory = (rank, pos, cand), traj
+            break
+        if chosen is None:
+            raise MissionError(k, str(self.run_dir), f"no executable path to any of the {len(attempts)} best-ranked "
+                               f"candidates: {[a['status'] for a in attempts]}")
+        rank, pos, cand = chosen
+
+        # The chosen view's predicted uncertainty, before its image joins the collection.
+        t = time.perf_counter()
+        u_map = None
+        if self.renderer is not None and cfg.save_uncertainty and len(self.collection):
+            encoded = self.renderer.encode(self.collection.image_array, self.collection.pose_array, self.intrinsics,
+                                           scene_center=self.hemisphere.center, scene_radius=self.hemisphere.radius)
+            u_map = self.renderer.render(encoded, cand.camera_to_world[None], tuple(cfg.resolution),
+                                         max_references=cfg.max_references, steps=cfg.steps).uncertainty[0]
+        timings["map_s"] = time.perf_counter() - t
+
+        t = time.perf_counter()
+        cap = world.capture()
+        q_final = np.asarray(getattr(execution, "q_final", cap.q), float)
+        third = world.third_person_image() if self.config.third_person else None
+        timings["capture_s"] = time.perf_counter() - t
+
+        t = time.perf_counter()
+        pos_err = float(np.linalg.norm(cap.camera_to_world[:3, 3] - cand.camera_to_world[:3, 3]))
+        ang_err = float(angle_between_rotations(cap.camera_to_world[:3, :3], cand.camera_to_world[:3, :3]))
+        reached = pos_err <= self.config.position_tolerance and ang_err <= self.config.orientation_tolerance
+        if not reached:
+            log.warning("step %d: camera %.4f m / %.4f rad from the chosen view", k, pos_err, ang_err)
+        rec = self.recorder
+        files = {"image": rec.write_image(k, cap.rgb), "depth": rec.write_depth(k, cap.depth),
+                 "trajectory": rec.write_trajectory(k, trajectory)}
+        if u_map is not None:
+            files["uncertainty"] = rec.write_uncertainty(k, u_map)
+        if third is not None:
+            files["third_person"] = rec.write_third_person(k, third)
+        score = float(ranking.scores[pos])
+        utility = score if ranking.score_name == "utility" else (float(u_map.mean()) if u_map is not None else None)
+        record = {
+            "step": k, "kind": kind, "planner": cfg.strategy if kind == "planned" else "random",
+            "n_sampled": len(poses), "n_reachable": sum(v.reachable for v in verdicts),
+            "reasons": dict(Counter(v.reason.name for v in verdicts)),
+            "candidates": [self._candidate_record(v, ranking, reachable) for v in verdicts],
+            "score_name": ranking.score_name,
+            "ranking": [reachable[i].index for i in ranking.order],
+            "choice": {"candidate": cand.index, "rank": rank, "score": score, "utility": utility,
+                       "camera_to_world": cand.camera_to_world, "q": cand.q, "roll": cand.roll},
+            "motion": {"attempts": attempts, "duration_s": float(trajectory.duration)},
+            "q_start": self.q_now, "q_final": q_final,
+            "camera_to_world": cap.camera_to_world,
+            "pose_error_m": pos_err, "pose_error_rad": ang_err, "reached": bool(reached),
+            "camera_path": self._camera_path(trajectory),
+            **files,
+        }
+        timings["plan_step_s"] = sum(timings[f"{s}_s"] for s in PLAN_STAGES)
+        timings["record_s"] = time.perf_counter() - t
+        record["timings"] = timings
+        rec.append_step(record)  # the commit point of the step
+        self._write_transforms(extra=record)
+        self.steps.append(record)
+        self.collection.add(quantize(cap.rgb), cap.camera_to_world)
+        self.q_now = q_final
+        return StepOutcome(k, kind, utility if utility is not None else float("nan"), len(reachable), bool(reached),
+                           timings)
+
+    def _candidate_record(self, v, ranking: Ranking, reachable: list) -> dict:
+        out = {"index": v.index, "reason": v.reason.name, "camera_to_world": v.camera_to_world if v.reachable
+               else v.target}
+        if v.reachable:
+            out["q"] = v.q
+            out["roll"] = v.roll
+            try:
+                pos = next(i for i, r in enumerate(reachable) if r.index == v.index)
+                out["score"] = float(ranking.scores[pos])
+            except StopIteration:  # reachable but beyond the K candidates scored
+                out["score"] = None
+        return out
+
+    def _camera_path(self, trajectory, n: int = 40) -> list:
+        ts = np.linspace(0.0, float(trajectory.duration), n)
+        return [self.robot.camera_pose(trajectory.sample(t)[0])[:3, 3].tolist() for t in ts]
+
+    def _write_transforms(self, extra: dict | None = None) -> None:
+        from .export import transforms_json
+
+        steps = self.steps + ([extra] if extra is not None else [])
+        frames = [{"file_path": s["image"], "depth_file_path": s.get("depth"), "camera_to_world": s["camera_to_world"]}
+                  for s in steps]
+        self.recorder.write_json("transforms.json", transforms_json(
+            self.intrinsics, frames, self.scene.object_center, self.scene.object_radius))
+
+
+# ---------------------------------------------------------------------------- CLI
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from .planners import known_planners
+
+    parser.formatter_class = argparse.ArgumentDefaultsHelpFormatter
+    parser.description = ("Photograph an object with a wrist camera, choosing each next view with an NBV planner, and "
+                          "write a run directory (images, depth, poses, trajectories, steps.jsonl, transforms.json, "
+                          "summary.png, mission.gif).")
+    parser.add_argument("--robot", default="ur5", help="robot preset (robots/*.yaml) or a YAML path")
+    parser.add_argument("--object", default="car",
+                        help="object preset (sim/objects/*.yaml), random:NNN, or a .obj/.stl/.urdf path")
+    parser.add_argument("--planner", default="uncertainty",
+                        help=f"NBV planner preset: {', '.join(known_planners())}, or a YAML path")
+    parser.add_argument("--budget", type=int, default=None, help="images in all, initial views included "
+                        "(default: the planner preset's, 20)")
+    parser.add_argument("--candidates", type=int, default=None,
+                        help="reachable candidates per planning step (default: the preset's, 50)")
+    parser.add_argument("--initial-views", type=int, default=None, help="random initial views (default: the preset's, 2)")
+    parser.add_argument("--seed", type=int, default=0, help="seeds every random choice: same seed, same views")
+    parser.add_argument("--out", default=None, help="run directory (default: runs/<time>_<robot>_<object>_<planner>_s<seed>)")
+    parser.add_argument("--resume", metavar="DIR", default=None,
+                        help="continue the interrupted run in DIR with its own config (--budget may extend it)")
+    parser.add_argument("--gui", action="store_true", help="show the PyBullet window")
+    parser.add_argument("--device", default="cpu", help="torch device of the uncertainty network (cpu, cuda, cuda:1)")
+    parser.add_argument("--model", default=None, help="checkpoint of the uncertainty network (default: the shipped one)")
+    parser.add_argument("--execution", choices=("kinematic", "physics"), default="kinematic",
+                        help="execute trajectories by setting joint states, or with PyBullet's position control")
+    parser.add_argument("--motion", default="motion", help="motion settings preset (planners/motion.yaml) or a YAML path")
+    parser.add_argument("--no-gif", action="store_true", help="do not write mission.gif")
+    parser.add_argument("--no-summary", action="store_true", help="do not write summary.png")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _default_out(cfg: MissionConfig) -> Path:
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    obj = Path(cfg.object).stem if any(sep in cfg.object for sep in "/\\") else cfg.object.replace(":", "")
+    return Path("runs") / f"{stamp}_{Path(cfg.robot).stem}_{obj}_{cfg.planner.name or cfg.planner.strategy}_s{cfg.seed}"
+
+
+def config_from_args(args: argparse.Namespace) -> MissionConfig:
+    planner = load_planner_config(args.planner, budget=args.budget, candidates=args.candidates,
+                                  initial_views=args.initial_views)
+    return MissionConfig(robot=args.robot, object=args.object, planner=planner, seed=args.seed, motion=args.motion,
+                         execution=args.execution, model=args.model, gif=not args.no_gif, summary=not args.no_summary)
+
+
+def _format_summary(summary: MissionSummary) -> str:
+    med, tot = summary.stage_medians(), summary.stage_totals()
+    lines = [f"arm-nbv run: {summary.views} views taken in {summary.wall_s:.1f} s "
+             f"({summary.reached_fraction * 100:.0f}% of chosen views reached)",
+             f"  {'stage':<10}{'median/step [s]':>17}{'total [s]':>11}"]
+    for st in STAGES:
+        lines.append(f"  {st:<10}{med[st]:>17.3f}{tot[st]:>11.2f}")
+    lines.append(f"  {'plan_step':<10}{med['plan_step']:>17.3f}   (sample + reach + score + motion, planned views)")
+    root = summary.run_dir
+    lines.append(f"results in {root}/: images/, depth/, uncertainty/, trajectories/, steps.jsonl, transforms.json"
+                 + (", summary.png" if (root / "summary.png").exists() else "")
+                 + (", mission.gif" if (root / "mission.gif").exists() else ""))
+    return "\n".join(lines)
+
+
+def main(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    if args.resume:
+        run_dir = Path(args.resume)
+        cfg = Mission.config_of_run(run_dir)
+        if args.budget is not None:
+            cfg = dataclasses.replace(cfg, planner=dataclasses.replace(cfg.planner, budget=args.budget))
+        resume = True
+    else:
+        cfg = config_from_args(args)
+        run_dir = Path(args.out) if args.out else _default_out(cfg)
+        if run_dir.exists() and any(run_dir.iterdir()):
+            raise ArmNbvError(f"{run_dir} exists and is not empty: pass --resume {run_dir} to continue that run, "
+                              "or another --out")
+        resume = False
+    mission = Mission(cfg, run_dir, gui=args.gui, device=args.device, resume=resume)
+    bar = None
+    try:
+        done = len(mission.steps)
+        if done >= mission.budget:
+            print(f"{run_dir}: all {done} views already taken; redrawing its summary", file=sys.stderr)
+        bar = tqdm(total=mission.budget, initial=done, unit="view", file=sys.stderr, dynamic_ncols=True,
+                   disable=args.no_progress, desc=f"{Path(cfg.robot).stem} {cfg.object} {cfg.planner.strategy}")
+
+        def tick(o: StepOutcome) -> None:
+            t = o.timings
+            u = "-" if math.isnan(o.utility) else f"{o.utility:.4f}"
+            bar.set_postfix_str(f"u={u} reach={t['reach_s']:.2f}s score={t['score_s']:.2f}s "
+                                f"motion={t['motion_s']:.2f}s exec={t['execute_s']:.2f}s", refresh=False)
+            bar.update(1)
+
+        summary = mission.run(on_step=tick)
+        bar.close()
+        bar = None
+    except KeyboardInterrupt:
+        if bar is not None:
+            bar.close()
+        print(f"\narm-nbv run: interrupted after {len(mission.steps)} finished views; continue with\n"
+              f"  arm-nbv run --resume {run_dir}", file=sys.stderr)
+        return 130
+    finally:
+        if bar is not None:
+            bar.close()
+        mission.close()
+    print(_format_summary(summary))
+    return 0
