@@ -1,0 +1,243 @@
+"""``arm-nbv run`` end to end: the run directory, safe executed motion, reached views,
+repeatability, resume after an interruption, clear errors; and the recorder/export pieces."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from arm_nbv import cli
+from arm_nbv.export import OPENCV_TO_OPENGL, transforms_json
+from arm_nbv.camera import Intrinsics
+from arm_nbv.recorder import RunRecorder, quantize, read_image
+
+BUDGET = 4
+MODEL: str | None = os.environ.get("ARM_NBV_TEST_MODEL")  # None: the shipped model
+
+SMALL = """\
+strategy: uncertainty
+initial_views: 2
+budget: 4
+candidates: 8
+max_angle_deg: 60.0
+max_references: 3
+resolution: [16, 16]
+rays_per_view: 36
+max_samples: 40
+motion_attempts: 5
+"""
+
+
+def _run(out: Path, *extra: str, planner: Path) -> int:
+    argv = ["run", "--robot", "ur5", "--object", "car", "--planner", str(planner), "--seed", "3", "--out", str(out),
+            "--no-progress", *extra]
+    if MODEL is not None:
+        argv += ["--model", MODEL]
+    return cli.main(argv)
+
+
+def _steps(run_dir: Path) -> list[dict]:
+    return [json.loads(line) for line in (run_dir / "steps.jsonl").read_text().splitlines()]
+
+
+@pytest.fixture(scope="module")
+def planner_yaml(tmp_path_factory) -> Path:
+    p = tmp_path_factory.mktemp("planner") / "small.yaml"
+    p.write_text(SMALL)
+    return p
+
+
+@pytest.fixture(scope="module")
+def full_run(tmp_path_factory, planner_yaml) -> Path:
+    out = tmp_path_factory.mktemp("runs") / "full"
+    assert _run(out, planner=planner_yaml) == 0
+    return out
+
+
+def test_run_writes_every_artefact(full_run: Path):
+    import imageio.v2 as imageio
+    import yaml
+
+    d = full_run
+    cfg = yaml.safe_load((d / "config.yaml").read_text())
+    assert cfg["mission"]["robot"] == "ur5" and cfg["mission"]["object"] == "car" and cfg["mission"]["seed"] == 3
+    assert cfg["mission"]["planner"]["budget"] == BUDGET and cfg["motion"] and cfg["camera"]["width"] > 0
+    steps = _steps(d)
+    assert [s["step"] for s in steps] == list(range(BUDGET))
+    assert [s["kind"] for s in steps] == ["initial", "initial", "planned", "planned"]
+    for k, s in enumerate(steps):
+        for key in ("image", "depth", "trajectory", "third_person"):
+            assert (d / s[key]).is_file(), key
+        img = read_image(d / s["image"])
+        assert img.shape == (cfg["camera"]["height"], cfg["camera"]["width"], 3) and img.std() > 0.01
+        assert set(s["timings"]) >= {"sample_s", "reach_s", "score_s", "motion_s", "execute_s", "plan_step_s"}
+        assert s["n_reachable"] >= 1 and len(s["candidates"]) == s["n_sampled"]
+        assert sum(s["reasons"].values()) == s["n_sampled"]
+        if k >= 1:  # the chosen view's predicted uncertainty, from the images before it
+            u = np.load(d / s["uncertainty"])
+            assert u.shape == (16, 16) and np.all((u >= 0) & (u <= 0.25))
+    # planned steps ranked by utility, the choice is the best one that could be reached
+    for s in steps[2:]:
+        assert s["score_name"] == "utility"
+        scores = {c["index"]: c["score"] for c in s["candidates"] if c["reason"] == "REACHABLE" and c["score"] is not None}
+        ranked = [scores[i] for i in s["ranking"]]
+        assert ranked == sorted(ranked, reverse=True)
+        assert s["choice"]["candidate"] == s["ranking"][s["choice"]["rank"]]
+        assert s["choice"]["utility"] == pytest.approx(scores[s["choice"]["candidate"]])
+    # transforms.json: every image, OpenGL axes
+    tj = json.loads((d / "transforms.json").read_text())
+    assert len(tj["frames"]) == BUDGET and tj["w"] == cfg["camera"]["width"]
+    for f, s in zip(tj["frames"], steps):
+        assert f["file_path"] == s["image"] and (d / f["file_path"]).is_file()
+        np.testing.assert_allclose(f["transform_matrix"], np.asarray(s["camera_to_world"]) @ OPENCV_TO_OPENGL)
+    assert imageio.imread(d / "summary.png").ndim == 3
+    gif = imageio.mimread(d / "mission.gif")
+    assert len(gif) == BUDGET
+
+
+def test_every_executed_trajectory_passed_the_check_and_touched_nothing(full_run: Path):
+    from arm_nbv import motion
+    from arm_nbv.robot import Robot
+    from arm_nbv.scene import load_scene
+
+    robot = Robot("ur5")
+    obstacles = load_scene("car").obstacles
+    for s in _steps(full_run):
+        last = s["motion"]["attempts"][-1]
+        assert last["status"] == "SUCCESS" and last["check"]["ok"]
+        assert last["execution"]["ok"] and last["execution"]["n_contacts"] == 0
+        traj = motion.Trajectory.load(full_run / s["trajectory"])
+        np.testing.assert_allclose(traj.q_start, s["q_start"], atol=1e-9)
+        np.testing.assert_allclose(traj.q_end, s["q_final"], atol=1e-6)
+        report = motion.check(traj, robot, obstacles)  # re-checked from disk, independently of the run
+        assert report.ok, report.summary()
+
+
+def test_the_chosen_view_was_reachable_and_reached(full_run: Path):
+    from arm_nbv.geometry import angle_between_rotations
+    from arm_nbv.robot import Robot
+
+    robot = Robot("ur5")
+    for s in _steps(full_run):
+        chosen = next(c for c in s["candidates"] if c["index"] == s["choice"]["candidate"])
+        assert chosen["reason"] == "REACHABLE"
+        target = np.asarray(s["choice"]["camera_to_world"])
+        taken = np.asarray(s["camera_to_world"])
+        assert np.linalg.norm(taken[:3, 3] - target[:3, 3]) < 5e-3
+        assert angle_between_rotations(taken[:3, :3], target[:3, :3]) < 0.02
+        assert s["reached"]
+        # the simulator's camera is where the model's forward kinematics puts it
+        np.testing.assert_allclose(robot.camera_pose(s["q_final"]), taken, atol=1e-4)
+
+
+def test_same_seed_same_views(tmp_path: Path, full_run: Path, planner_yaml: Path):
+    assert _run(tmp_path / "again", "--no-gif", "--no-summary", planner=planner_yaml) == 0
+    a, b = _steps(full_run), _steps(tmp_path / "again")
+    assert [s["choice"]["candidate"] for s in a] == [s["choice"]["candidate"] for s in b]
+    for sa, sb in zip(a, b):
+        np.testing.assert_allclose(sa["camera_to_world"], sb["camera_to_world"], atol=1e-9)
+        np.testing.assert_allclose(sa["q_final"], sb["q_final"], atol=1e-9)
+    np.testing.assert_array_equal(read_image(full_run / a[-1]["image"]), read_image(tmp_path / "again" / b[-1]["image"]))
+
+
+def test_resume_after_an_interruption_ends_like_an_uninterrupted_run(tmp_path: Path, full_run: Path,
+                                                                     planner_yaml: Path, monkeypatch, capsys):
+    from arm_nbv import mission
+
+    out = tmp_path / "cut"
+    real_step = mission.Mission.step
+    calls = {"n": 0}
+
+    def interrupted_step(self):  # Ctrl-C during the third view
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt
+        return real_step(self)
+
+    monkeypatch.setattr(mission.Mission, "step", interrupted_step)
+    assert _run(out, planner=planner_yaml) == 130
+    assert "--resume" in capsys.readouterr().err
+    monkeypatch.setattr(mission.Mission, "step", real_step)
+    assert len(_steps(out)) == 2 and not (out / "summary.png").exists()
+    with open(out / "steps.jsonl", "a") as f:  # and a torn line, as if killed while appending
+        f.write('{"step": 2, "kind": "pla')
+    assert cli.main(["run", "--resume", str(out), "--no-progress"]) == 0
+    a, b = _steps(full_run), _steps(out)
+    assert len(b) == BUDGET
+    assert [s["choice"]["candidate"] for s in a] == [s["choice"]["candidate"] for s in b]
+    for sa, sb in zip(a, b):
+        np.testing.assert_allclose(sa["camera_to_world"], sb["camera_to_world"], atol=1e-9)
+        assert sa["choice"]["utility"] == sb["choice"]["utility"] or (sa["choice"]["utility"] is None is sb["choice"]["utility"])
+    assert (out / "summary.png").is_file() and (out / "mission.gif").is_file()
+
+
+def test_unknown_names_list_the_known_ones(tmp_path: Path, capsys):
+    for flag, value, known in (("--robot", "ur55", "ur5"), ("--object", "carr", "teddy"), ("--planner", "greedy", "max-view-distance")):
+        assert cli.main(["run", flag, value, "--out", str(tmp_path / flag.strip("-")), "--no-progress"]) == 2
+        err = capsys.readouterr().err
+        assert value in err and known in err, err
+        assert not (tmp_path / flag.strip("-")).exists()  # nothing written for a bad request
+
+
+def test_refuses_to_overwrite_a_run(full_run: Path, capsys):
+    assert cli.main(["run", "--out", str(full_run), "--no-progress"]) == 2
+    assert "--resume" in capsys.readouterr().err
+
+
+def test_help_names_every_option(capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["run", "--help"])
+    text = capsys.readouterr().out
+    for opt in ("--robot", "--object", "--planner", "--budget", "--candidates", "--seed", "--out", "--gui", "--device",
+                "--resume", "--model", "--execution"):
+        assert opt in text
+
+
+# ----------------------------------------------------------------------- pieces
+def test_transforms_json_uses_opengl_axes_and_centres_the_object_for_instant_ngp():
+    K = Intrinsics.from_fov(40, 30, 50.0)
+    T = np.eye(4)
+    T[:3, 3] = [0.5, 0.2, 0.3]
+    doc = transforms_json(K, [{"file_path": "images/000.png", "camera_to_world": T}], object_center=(0.5, 0, 0.1),
+                          object_radius=0.1)
+    M = np.asarray(doc["frames"][0]["transform_matrix"])
+    # OpenGL camera: looks along −z, y up: the OpenCV forward axis is −z of the exported pose
+    np.testing.assert_allclose(M[:3, 2], -T[:3, 2])
+    np.testing.assert_allclose(M[:3, 1], -T[:3, 1])
+    np.testing.assert_allclose(M[:3, 0], T[:3, 0])
+    np.testing.assert_allclose(M[:3, 3], T[:3, 3])
+    assert doc["fl_x"] == pytest.approx(K.fx) and doc["w"] == 40 and doc["h"] == 30
+    assert doc["camera_angle_x"] == pytest.approx(2 * math.atan(20 / K.fx))
+    c = np.array([0.5, 0, 0.1]) * doc["scale"] + np.asarray(doc["offset"])
+    np.testing.assert_allclose(c, [0.5, 0.5, 0.5])
+    assert 0.1 * doc["scale"] == pytest.approx(0.4)
+
+
+def test_recorder_repairs_a_torn_last_line_and_images_round_trip(tmp_path: Path):
+    rec = RunRecorder(tmp_path)
+    rng = np.random.default_rng(0)
+    img = rng.random((5, 7, 3)).astype(np.float32)
+    path = rec.write_image(0, img)
+    np.testing.assert_array_equal(read_image(tmp_path / path), quantize(img))
+    rec.append_step({"step": 0, "x": np.float64(1.5), "q": np.arange(3)})
+    rec.append_step({"step": 1})
+    size = (tmp_path / "steps.jsonl").stat().st_size
+    with open(tmp_path / "steps.jsonl", "a") as f:
+        f.write('{"step": 2')
+    assert [s["step"] for s in rec.read_steps()] == [0, 1]
+    assert (tmp_path / "steps.jsonl").stat().st_size > size  # read alone does not touch the file
+    assert [s["step"] for s in rec.read_steps(repair=True)] == [0, 1]
+    assert (tmp_path / "steps.jsonl").stat().st_size == size
+    rec.append_step({"step": 2})
+    assert [s["step"] for s in rec.read_steps()] == [0, 1, 2]
+    assert rec.read_steps()[0]["q"] == [0, 1, 2]
+    depth = np.array([[0.5, 1.2345], [np.nan, 3.0]])
+    from arm_nbv.recorder import read_depth
+
+    np.testing.assert_allclose(read_depth(tmp_path / rec.write_depth(0, depth)), [[0.5, 1.234], [0.0, 3.0]], atol=1e-3)
+    assert not list(tmp_path.rglob("*.tmp"))  # no temporary file left behind

@@ -1,0 +1,168 @@
+"""ReachableViewScorer: every candidate back with a verdict, reachable ones ranked by the
+network's utility, the same ranking the mission's uncertainty planner makes, no simulator."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from arm_nbv import reach
+from arm_nbv.camera import Intrinsics
+from arm_nbv.planners import Collection, PlannerConfig, UncertaintyPlanner
+from arm_nbv.robot import Robot
+from arm_nbv.scene import load_camera_config, load_scene
+from arm_nbv.scorer import ReachableViewScorer, ScorerInputError, rank_by_utility
+from arm_nbv.views import sample_global, sample_local
+
+RES = (12, 12)  # tiny renderings keep the test quick; the ranking code is the same at 60 × 60
+RAYS = 36
+_MODEL = os.environ.get("ARM_NBV_TEST_MODEL")  # None: the shipped model
+
+
+@pytest.fixture(scope="module")
+def setup():
+    """UR5, the car scene, three images rendered by PyBullet at reachable views."""
+    import pybullet as p
+
+    from arm_nbv.nn import Renderer, load_model
+    from arm_nbv.sim.objects import load_into
+    from arm_nbv.sim.render import render_view
+
+    robot = Robot("ur5")
+    scene = load_scene("car")
+    hemi = scene.hemisphere
+    cam = load_camera_config()
+    intr = Intrinsics.from_fov(64, 64, cam.fov_deg)
+    rng = np.random.default_rng(1)
+    verdicts = reach.filter(robot, sample_global(hemi, 30, rng), robot.home, scene.obstacles, None, rng)
+    ok = [v for v in verdicts if v.reachable][:3]
+    assert len(ok) == 3
+    cid = p.connect(p.DIRECT)
+    try:
+        load_into(cid, scene)
+        images = np.stack([render_view(cid, v.camera_to_world, intr, cam.near, cam.far)[0] for v in ok])
+    finally:
+        p.disconnect(cid)
+    poses = np.stack([v.camera_to_world for v in ok])
+    q_now = ok[-1].q
+    candidates = sample_local(hemi, poses[-1], 16, np.random.default_rng(2))
+    renderer = Renderer(load_model(_MODEL))
+    scorer = ReachableViewScorer(robot, obstacles=scene.obstacles, scene_center=hemi.center, scene_radius=hemi.radius,
+                                 max_references=2, resolution=RES, rays_per_view=RAYS, renderer=renderer)
+    return dict(robot=robot, scene=scene, hemi=hemi, intr=intr, images=images, poses=poses, q_now=q_now,
+                candidates=candidates, scorer=scorer, renderer=renderer)
+
+
+def test_every_candidate_comes_back_ranked_with_its_reach_verdict(setup):
+    s = setup
+    res = s["scorer"].score(s["images"], s["poses"], s["candidates"], s["q_now"], s["intr"])
+    assert sorted(v.index for v in res.views) == list(range(len(s["candidates"])))
+    expected = reach.filter(s["robot"], s["candidates"], s["q_now"], s["scene"].obstacles, None,
+                            np.random.default_rng(0))
+    for v in res.views:
+        assert v.reason == expected[v.index].reason
+        np.testing.assert_allclose(v.target, s["candidates"][v.index])
+    assert 0 < res.n_reachable == sum(e.reachable for e in expected)
+    reachable = [v for v in res.views if v.reachable]
+    assert [v.rank for v in reachable] == list(range(len(reachable)))
+    assert all(v.rank == -1 and np.isnan(v.utility) for v in res.views if not v.reachable)
+    assert res.views[: len(reachable)] == tuple(reachable)  # reachable first
+    u = np.array([v.utility for v in reachable])
+    assert np.all(np.diff(u) <= 0) and np.all((u >= 0) & (u <= 0.25))
+    assert res.best is reachable[0] and res.ranking == tuple(v.index for v in reachable)
+    # a reachable verdict's q puts the camera at its pose, which is the candidate turned about its optical axis
+    for v in reachable:
+        T = s["robot"].camera_pose(v.q)
+        np.testing.assert_allclose(T, v.camera_to_world, atol=2e-3)
+        np.testing.assert_allclose(T[:3, 3], v.target[:3, 3], atol=2e-3)
+        np.testing.assert_allclose(T[:3, 2], v.target[:3, 2], atol=3e-3)
+        assert s["robot"].within_limits(v.q) and s["robot"].collision_checker(s["scene"].obstacles).is_free(v.q)
+
+
+def test_the_uncertainty_planner_makes_the_scorers_choice(setup):
+    s = setup
+    res = s["scorer"].score(s["images"], s["poses"], s["candidates"], s["q_now"], s["intr"])
+    verdicts = reach.filter(s["robot"], s["candidates"], s["q_now"], s["scene"].obstacles, None, np.random.default_rng(0))
+    reachable = [v for v in verdicts if v.reachable]
+    collection = Collection(s["intr"])
+    for img, pose in zip(s["images"], s["poses"]):
+        collection.add(img, pose)
+    cfg = PlannerConfig(strategy="uncertainty", max_references=2, resolution=RES, rays_per_view=RAYS)
+    ranking = UncertaintyPlanner(s["renderer"], s["hemi"], cfg).select(reachable, collection, np.random.default_rng(5))
+    assert [reachable[i].index for i in ranking.order] == list(res.ranking)
+    assert reachable[ranking.best].index == res.best.index
+    np.testing.assert_allclose(sorted(ranking.scores, reverse=True), [v.utility for v in res.views if v.reachable])
+
+
+def test_utility_is_the_mean_of_the_uncertainty_map_when_every_pixel_counts(setup):
+    s = setup
+    poses = s["candidates"][:4]
+    r = rank_by_utility(s["renderer"], s["images"], s["poses"], s["intr"], poses, scene_center=np.array(s["hemi"].center),
+                        scene_radius=s["hemi"].radius, max_references=3, resolution=RES, rays_per_view=None,
+                        return_maps=True)
+    assert r.uncertainty.shape == (4, *RES)
+    np.testing.assert_allclose(r.scores, r.uncertainty.reshape(4, -1).mean(1), rtol=1e-5, atol=1e-7)
+    assert np.all(r.scores[list(r.order)][:-1] >= r.scores[list(r.order)][1:])
+
+
+def test_uncertainty_maps_on_request(setup):
+    s = setup
+    res = s["scorer"].score(s["images"], s["poses"], s["candidates"][:6], s["q_now"], s["intr"], return_uncertainty=True)
+    for v in res.views:
+        if v.reachable:
+            assert v.uncertainty.shape == RES and np.all((v.uncertainty >= 0) & (v.uncertainty <= 0.25))
+        else:
+            assert v.uncertainty is None
+
+
+def test_uint8_images_score_like_their_float_version(setup):
+    s = setup
+    u8 = np.rint(s["images"] * 255).astype(np.uint8)
+    a = s["scorer"].score(u8, s["poses"], s["candidates"][:6], s["q_now"], s["intr"])
+    b = s["scorer"].score(u8.astype(np.float32) / 255, s["poses"], s["candidates"][:6], s["q_now"], s["intr"])
+    assert a.ranking == b.ranking
+    np.testing.assert_allclose([v.utility for v in a.views if v.reachable], [v.utility for v in b.views if v.reachable])
+
+
+@pytest.mark.parametrize("bad, argument", [
+    (dict(images=np.zeros((3, 64, 64))), "images"),
+    (dict(images=np.full((3, 64, 64, 3), 2.0)), "images"),
+    (dict(images=np.zeros((3, 32, 64, 3))), "images"),
+    (dict(poses=np.zeros((2, 4, 4))), "camera_to_world_poses"),
+    (dict(poses=np.tile(np.diag([1.0, 1, 2, 1]), (3, 1, 1))), "camera_to_world_poses"),
+    (dict(candidates=np.zeros((5, 3, 4))), "candidate_poses"),
+    (dict(q_now=np.zeros(4)), "q_now"),
+    (dict(intr=np.eye(3)), "intrinsics"),
+])
+def test_bad_input_is_named(setup, bad, argument):
+    s = setup
+    args = dict(images=s["images"], poses=s["poses"], candidates=s["candidates"][:3], q_now=s["q_now"], intr=s["intr"])
+    args.update(bad)
+    with pytest.raises(ScorerInputError) as err:
+        s["scorer"].score(args["images"], args["poses"], args["candidates"], args["q_now"], args["intr"])
+    assert err.value.argument == argument
+
+
+def test_no_reachable_candidate_is_a_value_and_best_explains(setup):
+    s = setup
+    far = np.eye(4)
+    far[:3, 3] = [3.0, 0.0, 0.5]  # 3 m away: beyond any UR5 configuration
+    res = s["scorer"].score(s["images"], s["poses"], far[None], s["q_now"], s["intr"])
+    assert res.n_reachable == 0 and res.ranking == () and res.views[0].reason == reach.Reason.NO_IK
+    with pytest.raises(Exception, match="none of the 1 candidates is reachable"):
+        res.best
+
+
+def test_the_scorer_never_imports_the_simulator():
+    code = ("import sys, numpy as np\n"
+            "import arm_nbv\n"
+            "from arm_nbv import ReachableViewScorer\n"
+            "import arm_nbv.scorer, arm_nbv.planners, arm_nbv.reach\n"
+            "bad = [m for m in sys.modules if m == 'pybullet' or m.startswith('arm_nbv.sim') or m == 'arm_nbv.cli'"
+            " or m == 'arm_nbv.mission']\n"
+            "assert not bad, bad\n")
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=str(__import__("pathlib").Path(__file__).parents[1]))
