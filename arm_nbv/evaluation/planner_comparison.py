@@ -1,0 +1,592 @@
+"""``arm-nbv eval planners``: NBV planners compared by how well their images render the
+object (the paper's simulator protocol, Sec. IV-C, Fig. 5/6), with the arm in the loop.
+
+Per object, robot and seed:
+
+1. **Test views** — ``test_views`` (100) views drawn uniformly from the *reachable* action
+   space: hemisphere views (:func:`arm_nbv.views.sample_global`) that pass
+   :func:`arm_nbv.reach.filter` from the robot's home configuration; each is captured once
+   in PyBullet with the arm at its IK solution and no sensor noise (the ground truth). They
+   depend only on (object, robot, seed, count), never on the planner, so every planner is
+   judged on the same views; each result records a hash of them and the aggregation checks
+   that the planners of a seed agree.
+2. **Mission** — each planner runs a full ``arm-nbv run`` mission (:class:`arm_nbv.mission.Mission`:
+   reach filter, OMPL, Ruckig, PyBullet execution, wrist-camera capture) with the same seed,
+   hence the same initial views, for ``budget`` images.
+3. **Rendering** — after every ``eval_every`` (2) measurements, every test view is rendered
+   by the network (the shipped model or ``--model``) from at most ``max_references`` (5) of
+   the images collected so far, the nearest by view direction, at ``resolution`` (default
+   32 × 32 px: the CPU budget; the ground truth is area-downsampled to the same size);
+   PSNR and SSIM (:mod:`arm_nbv.evaluation.metrics`, scikit-image) against the ground truth.
+
+Missions run through :mod:`arm_nbv.sweep` (a local process pool, or Ray with ``--ray``);
+each writes ``OUT/results/<id>.json`` as it finishes, and a rerun skips finished missions.
+Then ``OUT/measurements.csv`` (one row per mission, number of views and test view),
+``OUT/table.md`` and ``OUT/plots/*.png`` (PSNR and SSIM against the number of views with
+±1 standard-deviation bands, one figure per object and one over all objects) are written;
+the last line printed is one JSON object with ``psnr_<planner>`` and ``ssim_<planner>``
+(``-`` written ``_``) at the final budget, the mean over objects of the mean over seeds and
+test views.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import hashlib
+import io
+import json
+import logging
+import math
+import os
+import shutil
+import tempfile
+import time
+from collections import defaultdict
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ArmNbvError
+from ..sweep import MissionSpec, Outcome, load_results, make_executor, run_sweep
+
+log = logging.getLogger(__name__)
+
+__all__ = ["DEFAULT_PLANNERS", "DEFAULT_EXTRA_OBJECTS", "TestViews", "capture_test_views", "PlannerMission",
+           "evaluate_collection", "mission_specs", "aggregate", "write_outputs", "default_objects", "add_arguments",
+           "main"]
+
+DEFAULT_PLANNERS = ("uncertainty", "max-view-distance", "random")
+DEFAULT_EXTRA_OBJECTS = ("car", "indoor")
+HELD_OUT = "held-out"
+"""Word of ``--objects`` that stands for the held-out (test-split) objects of the training data."""
+TEST_VIEW_STREAM = 7_100_001
+"""Second word of the seed sequence of the test views (keeps them apart from the mission's draws)."""
+
+
+def default_objects() -> list[str]:
+    """The held-out objects of the data split, then ``car`` and ``indoor``."""
+    return _held_out() + list(DEFAULT_EXTRA_OBJECTS)
+
+
+def _held_out() -> list[str]:
+    from ..data import TEST_RANGE
+
+    return [f"random:{i:03d}" for i in TEST_RANGE]
+
+
+# ------------------------------------------------------------------------------ test views
+@dataclass(frozen=True, eq=False)
+class TestViews:
+    """The fixed test views of one (object, robot, seed)."""
+
+    camera_to_world: np.ndarray
+    """``(T, 4, 4)`` poses of the ground-truth images (simulator link state)."""
+    rgb: np.ndarray
+    """``(T, h, w, 3)`` float32 ground truth at the evaluation resolution."""
+    q: np.ndarray
+    """``(T, nq)`` configurations [rad] they were captured at."""
+    sampled: int
+    """Hemisphere views drawn to find the ``T`` reachable ones."""
+
+    @property
+    def digest(self) -> str:
+        return hashlib.sha1(np.round(self.camera_to_world, 5).tobytes()).hexdigest()[:16]
+
+
+def capture_test_views(robot, scene, camera, seed: int, count: int, resolution: tuple[int, int],
+                       max_sampled: int | None = None) -> TestViews:
+    """Draw ``count`` reachable hemisphere views (seeded by ``seed``) and capture them.
+
+    Raises:
+        ArmNbvError: fewer than ``count`` reachable views among ``max_sampled`` (default 40 ×
+            ``count``) drawn.
+    """
+    from .. import reach, views
+    from ..nn.render import resize_images
+    from ..sim import World
+
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), TEST_VIEW_STREAM]))
+    hemisphere = scene.hemisphere
+    obstacles = tuple(scene.obstacles)
+    max_sampled = max_sampled or 40 * count
+    chosen, sampled = [], 0
+    while len(chosen) < count and sampled < max_sampled:
+        n = min(max(2 * (count - len(chosen)), 16), max_sampled - sampled)
+        poses = views.sample_global(hemisphere, n, rng)
+        sampled += n
+        chosen += [v for v in reach.filter(robot, poses, robot.home, obstacles, None, rng) if v.reachable]
+    if len(chosen) < count:
+        raise ArmNbvError(f"only {len(chosen)} of {sampled} hemisphere views of '{scene.name}' are reachable by "
+                          f"{robot.config.name}; ask for fewer test views (--test-views) or widen the hemisphere")
+    chosen = chosen[:count]
+    h, w = resolution
+    rgb, poses, qs = [], [], []
+    with World(robot, scene, camera=camera, noise_std=0.0, seed=int(seed)) as world:
+        for v in chosen:
+            world.set_configuration(v.q)
+            cap = world.capture()
+            rgb.append(resize_images(cap.rgb[None], h, w)[0])
+            poses.append(cap.camera_to_world)
+            qs.append(np.asarray(v.q, float))
+    return TestViews(np.stack(poses), np.stack(rgb).astype(np.float32), np.stack(qs), sampled)
+
+
+def evaluation_points(budget: int, every: int, initial: int = 2) -> list[int]:
+    """Numbers of collected images at which the test views are rendered: ``initial``,
+    then every ``every`` more, and the full budget."""
+    points = list(range(min(initial, budget), budget + 1, every))
+    if not points or points[-1] != budget:
+        points.append(budget)
+    return points
+
+
+def evaluate_collection(renderer, images: np.ndarray, camera_to_world: np.ndarray, intrinsics, hemisphere,
+                        test: TestViews, points: Sequence[int], max_references: int = 5,
+                        seed: int = 0) -> dict[str, list]:
+    """PSNR and SSIM of every test view rendered from the first ``n`` collected images,
+    for each ``n`` in ``points`` (the ``max_references`` nearest of them by direction).
+
+    Returns ``{"n_views": [...], "psnr": [[T values] per n], "ssim": [...]}``.
+    """
+    from ..nn.render import nearest_references
+    from .metrics import psnr_ssim_batch
+
+    h, w = test.rgb.shape[1:3]
+    encoded = renderer.encode(images, camera_to_world, intrinsics, scene_center=hemisphere.center,
+                              scene_radius=hemisphere.radius)
+    center = np.asarray(hemisphere.center, float)
+    out = {"n_views": [], "psnr": [], "ssim": []}
+    for n in points:
+        idx = nearest_references(camera_to_world[:n], test.camera_to_world, center, max_references)
+        res = renderer.render(encoded, test.camera_to_world, (h, w), reference_indices=[list(r) for r in idx],
+                              seed=seed)
+        p, s = psnr_ssim_batch(res.rgb, test.rgb)
+        out["n_views"].append(int(n))
+        out["psnr"].append([round(float(x), 4) for x in p])
+        out["ssim"].append([round(float(x), 5) for x in s])
+    return out
+
+
+# ------------------------------------------------------------------------------ one mission
+def _file_digest(path: str | os.PathLike) -> str:
+    h = hashlib.sha1()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()[:12]
+
+
+@dataclass(frozen=True)
+class PlannerMission:
+    """The sweep's mission function (picklable): run ``spec``'s mission and evaluate it.
+
+    Attributes:
+        runs_dir: Keep each mission's run directory as ``runs_dir/<id>``; None writes it to
+            a temporary folder that is removed (what remote workers do).
+    """
+
+    runs_dir: str | None = None
+
+    def __call__(self, spec: MissionSpec) -> dict:
+        import torch
+
+        from ..mission import Mission, MissionConfig
+        from ..nn import Renderer, load_model
+        from ..planners import load_planner_config
+        from ..robot import Robot
+        from ..scene import load_camera_config, load_scene
+
+        s = spec.settings_dict
+        t0 = time.perf_counter()
+        robot = Robot(spec.robot)
+        scene = load_scene(spec.object)
+        camera = load_camera_config()
+        resolution = tuple(int(v) for v in s["resolution"])
+        test = capture_test_views(robot, scene, camera, spec.seed, int(s["test_views"]), resolution)
+        t_test = time.perf_counter() - t0
+
+        overrides = {"budget": spec.budget, "save_uncertainty": False}
+        if s.get("candidates"):
+            overrides["candidates"] = int(s["candidates"])
+        planner = load_planner_config(spec.planner, **overrides)
+        cfg = MissionConfig(robot=spec.robot, object=spec.object, planner=planner, seed=spec.seed,
+                            model=s.get("model"), third_person=False, gif=False, summary=False)
+        tmp = None
+        if self.runs_dir is None:
+            tmp = tempfile.mkdtemp(prefix="arm-nbv-mission-")
+            run_dir = Path(tmp)
+        else:
+            run_dir = Path(self.runs_dir) / spec.id
+            if run_dir.exists():  # an unfinished earlier attempt of this very mission
+                shutil.rmtree(run_dir)
+        try:
+            t1 = time.perf_counter()
+            with Mission(cfg, run_dir) as mission:
+                summary = mission.run()
+                images = mission.collection.image_array
+                poses = mission.collection.pose_array
+                intrinsics = mission.intrinsics
+            t_mission = time.perf_counter() - t1
+        finally:
+            if tmp is not None:
+                shutil.rmtree(tmp, ignore_errors=True)
+
+        t2 = time.perf_counter()
+        renderer = Renderer(load_model(s.get("model")), device="cpu")
+        with torch.inference_mode():
+            metrics = evaluate_collection(renderer, images, poses, intrinsics, scene.hemisphere, test,
+                                          evaluation_points(spec.budget, int(s["eval_every"])),
+                                          int(s["max_references"]), seed=spec.seed)
+        t_eval = time.perf_counter() - t2
+        return {
+            **metrics,
+            "test_views": len(test.camera_to_world),
+            "test_views_sha": test.digest,
+            "test_views_sampled": test.sampled,
+            "resolution": list(resolution),
+            "collected_camera_to_world": np.round(poses, 6).tolist(),
+            "views_reached": summary.reached_fraction,
+            "timings_s": {"test_views": round(t_test, 2), "mission": round(t_mission, 2), "render": round(t_eval, 2),
+                          "total": round(time.perf_counter() - t0, 2)},
+        }
+
+
+def mission_specs(objects: Sequence[str], robots: Sequence[str], planners: Sequence[str], seeds: Sequence[int],
+                  budget: int, test_views: int = 100, resolution: tuple[int, int] = (32, 32), eval_every: int = 2,
+                  max_references: int = 5, model: str | None = None, candidates: int | None = None) -> list[MissionSpec]:
+    """Every (object, robot, planner, seed) of a comparison; the evaluation settings and
+    the model (by content) are part of each mission's id."""
+    from ..nn import DEFAULT_CHECKPOINT
+
+    model_path = Path(model) if model else DEFAULT_CHECKPOINT
+    if not model_path.is_file():
+        raise ArmNbvError(f"{model_path}: no such model checkpoint; pass --model PATH (made by `arm-nbv train`)")
+    settings = {"test_views": int(test_views), "resolution": [int(resolution[0]), int(resolution[1])],
+                "eval_every": int(eval_every), "max_references": int(max_references),
+                "model": str(model_path.resolve()) if model else None, "model_sha": _file_digest(model_path)}
+    if candidates:
+        settings["candidates"] = int(candidates)
+    return [MissionSpec(o, r, p, int(seed), int(budget), settings)
+            for o in objects for r in robots for p in planners for seed in seeds]
+
+
+# ------------------------------------------------------------------------------ aggregation
+@dataclass(frozen=True)
+class Comparison:
+    """The aggregated results of a sweep."""
+
+    rows: list[dict]
+    """One per (mission, number of views, test view)."""
+    groups: list[str]
+    """Object labels (``object`` or ``object @ robot`` with several robots), in sweep order."""
+    planners: list[str]
+    points: list[int]
+    """Numbers of views evaluated (those every mission of the sweep has)."""
+    stats: dict
+    """``stats[group][planner][n] = (mean PSNR, std, mean SSIM, std, measurements, missions)``;
+    group ``"all objects"`` pools every object."""
+    failures: list[dict]
+    """``{"id", "object", "robot", "planner", "seed", "error"}`` of failed or missing missions."""
+    budget: int
+
+
+ALL = "all objects"
+
+
+def _label(obj: str, robot: str, several_robots: bool) -> str:
+    return f"{obj} @ {robot}" if several_robots else obj
+
+
+def aggregate(specs: Sequence[MissionSpec], results_dir: str | os.PathLike) -> Comparison:
+    """Read the result files of ``specs`` and compute the statistics."""
+    records = {r["id"]: r for r in load_results(results_dir, specs)}
+    several_robots = len({s.robot for s in specs}) > 1
+    groups = list(dict.fromkeys(_label(s.object, s.robot, several_robots) for s in specs))
+    planners = list(dict.fromkeys(s.planner for s in specs))
+    rows, failures = [], []
+    digests: dict[tuple, set] = defaultdict(set)
+    for spec in specs:
+        rec = records.get(spec.id)
+        base = {"object": spec.object, "robot": spec.robot, "planner": spec.planner, "seed": spec.seed}
+        if rec is None or rec.get("status") != "ok":
+            failures.append({"id": spec.id, **base, "error": "not run" if rec is None else rec.get("error", "")})
+            continue
+        res = rec["result"]
+        digests[(spec.object, spec.robot, spec.seed)].add(res["test_views_sha"])
+        for n, ps, ss in zip(res["n_views"], res["psnr"], res["ssim"]):
+            for t, (p, s) in enumerate(zip(ps, ss)):
+                rows.append({**base, "n_views": int(n), "test_view": t, "psnr": float(p), "ssim": float(s)})
+    for key, d in digests.items():
+        if len(d) > 1:
+            raise ArmNbvError(f"the planners of {key} were evaluated on different test views {sorted(d)}: results from "
+                              f"different versions are mixed in {results_dir}; remove them and rerun")
+    budget = max((s.budget for s in specs), default=0)
+    per_mission_points = defaultdict(set)
+    for r in rows:
+        per_mission_points[(r["object"], r["robot"], r["planner"], r["seed"])].add(r["n_views"])
+    points = sorted(set.intersection(*per_mission_points.values())) if per_mission_points else []
+    buckets: dict[tuple, list] = defaultdict(list)
+    missions: dict[tuple, set] = defaultdict(set)
+    for r in rows:
+        g = _label(r["object"], r["robot"], several_robots)
+        for group in (g, ALL):
+            buckets[(group, r["planner"], r["n_views"])].append((r["psnr"], r["ssim"]))
+            missions[(group, r["planner"], r["n_views"])].add((r["object"], r["robot"], r["seed"]))
+    stats: dict = {}
+    for group in groups + [ALL]:
+        stats[group] = {}
+        for planner in planners:
+            stats[group][planner] = {}
+            for n in points:
+                vals = np.array(buckets.get((group, planner, n), []), float).reshape(-1, 2)
+                if len(vals) == 0:
+                    continue
+                finite = vals[np.isfinite(vals[:, 0])]
+                stats[group][planner][n] = (float(np.mean(finite[:, 0])), float(np.std(finite[:, 0])),
+                                            float(np.mean(vals[:, 1])), float(np.std(vals[:, 1])), len(vals),
+                                            len(missions[(group, planner, n)]))
+    return Comparison(rows, groups, planners, points, stats, failures, budget)
+
+
+def final_figures(comp: Comparison) -> dict[str, float]:
+    """``psnr_<planner>``, ``ssim_<planner>`` at the final evaluated budget: mean over
+    objects of each object's mean over seeds and test views."""
+    out: dict[str, float] = {}
+    if not comp.points:
+        return out
+    n = comp.points[-1]
+    for planner in comp.planners:
+        per_obj = [comp.stats[g][planner][n] for g in comp.groups if n in comp.stats[g].get(planner, {})]
+        key = planner.replace("-", "_")
+        out[f"psnr_{key}"] = float(np.mean([s[0] for s in per_obj])) if per_obj else float("nan")
+        out[f"ssim_{key}"] = float(np.mean([s[2] for s in per_obj])) if per_obj else float("nan")
+    out["views"] = int(n)
+    return out
+
+
+def _csv_text(rows: list[dict]) -> str:
+    buf = io.StringIO()
+    fields = ["object", "robot", "planner", "seed", "n_views", "test_view", "psnr", "ssim"]
+    w = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
+    w.writeheader()
+    key = lambda r: (r["object"], r["robot"], r["planner"], r["seed"], r["n_views"], r["test_view"])  # noqa: E731
+    for r in sorted(rows, key=key):
+        w.writerow({**r, "psnr": f"{r['psnr']:.4f}", "ssim": f"{r['ssim']:.5f}"})
+    return buf.getvalue()
+
+
+def _pm(mean: float, std: float, digits: int) -> str:
+    return f"{mean:.{digits}f} ± {std:.{digits}f}"
+
+
+def markdown_table(comp: Comparison, settings: dict) -> str:
+    """Two Markdown tables: every object at the final budget, and all objects against the
+    number of views."""
+    lines = []
+    if comp.points:
+        n = comp.points[-1]
+        lines += [f"### PSNR / SSIM of the test views after {n} views (mean ± std over seeds and test views)", "",
+                  "| object | planner | missions | PSNR [dB] | SSIM |", "| --- | --- | ---: | ---: | ---: |"]
+        for group in comp.groups + ([ALL] if len(comp.groups) > 1 else []):
+            for planner in comp.planners:
+                st = comp.stats[group][planner].get(n)
+                if st is None:
+                    continue
+                name = f"**{group}**" if group == ALL else group
+                lines.append(f"| {name} | {planner} | {st[5]} | {_pm(st[0], st[1], 2)} | {_pm(st[2], st[3], 3)} |")
+        lines += ["", f"### {ALL}: PSNR [dB] / SSIM against the number of views", "",
+                  "| planner | " + " | ".join(f"{p} views" for p in comp.points) + " |",
+                  "| --- | " + " | ".join("---:" for _ in comp.points) + " |"]
+        for planner in comp.planners:
+            cells = []
+            for p in comp.points:
+                st = comp.stats[ALL][planner].get(p)
+                cells.append("–" if st is None else f"{st[0]:.2f} / {st[2]:.3f}")
+            lines.append(f"| {planner} | " + " | ".join(cells) + " |")
+    else:
+        lines.append("No finished missions.")
+    lines += ["", "Settings: " + ", ".join(f"{k} = {v}" for k, v in settings.items())]
+    if comp.failures:
+        lines += ["", f"{len(comp.failures)} missions failed or did not run (left out above):", ""]
+        lines += [f"- `{f['id']}`: {f['error']}" for f in comp.failures]
+    return "\n".join(lines) + "\n"
+
+
+def _slug(text: str) -> str:
+    import re
+
+    if "/" in text or "\\" in text:
+        text = Path(text).stem
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_") or "object"
+
+
+def _plot(comp: Comparison, group: str, path: Path) -> bytes:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.4))
+    for planner in comp.planners:
+        st = comp.stats[group][planner]
+        xs = [n for n in comp.points if n in st]
+        if not xs:
+            continue
+        for ax, (m, s) in zip(axes, ((0, 1), (2, 3))):
+            mean = np.array([st[n][m] for n in xs])
+            std = np.array([st[n][s] for n in xs])
+            (line,) = ax.plot(xs, mean, marker="o", ms=3, label=planner)
+            ax.fill_between(xs, mean - std, mean + std, color=line.get_color(), alpha=0.18, linewidth=0)
+    for ax, name in zip(axes, ("PSNR [dB]", "SSIM")):
+        ax.set_xlabel("number of views")
+        ax.set_ylabel(name)
+        ax.set_xticks(comp.points)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"{group}: test views rendered from the collected images (mean ± std)", fontsize=10)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def _write_if_changed(path: Path, data: bytes) -> None:
+    """Write atomically, and only when the content differs (a rerun that changes nothing
+    leaves the files as they were)."""
+    if path.is_file() and path.read_bytes() == data:
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def write_outputs(comp: Comparison, out: str | os.PathLike, settings: dict) -> dict[str, Path]:
+    """``measurements.csv``, ``table.md``, ``plots/<object>.png`` and ``plots/all_objects.png``."""
+    out = Path(out)
+    paths = {"csv": out / "measurements.csv", "table": out / "table.md"}
+    _write_if_changed(paths["csv"], _csv_text(comp.rows).encode())
+    _write_if_changed(paths["table"], markdown_table(comp, settings).encode())
+    if comp.points:
+        for group in comp.groups + [ALL]:
+            name = "all_objects" if group == ALL else _slug(group)
+            p = out / "plots" / f"{name}.png"
+            _write_if_changed(p, _plot(comp, group, p))
+            paths[f"plot:{group}"] = p
+    return paths
+
+
+# ------------------------------------------------------------------------------ CLI
+def _words(text: str) -> list[str]:
+    return [w.strip() for w in text.split(",") if w.strip()]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.formatter_class = argparse.ArgumentDefaultsHelpFormatter
+    parser.description = ("Compare NBV planners as the paper does (Sec. IV-C): per object and seed, fixed reachable "
+                          "test views; each planner runs its mission; every 2 views the test views are rendered from "
+                          "the 5 nearest collected images and scored by PSNR/SSIM.")
+    parser.add_argument("--objects", default=f"{HELD_OUT},{','.join(DEFAULT_EXTRA_OBJECTS)}",
+                        help=f"comma-separated objects ('{HELD_OUT}' = the 100 held-out objects of the data split)")
+    parser.add_argument("--object", action="append", default=[], metavar="PATH",
+                        help="a .obj/.stl/.urdf (or object name) to use instead of --objects; repeatable")
+    parser.add_argument("--robots", default="ur5", help="comma-separated robot presets or YAML paths")
+    parser.add_argument("--planners", default=",".join(DEFAULT_PLANNERS), help="comma-separated planner presets")
+    parser.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 per object and planner")
+    parser.add_argument("--budget", type=int, default=20, help="images per mission, the 2 initial ones included")
+    parser.add_argument("--test-views", type=int, default=100, help="fixed test views per object and seed")
+    parser.add_argument("--resolution", type=int, nargs=2, default=(32, 32), metavar=("H", "W"),
+                        help="resolution [px] at which test views are rendered and scored")
+    parser.add_argument("--eval-every", type=int, default=2, help="render the test views after every N measurements")
+    parser.add_argument("--max-references", type=int, default=5, help="nearest collected images per test view")
+    parser.add_argument("--candidates", type=int, default=None, help="reachable candidates per planning step "
+                        "(default: the planner presets', 50)")
+    parser.add_argument("--model", default=None, help="renderer checkpoint for planning and evaluation "
+                        "(default: the shipped model)")
+    parser.add_argument("--out", default="runs/eval_planners", help="output folder (results/, CSV, table, plots)")
+    parser.add_argument("--processes", type=int, default=1, help="local worker processes")
+    parser.add_argument("--ray", metavar="ADDRESS", default=None,
+                        help="run the missions on a Ray cluster ('auto', 'ray://host:10001', or 'local')")
+    parser.add_argument("--no-retry-failed", action="store_true", help="keep failed missions as failed on a rerun")
+    parser.add_argument("--keep-runs", action=argparse.BooleanOptionalAction, default=None,
+                        help="keep each mission's run directory under OUT/runs (default: yes, unless --ray)")
+
+
+def main(args: argparse.Namespace) -> int:
+    from ..bench._report import emit
+
+    for name in ("seeds", "budget", "test_views", "eval_every", "max_references", "processes"):
+        if getattr(args, name) < 1:
+            raise ArmNbvError(f"--{name.replace('_', '-')} must be at least 1, got {getattr(args, name)}")
+    if args.budget < 2:
+        raise ArmNbvError(f"--budget must be at least 2 (the two initial views), got {args.budget}")
+    if args.object:
+        objects = list(args.object)
+    else:
+        objects = []
+        for w in _words(args.objects):
+            objects += _held_out() if w == HELD_OUT else [w]
+    robots, planners = _words(args.robots), _words(args.planners)
+    _validate(objects, robots, planners)
+    specs = mission_specs(objects, robots, planners, range(args.seeds), args.budget, args.test_views,
+                          tuple(args.resolution), args.eval_every, args.max_references, args.model, args.candidates)
+    out = Path(args.out)
+    keep = args.keep_runs if args.keep_runs is not None else args.ray is None
+    task = PlannerMission(str(out / "runs") if keep else None)
+    executor = make_executor(args.ray, args.processes)
+    done = [0]
+
+    def progress(o: Outcome) -> None:
+        done[0] += 1
+        state = "ok" if o.ok else f"FAILED ({o.error})"
+        t = (o.result or {}).get("timings_s", {}).get("total", float("nan"))
+        print(f"[{done[0]}/{len(todo_ids)}] {o.spec.id}: {state} {t:.0f} s", flush=True)
+
+    todo_ids = [s.id for s in specs]
+    t0 = time.perf_counter()
+    try:
+        report = run_sweep(specs, task, out / "results", executor, retry_failed=not args.no_retry_failed,
+                           on_outcome=progress)
+    finally:
+        executor.close()
+    comp = aggregate(specs, out / "results")
+    settings = {"objects": len(objects), "robots": ",".join(robots), "seeds": args.seeds, "budget": args.budget,
+                "test views": args.test_views, "render resolution": f"{args.resolution[0]}x{args.resolution[1]} px",
+                "references": f"<= {args.max_references} nearest", "every": f"{args.eval_every} views",
+                "model": args.model or "shipped default"}
+    paths = write_outputs(comp, out, settings)
+    print(paths["table"].read_text())
+    print(f"{report.summary()}\nwrote {paths['csv']}, {paths['table']} and {out / 'plots'}/ "
+          f"in {time.perf_counter() - t0:.0f} s")
+    rows = []
+    if comp.points:
+        n = comp.points[-1]
+        for planner in comp.planners:
+            st = comp.stats[ALL][planner].get(n)
+            if st is not None:
+                rows.append({"planner": planner, "views": n, "missions": st[5], "psnr": st[0], "psnr_std": st[1],
+                             "ssim": st[2], "ssim_std": st[3]})
+    figures = final_figures(comp)
+    figures.update({"missions": len(specs), "failed": len(comp.failures)})
+    emit(rows, figures, title="planner comparison, all objects, final budget")
+    return 0 if not comp.failures else 1
+
+
+def _validate(objects: Sequence[str], robots: Sequence[str], planners: Sequence[str]) -> None:
+    """Bad names fail here, before any mission starts, with the known names listed."""
+    from ..planners import load_planner_config
+    from ..robot import load_robot_config
+    from ..scene import load_scene_config
+
+    if not objects or not robots or not planners:
+        raise ArmNbvError("need at least one object, one robot and one planner")
+    for r in robots:
+        load_robot_config(r)
+    for p in planners:
+        load_planner_config(p)
+    for o in dict.fromkeys(objects):
+        load_scene_config(o)

@@ -1,0 +1,152 @@
+"""The planner comparison: fixed reachable test views, aggregation, a tiny sweep that
+writes the CSV, the table and the plots and resumes without changing anything."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from arm_nbv.evaluation.planner_comparison import (ALL, aggregate, capture_test_views, evaluation_points,
+                                                   final_figures, markdown_table, mission_specs, write_outputs)
+from arm_nbv.sweep import MissionSpec, result_path
+
+
+@pytest.fixture(scope="module")
+def tiny_model(tmp_path_factory):
+    """A small, randomly initialised renderer: the plumbing under test does not depend on
+    what the network learned, and it keeps the sweep quick."""
+    import torch
+
+    from arm_nbv.nn import ModelConfig, UncertaintyNetwork, save_checkpoint
+
+    torch.manual_seed(0)
+    cfg = ModelConfig(input_height=32, input_width=32, encoder_channels=(8, 16), feature_dim=8, pe_frequencies=2,
+                      feat_hidden=16, agg_dim=8, lstm_hidden=8, out_hidden=16, steps=4)
+    path = tmp_path_factory.mktemp("model") / "tiny.pt"
+    save_checkpoint(path, UncertaintyNetwork(cfg))
+    return str(path)
+
+
+def test_evaluation_points_every_two_views_up_to_the_budget():
+    assert evaluation_points(20, 2) == [2, 4, 6, 8, 10, 12, 14, 16, 18, 20]
+    assert evaluation_points(5, 2) == [2, 4, 5]
+    assert evaluation_points(4, 3) == [2, 4]
+
+
+def test_test_views_are_reachable_captured_where_the_arm_puts_the_camera_and_seeded():
+    from arm_nbv.robot import Robot
+    from arm_nbv.scene import load_camera_config, load_scene
+
+    robot, scene, camera = Robot("ur5"), load_scene("random:900"), load_camera_config()
+    a = capture_test_views(robot, scene, camera, seed=3, count=4, resolution=(12, 16))
+    assert a.rgb.shape == (4, 12, 16, 3) and a.rgb.dtype == np.float32 and a.sampled >= 4
+    assert 0.0 <= a.rgb.min() and a.rgb.max() <= 1.0 and a.rgb.std() > 0.01  # a real image, not blank
+    checker = robot.collision_checker(scene.obstacles)
+    h = scene.hemisphere
+    for T, q in zip(a.camera_to_world, a.q):
+        assert checker.is_valid(q)
+        assert np.allclose(robot.camera_pose(q), T, atol=2e-3)  # the image is taken at FK(q)
+        assert np.linalg.norm(T[:3, 3] - np.asarray(h.center)) == pytest.approx(h.radius, abs=3e-3)
+        to_center = (np.asarray(h.center) - T[:3, 3]) / h.radius
+        assert float(to_center @ T[:3, 2]) > 0.999  # looking at the centre
+    b = capture_test_views(robot, scene, camera, seed=3, count=4, resolution=(12, 16))
+    assert b.digest == a.digest and np.array_equal(a.rgb, b.rgb)
+    assert capture_test_views(robot, scene, camera, seed=4, count=4, resolution=(12, 16)).digest != a.digest
+
+
+def _fake_results(tmp_path):
+    """Result files with known numbers: PSNR = 20 + planner offset + n + test view."""
+    specs = [MissionSpec(o, "ur5", p, s, 4, {"k": 1}) for o in ("a", "b") for p in ("uncertainty", "random")
+             for s in (0, 1)]
+    offset = {"uncertainty": 2.0, "random": 0.0}
+    for spec in specs:
+        res = {"n_views": [2, 4], "test_views_sha": f"{spec.object}{spec.seed}",
+               "psnr": [[20 + offset[spec.planner] + n + t + (spec.object == "b") for t in range(3)] for n in (2, 4)],
+               "ssim": [[0.5 + 0.01 * n] * 3 for n in (2, 4)]}
+        record = {"id": spec.id, "spec": spec.to_dict(), "status": "ok", "result": res}
+        path = result_path(tmp_path, spec)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(record))
+    return specs
+
+
+def test_aggregation_statistics_match_the_numbers_written(tmp_path):
+    specs = _fake_results(tmp_path)
+    missing = MissionSpec("c", "ur5", "random", 0, 4, {"k": 1})
+    comp = aggregate(specs + [missing], tmp_path)
+    assert comp.points == [2, 4] and comp.groups == ["a", "b", "c"] and len(comp.rows) == 8 * 2 * 3
+    mean, std, ssim_mean, _, count, missions = comp.stats["a"]["uncertainty"][4]
+    assert mean == pytest.approx(20 + 2 + 4 + 1) and std == pytest.approx(np.std([0, 1, 2, 0, 1, 2]))
+    assert ssim_mean == pytest.approx(0.54) and count == 6 and missions == 2
+    assert comp.stats[ALL]["random"][2][0] == pytest.approx(np.mean([22, 23, 24, 23, 24, 25]))
+    figures = final_figures(comp)
+    assert figures["psnr_uncertainty"] == pytest.approx((27 + 28) / 2)
+    assert figures["psnr_random"] == pytest.approx((25 + 26) / 2) and figures["ssim_random"] == pytest.approx(0.54)
+    assert [f["object"] for f in comp.failures] == ["c"] and comp.failures[0]["error"] == "not run"
+    text = markdown_table(comp, {"seeds": 2})
+    assert "| a | uncertainty | 2 | 27.00 ± 0.82 | 0.540 ± 0.000 |" in text and "1 missions failed" in text
+    # planners of one seed evaluated on different test views: refused
+    bad = json.loads(result_path(tmp_path, specs[0]).read_text())
+    bad["result"]["test_views_sha"] = "other"
+    result_path(tmp_path, specs[0]).write_text(json.dumps(bad))
+    from arm_nbv.errors import ArmNbvError
+
+    with pytest.raises(ArmNbvError, match="different test views"):
+        aggregate(specs, tmp_path)
+
+
+def test_outputs_are_rewritten_only_when_they_change(tmp_path):
+    specs = _fake_results(tmp_path / "results")
+    comp = aggregate(specs, tmp_path / "results")
+    paths = write_outputs(comp, tmp_path, {"seeds": 2})
+    assert {"csv", "table", "plot:a", "plot:b", f"plot:{ALL}"} <= set(paths)
+    stamps = {k: p.stat().st_mtime_ns for k, p in paths.items()}
+    write_outputs(aggregate(specs, tmp_path / "results"), tmp_path, {"seeds": 2})
+    assert {k: p.stat().st_mtime_ns for k, p in paths.items()} == stamps
+    lines = paths["csv"].read_text().splitlines()
+    assert lines[0] == "object,robot,planner,seed,n_views,test_view,psnr,ssim" and len(lines) == 1 + 48
+
+
+@pytest.mark.slow
+def test_tiny_sweep_writes_csv_table_plots_and_resumes_without_changes(tmp_path, tiny_model, capsys):
+    from arm_nbv.cli import main
+
+    out = tmp_path / "eval"
+    argv = ["eval", "planners", "--objects", "random:900,random:901", "--seeds", "2", "--budget", "4",
+            "--test-views", "3", "--resolution", "16", "16", "--candidates", "8", "--model", tiny_model,
+            "--out", str(out), "--processes", "2"]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    figures = json.loads(text.strip().splitlines()[-1])
+    for planner in ("uncertainty", "max_view_distance", "random"):
+        assert math.isfinite(figures[f"psnr_{planner}"]) and 0 < figures[f"ssim_{planner}"] <= 1
+    assert figures["missions"] == 12 and figures["failed"] == 0 and figures["views"] == 4
+    rows = (out / "measurements.csv").read_text().splitlines()
+    assert len(rows) == 1 + 12 * 2 * 3  # missions × evaluation points (2, 4) × test views
+    table = (out / "table.md").read_text()
+    assert all(p in table for p in ("uncertainty", "max-view-distance", "random", "random:901"))
+    plots = sorted(p.name for p in (out / "plots").glob("*.png"))
+    assert plots == ["all_objects.png", "random_900.png", "random_901.png"]
+    results = sorted((out / "results").glob("*.json"))
+    assert len(results) == 12
+    records = [json.loads(p.read_text()) for p in results]
+    shas = {}
+    for r in records:
+        assert r["status"] == "ok" and len(r["result"]["collected_camera_to_world"]) == 4
+        key = (r["spec"]["object"], r["spec"]["seed"])
+        shas.setdefault(key, set()).add(r["result"]["test_views_sha"])
+    assert all(len(s) == 1 for s in shas.values())  # every planner saw the same test views
+    before = {p: (p.read_bytes(), p.stat().st_mtime_ns) for p in out.rglob("*") if p.is_file() and "runs" not in p.parts}
+    assert main(argv) == 0
+    again = capsys.readouterr().out
+    assert "12 already done, 0 ran" in again and again.strip().splitlines()[-1] == text.strip().splitlines()[-1]
+    after = {p: (p.read_bytes(), p.stat().st_mtime_ns) for p in out.rglob("*") if p.is_file() and "runs" not in p.parts}
+    assert after == before
+
+
+def test_mission_specs_refuse_a_missing_model(tmp_path):
+    from arm_nbv.errors import ArmNbvError
+
+    with pytest.raises(ArmNbvError, match="no such model checkpoint"):
+        mission_specs(["car"], ["ur5"], ["random"], [0], 4, model=str(tmp_path / "nope.pt"))
