@@ -1,6 +1,7 @@
 """The calibration baselines: volume rendering + ray entropy (Lee et al.) and the
 confidence loss (Rosu et al.)."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -105,6 +106,9 @@ def _rays_and_refs(model, seed=0):
     r = Renderer(model)
     enc = r.encode(images, ref_poses, intr, np.zeros(3), 0.75)
     refs = r._gather(enc, np.array([[0, 1, 2]]), np.ones((1, 3), bool))
+    # the renderer encodes in inference mode: plain copies of its tensors enter autograd
+    refs = dataclasses.replace(refs, **{f.name: getattr(refs, f.name).clone() for f in dataclasses.fields(refs)
+                                        if isinstance(getattr(refs, f.name), torch.Tensor)})
     g = torch.Generator().manual_seed(seed)
     o = torch.zeros(1, 10, 3) + torch.as_tensor(target[0, :3, 3] / 0.75, dtype=torch.float32)
     d = torch.nn.functional.normalize(-o + 0.1 * torch.randn(1, 10, 3, generator=g), dim=-1)
@@ -162,3 +166,35 @@ def test_confidence_training_lowers_its_loss_and_renders_uncertainty_in_0_1():
     renderer = ConfidenceRenderer(model.eval())
     res = renderer.render(renderer.encode(images, ref_poses, intr, np.zeros(3), 0.75), target, resolution=(4, 4))
     assert res.rgb.shape == (1, 4, 4, 3) and np.all((res.uncertainty > 0) & (res.uncertainty < 1))
+
+
+@pytest.mark.parametrize("method", ["ours", "entropy", "confidence"])
+def test_every_method_trains_saves_and_loads_through_one_interface(method, tmp_path):
+    from arm_nbv.errors import ArmNbvError
+    from arm_nbv.nn.loss import logistic_normal_nll
+    from arm_nbv.nn.methods import build_model, load_method_renderer, method_of_checkpoint, save_method_checkpoint
+    from arm_nbv.nn.methods import training_loss as method_loss
+
+    torch.manual_seed(0)
+    model = build_model(method, SMALL)
+    torch.manual_seed(0)
+    reference = UncertaintyNetwork(SMALL)
+    # same seed, same initial encoder and MLP_feat for every method
+    assert torch.equal(model.encoder.fuse.weight, reference.encoder.fuse.weight)
+    assert torch.equal(model.mlp_feat[0].weight, reference.mlp_feat[0].weight)
+    o, d, refs, y = _rays_and_refs(model)
+    loss, mse = method_loss(method, model, o, d, refs, y)
+    assert loss.requires_grad and 0 <= float(mse) <= 1
+    if method == "ours":
+        mu, logvar, _ = model(o, d, refs)
+        assert float(loss) == pytest.approx(float(logistic_normal_nll(mu, logvar, y).mean()), rel=1e-6)
+    save_method_checkpoint(method, tmp_path / "m.pt", model, {"note": "x"})
+    assert method_of_checkpoint(tmp_path / "m.pt") == method
+    images, ref_poses, target, intr = _scene()
+    renderer = load_method_renderer(method, tmp_path / "m.pt")
+    res = renderer.render(renderer.encode(images, ref_poses, intr, np.zeros(3), 0.75), target, resolution=(4, 4))
+    assert res.rgb.shape == (1, 4, 4, 3) and np.isfinite(res.uncertainty).all()
+    other = "confidence" if method != "confidence" else "ours"
+    if method != "entropy":
+        with pytest.raises(ArmNbvError, match=f"trained with --method {method}"):
+            load_method_renderer(other, tmp_path / "m.pt")

@@ -46,7 +46,8 @@ from .render import EncodedReferences, Renderer, RenderResult, normalise_poses, 
 log = logging.getLogger(__name__)
 
 __all__ = ["VolumeConfig", "VolumeNetwork", "VolumeOutput", "VolumeRenderer", "ray_entropy", "composite",
-           "sample_pdf", "volume_loss", "training_loss", "save_volume_checkpoint", "load_volume_model", "VOLUME_FORMAT"]
+           "sample_pdf", "volume_loss", "training_loss", "save_volume_checkpoint", "read_volume_checkpoint",
+           "load_volume_model", "volume_twin", "VOLUME_FORMAT"]
 
 VOLUME_FORMAT = "arm-nbv-volume-renderer"
 
@@ -292,21 +293,24 @@ class VolumeRenderer(Renderer):
 
 
 def save_volume_checkpoint(path: str | os.PathLike, model: VolumeNetwork, meta: dict[str, Any] | None = None,
-                           step: int = 0) -> None:
-    """Write a volume model (weights + both configs) to ``path`` atomically."""
+                           optimizer: dict | None = None, step: int = 0) -> None:
+    """Write a volume model (weights + both configs; optimizer state for training
+    checkpoints) to ``path`` atomically."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     blob = {"format": VOLUME_FORMAT, "version": 1, "config": config_io.to_dict(model.config),
             "volume": config_io.to_dict(model.volume),
             "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
             "meta": dict(meta or {}), "step": int(step)}
+    if optimizer is not None:
+        blob["optimizer"] = optimizer
     tmp = path.with_suffix(path.suffix + ".tmp")
     torch.save(blob, tmp)
     os.replace(tmp, path)
 
 
-def load_volume_model(path: str | os.PathLike, device: str | torch.device = "cpu") -> VolumeNetwork:
-    """The :class:`VolumeNetwork` of a checkpoint written by :func:`save_volume_checkpoint`."""
+def read_volume_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
+    """The raw dict of a volume checkpoint; anything else is a :class:`CheckpointError`."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint; train one with `arm-nbv train --method entropy`")
@@ -317,6 +321,12 @@ def load_volume_model(path: str | os.PathLike, device: str | torch.device = "cpu
     if not isinstance(blob, dict) or blob.get("format") != VOLUME_FORMAT:
         raise CheckpointError(f"{path}: not a volume-rendering checkpoint (format '{VOLUME_FORMAT}'); "
                               f"an LSTM renderer checkpoint loads with arm_nbv.nn.load_model")
+    return blob
+
+
+def load_volume_model(path: str | os.PathLike, device: str | torch.device = "cpu") -> VolumeNetwork:
+    """The :class:`VolumeNetwork` of a checkpoint written by :func:`save_volume_checkpoint`."""
+    blob = read_volume_checkpoint(path)
     try:
         cfg = config_io.from_dict(ModelConfig, blob["config"], source=f"{path}:config")
         vol = config_io.from_dict(VolumeConfig, blob["volume"], source=f"{path}:volume")
@@ -328,3 +338,13 @@ def load_volume_model(path: str | os.PathLike, device: str | torch.device = "cpu
     except RuntimeError as exc:
         raise CheckpointError(f"{path}: weights do not match its config: {exc}") from None
     return model.to(device).eval()
+
+
+def volume_twin(model: UncertaintyNetwork, volume: VolumeConfig | None = None) -> VolumeNetwork:
+    """A :class:`VolumeNetwork` with ``model``'s encoder and MLP_feat weights (and a fresh
+    density + colour head): the same encoder on the same inputs, for speed comparisons."""
+    twin = VolumeNetwork(model.config, volume)
+    missing, _ = twin.load_state_dict(model.state_dict(), strict=False)
+    if any(not k.startswith("head.") for k in missing):
+        raise CheckpointError(f"cannot share the encoder and MLP_feat: missing {missing}")
+    return twin.to(next(model.parameters()).device).eval()
