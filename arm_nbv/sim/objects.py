@@ -75,25 +75,64 @@ def _pos_quat(T: np.ndarray) -> tuple[list[float], list[float]]:
     return list(map(float, T[:3, 3])), list(map(float, Rotation.from_matrix(T[:3, :3]).as_quat()))
 
 
-def _box_body(cid: int, box: Box) -> int:
+def _box_body(cid: int, box: Box, visual: bool = True) -> int:
     half = [s / 2 for s in box.size]
-    vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=list(box.color), physicsClientId=cid)
+    if visual:
+        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=list(box.color), physicsClientId=cid)
+    else:
+        # A body without a visual shape is drawn from its collision shape; a speck hidden
+        # inside the box keeps it out of the images (and out of the render time).
+        vis = p.createVisualShape(p.GEOM_SPHERE, radius=1e-4, rgbaColor=list(box.color), physicsClientId=cid)
     col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid)
     pos, quat = _pos_quat(box.pose)
     return p.createMultiBody(0, col, vis, basePosition=pos, baseOrientation=quat, physicsClientId=cid)
 
 
-def _textured_quad(cid: int, center: np.ndarray, size_xy, squares_xy, texture: int) -> int:
-    """A visual-only rectangle in the xy plane at ``center``, tiled with the checker texture."""
-    hx, hy = size_xy[0] / 2, size_xy[1] / 2
-    ux, uy = squares_xy[0] / _TEXTURE_SQUARES, squares_xy[1] / _TEXTURE_SQUARES
-    verts = [[-hx, -hy, 0.0], [hx, -hy, 0.0], [hx, hy, 0.0], [-hx, hy, 0.0]]
-    uvs = [[0.0, 0.0], [ux, 0.0], [ux, uy], [0.0, uy]]
-    vis = p.createVisualShape(p.GEOM_MESH, vertices=verts, indices=[0, 1, 2, 0, 2, 3], uvs=uvs,
-                              normals=[[0, 0, 1]] * 4, rgbaColor=[1, 1, 1, 1], physicsClientId=cid)
-    body = p.createMultiBody(0, -1, vis, basePosition=list(map(float, center)), physicsClientId=cid)
-    p.changeVisualShape(body, -1, textureUniqueId=texture, physicsClientId=cid)
+def _mesh_body(cid: int, verts, indices, uvs=None, normals=None, rgba=(1.0, 1.0, 1.0, 1.0), texture: int = -1) -> int:
+    """A visual-only body from raw triangles (world coordinates)."""
+    kw = {}
+    if uvs is not None:
+        kw["uvs"] = [list(map(float, u)) for u in uvs]
+    if normals is not None:
+        kw["normals"] = [list(map(float, n)) for n in normals]
+    vis = p.createVisualShape(p.GEOM_MESH, vertices=[list(map(float, v)) for v in verts], indices=list(map(int, indices)),
+                              rgbaColor=list(rgba), physicsClientId=cid, **kw)
+    body = p.createMultiBody(0, -1, vis, physicsClientId=cid)
+    if texture >= 0:
+        p.changeVisualShape(body, -1, textureUniqueId=texture, physicsClientId=cid)
     return body
+
+
+def _checker_rects(cid: int, rects, z: float, square: float, texture: int) -> int:
+    """Horizontal rectangles ``(x0, y0, x1, y1)`` at height ``z`` [m], checker-textured with
+    squares of ``square`` [m] aligned to the world axes (continuous across rectangles)."""
+    verts, uvs, idx = [], [], []
+    period = square * _TEXTURE_SQUARES
+    for x0, y0, x1, y1 in rects:
+        k = len(verts)
+        for x, y in ((x0, y0), (x1, y0), (x1, y1), (x0, y1)):
+            verts.append((x, y, z))
+            uvs.append((x / period, y / period))
+        idx += [k, k + 1, k + 2, k, k + 2, k + 3]
+    return _mesh_body(cid, verts, idx, uvs=uvs, normals=[(0, 0, 1)] * len(verts), texture=texture)
+
+
+def _box_sides(cid: int, box: Box) -> int:
+    """The four vertical faces of an axis-aligned box (its top and bottom are not drawn)."""
+    c = box.pose[:3, 3]
+    hx, hy, hz = (s / 2 for s in box.size)
+    verts, idx, normals = [], [], []
+    faces = [((1, 0), (-hy, hy)), ((-1, 0), (hy, -hy)), ((0, 1), (hx, -hx)), ((0, -1), (-hx, hx))]
+    for (nx, ny), (a, b) in faces:
+        k = len(verts)
+        for s_, z in ((a, -hz), (b, -hz), (b, hz), (a, hz)):
+            if nx:
+                verts.append((c[0] + nx * hx, c[1] + s_ * nx, c[2] + z))
+            else:
+                verts.append((c[0] - s_ * ny, c[1] + ny * hy, c[2] + z))
+            normals.append((nx, ny, 0))
+        idx += [k, k + 1, k + 2, k, k + 2, k + 3]
+    return _mesh_body(cid, verts, idx, normals=normals, rgba=box.color)
 
 
 def _part_body(cid: int, part: ObjectPart) -> int:
@@ -136,20 +175,33 @@ def load_into(client_id: int, scene: Scene, furniture: bool = True) -> SceneBodi
         out.names[body] = f"object:{part.name}"
     if furniture:
         texture = p.loadTexture(checker_texture_path(), physicsClientId=cid)
+        # Collision: the obstacle boxes themselves. Visuals: what can be seen of them, drawn
+        # with as few screen-filling triangles as possible (TinyRenderer's cost grows with
+        # the screen area of every triangle): the table's sides and checkered top, the floor
+        # around the table, small boxes for legs and pedestal.
         for box in scene.static_boxes:
-            body = _box_body(cid, box)
+            small = box.name.startswith("table_leg") or box.name == "pedestal"
+            body = _box_body(cid, box, visual=small)
             out.furniture[box.name] = body
             out.names[body] = box.name
+        g = scene.config.ground
+        h = g.size / 2
+        floor = [(-h, -h, h, h)]
         if scene.table is not None:
             t = scene.table
-            sq = scene.config.checker_square
-            top = t.pose[:3, 3] + np.array([0.0, 0.0, t.size[2] / 2 + _QUAD_LIFT])
-            body = _textured_quad(cid, top, t.size[:2], (t.size[0] / sq, t.size[1] / sq), texture)
+            c = t.pose[:3, 3]
+            x0, x1 = c[0] - t.size[0] / 2, c[0] + t.size[0] / 2
+            y0, y1 = c[1] - t.size[1] / 2, c[1] + t.size[1] / 2
+            top = c[2] + t.size[2] / 2 + _QUAD_LIFT
+            body = _checker_rects(cid, [(x0, y0, x1, y1)], top, scene.config.checker_square, texture)
             out.decorations.append(body)
             out.names[body] = "table_checkerboard"
-        g = scene.config.ground
-        center = np.array([0.0, 0.0, g.z + _QUAD_LIFT])
-        body = _textured_quad(cid, center, (g.size, g.size), (g.size / g.square, g.size / g.square), texture)
+            body = _box_sides(cid, t)
+            out.decorations.append(body)
+            out.names[body] = "table_sides"
+            # the floor under the table top is never seen from above it
+            floor = [(-h, -h, h, y0), (-h, y1, h, h), (-h, y0, x0, y1), (x1, y0, h, y1)]
+        body = _checker_rects(cid, floor, g.z + _QUAD_LIFT, g.square, texture)
         out.decorations.append(body)
         out.names[body] = "ground_checkerboard"
     log.debug("scene '%s' in client %d: %d object bodies, %d furniture", scene.name, cid, len(out.part_bodies),
