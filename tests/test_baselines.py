@@ -198,3 +198,18 @@ def test_every_method_trains_saves_and_loads_through_one_interface(method, tmp_p
     if method != "entropy":
         with pytest.raises(ArmNbvError, match=f"trained with --method {method}"):
             load_method_renderer(other, tmp_path / "m.pt")
+
+
+def test_volume_twin_shares_the_encoder_and_feature_mlp():
+    from arm_nbv.nn.volume import volume_twin
+
+    torch.manual_seed(5)
+    model = UncertaintyNetwork(SMALL)
+    twin = volume_twin(model)
+    shared = [k for k in model.state_dict() if k.startswith(("encoder.", "mlp_feat."))]
+    assert shared and all(torch.equal(model.state_dict()[k], twin.state_dict()[k]) for k in shared)
+    images, ref_poses, _, intr = _scene()
+    enc_a = __import__("arm_nbv.nn.render", fromlist=["Renderer"]).Renderer(model).encode(images, ref_poses, intr,
+                                                                                         np.zeros(3), 0.75)
+    enc_b = VolumeRenderer(twin).encode(images, ref_poses, intr, np.zeros(3), 0.75)
+    assert torch.allclose(enc_a.features, enc_b.features)

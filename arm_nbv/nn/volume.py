@@ -47,7 +47,7 @@ log = logging.getLogger(__name__)
 
 __all__ = ["VolumeConfig", "VolumeNetwork", "VolumeOutput", "VolumeRenderer", "ray_entropy", "composite",
            "sample_pdf", "volume_loss", "training_loss", "save_volume_checkpoint", "read_volume_checkpoint",
-           "load_volume_model", "volume_twin", "VOLUME_FORMAT"]
+           "load_volume_model", "volume_twin", "compare_with_volume", "VOLUME_FORMAT"]
 
 VOLUME_FORMAT = "arm-nbv-volume-renderer"
 
@@ -348,3 +348,35 @@ def volume_twin(model: UncertaintyNetwork, volume: VolumeConfig | None = None) -
     if any(not k.startswith("head.") for k in missing):
         raise CheckpointError(f"cannot share the encoder and MLP_feat: missing {missing}")
     return twin.to(next(model.parameters()).device).eval()
+
+
+def compare_with_volume(model: UncertaintyNetwork, images: np.ndarray, camera_to_world: np.ndarray, intrinsics,
+                        candidate_poses: np.ndarray, scene_center, scene_radius: float, repeats: int = 3,
+                        volume: VolumeConfig | None = None, **utility_kwargs) -> dict[str, float]:
+    """Time scoring ``candidate_poses`` with the LSTM renderer and with its volume-rendering
+    twin (same encoder and MLP_feat weights, :func:`volume_twin`), on the same inputs,
+    alternating the two ``repeats`` times; encoding is included in both.
+
+    ``utility_kwargs`` go to :meth:`Renderer.utility` of both (rays per view, references...).
+    Returns medians [s] and ``speedup_vs_volume`` = volume / LSTM.
+    """
+    import time
+
+    lstm = Renderer(model, device=next(model.parameters()).device)
+    vol = VolumeRenderer(volume_twin(model, volume), device=lstm.device)
+
+    def run(r: Renderer) -> float:
+        t = time.perf_counter()
+        enc = r.encode(images, camera_to_world, intrinsics, scene_center=scene_center, scene_radius=scene_radius)
+        r.utility(enc, candidate_poses, **utility_kwargs)
+        return time.perf_counter() - t
+
+    run(lstm), run(vol)  # warm-up (allocations, lazy initialisation)
+    t_lstm, t_vol = [], []
+    for _ in range(max(1, int(repeats))):
+        t_lstm.append(run(lstm))
+        t_vol.append(run(vol))
+    m_lstm, m_vol = float(np.median(t_lstm)), float(np.median(t_vol))
+    return {"lstm_s": m_lstm, "volume_s": m_vol, "speedup_vs_volume": m_vol / m_lstm,
+            "volume_coarse_samples": vol.model.volume.coarse_samples, "volume_fine_samples": vol.model.volume.fine_samples,
+            "lstm_steps": int(utility_kwargs.get("steps") or model.config.steps)}
