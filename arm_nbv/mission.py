@@ -44,7 +44,7 @@ from .recorder import RunRecorder, quantize, read_image
 
 log = logging.getLogger(__name__)
 
-__all__ = ["MissionConfig", "MissionError", "Mission", "MissionSummary", "StepOutcome", "STAGES",
+__all__ = ["MissionConfig", "MissionError", "Mission", "MissionSummary", "StepOutcome", "STAGES", "import_pybullet_quietly",
            "add_arguments", "main"]
 
 STAGES = ("sample", "reach", "score", "motion", "execute", "capture", "map", "record")
@@ -174,29 +174,23 @@ def _summarise_check(report) -> dict:
     return out
 
 
-def _import_pybullet_quietly() -> None:
-    """Import pybullet without its "pybullet build time: ..." line on stdout (printed by its
-    C code, so redirected at the file-descriptor level, with C's buffer flushed)."""
+def import_pybullet_quietly() -> None:
+    """Import pybullet without the "pybullet build time: ..." line its C code writes to
+    stderr on import (redirected at the file-descriptor level for the import only)."""
     if "pybullet" in sys.modules:
         return
-    import ctypes
-
     try:
-        sys.stdout.flush()
-        saved, devnull = os.dup(1), os.open(os.devnull, os.O_WRONLY)
-    except (OSError, ValueError):  # no real stdout (embedded interpreters): import as is
+        sys.stderr.flush()
+        saved, devnull = os.dup(2), os.open(os.devnull, os.O_WRONLY)
+    except (OSError, ValueError):  # no real stderr (embedded interpreters): import as is
         import pybullet  # noqa: F401
 
         return
     try:
-        os.dup2(devnull, 1)
+        os.dup2(devnull, 2)
         import pybullet  # noqa: F401
-        try:
-            ctypes.CDLL(None).fflush(None)
-        except (OSError, AttributeError):
-            pass
     finally:
-        os.dup2(saved, 1)
+        os.dup2(saved, 2)
         os.close(saved)
         os.close(devnull)
 
@@ -304,7 +298,7 @@ class Mission:
     # ------------------------------------------------------------------- loop
     def _world(self):
         if self.world is None:
-            _import_pybullet_quietly()
+            import_pybullet_quietly()
             from .sim import World
 
             self.world = World(self.robot, self.scene, camera=self.camera, gui=self.gui,
@@ -463,14 +457,14 @@ class Mission:
         if self.renderer is not None and cfg.save_uncertainty and len(self.collection):
             encoded = self.renderer.encode(self.collection.image_array, self.collection.pose_array, self.intrinsics,
                                            scene_center=self.hemisphere.center, scene_radius=self.hemisphere.radius)
-            u_map = self.renderer.render(encoded, cand.camera_to_world[None], tuple(cfg.resolution),
+            u_map = self.renderer.render(encoded, cand.camera_to_world[None], tuple(cfg.map_resolution),
                                          max_references=cfg.max_references, steps=cfg.steps).uncertainty[0]
         timings["map_s"] = time.perf_counter() - t
 
         t = time.perf_counter()
         cap = world.capture()
         q_final = np.asarray(getattr(execution, "q_final", cap.q), float)
-        third = world.third_person_image() if self.config.third_person else None
+        third = world.third_person_image(320, 240) if self.config.third_person else None
         timings["capture_s"] = time.perf_counter() - t
 
         t = time.perf_counter()

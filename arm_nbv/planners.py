@@ -86,6 +86,8 @@ class PlannerConfig:
     save_uncertainty: bool = True
     """Render and save the uncertainty map of each chosen view (the ``uncertainty`` strategy
     has it anyway; the others pay one extra rendering per step)."""
+    map_resolution: tuple[int, int] = (30, 30)
+    """(height, width) [px] of the saved uncertainty map of each chosen view."""
     source: str = ""
     """File the preset was read from (filled in by the loader)."""
 
@@ -101,8 +103,8 @@ class PlannerConfig:
                              f"{self.min_angle_deg} and {self.max_angle_deg}")
         if self.max_references < 1:
             raise ValueError(f"max_references must be at least 1, got {self.max_references}")
-        if min(self.resolution) < 1:
-            raise ValueError(f"resolution must be positive, got {self.resolution}")
+        if min(self.resolution) < 1 or min(self.map_resolution) < 1:
+            raise ValueError(f"resolutions must be positive, got {self.resolution} and {self.map_resolution}")
         if self.rays_per_view is not None and self.rays_per_view < 1:
             raise ValueError(f"rays_per_view must be at least 1 (or null for every pixel), got {self.rays_per_view}")
         if self.max_samples < self.candidates:

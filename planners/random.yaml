@@ -11,4 +11,5 @@ rays_per_view: 144
 steps: null
 max_samples: 250
 motion_attempts: 5
-save_uncertainty: true
+save_uncertainty: true    # render and save the uncertainty map of each chosen view
+map_resolution: [30, 30]  # (height, width) [px] of that map

@@ -12,4 +12,5 @@ rays_per_view: 144        # rays averaged per candidate for its utility (null: e
 steps: null               # LSTM steps at inference (null: the model's, 16)
 max_samples: 250          # cap on candidates sampled per step while too few are reachable
 motion_attempts: 5        # next-ranked candidates tried when OMPL finds no path
-save_uncertainty: true
+save_uncertainty: true    # render and save the uncertainty map of each chosen view
+map_resolution: [30, 30]  # (height, width) [px] of that map

@@ -28,6 +28,7 @@ max_angle_deg: 60.0
 max_references: 3
 resolution: [16, 16]
 rays_per_view: 36
+map_resolution: [12, 12]
 max_samples: 40
 motion_attempts: 5
 """
@@ -80,7 +81,7 @@ def test_run_writes_every_artefact(full_run: Path):
         assert sum(s["reasons"].values()) == s["n_sampled"]
         if k >= 1:  # the chosen view's predicted uncertainty, from the images before it
             u = np.load(d / s["uncertainty"])
-            assert u.shape == (16, 16) and np.all((u >= 0) & (u <= 0.25))
+            assert u.shape == (12, 12) and np.all((u >= 0) & (u <= 0.25))
     # planned steps ranked by utility, the choice is the best one that could be reached
     for s in steps[2:]:
         assert s["score_name"] == "utility"
