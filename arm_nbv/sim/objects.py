@@ -103,17 +103,25 @@ def _mesh_body(cid: int, verts, indices, uvs=None, normals=None, rgba=(1.0, 1.0,
     return body
 
 
-def _checker_rects(cid: int, rects, z: float, square: float, texture: int) -> int:
+def _checker_rects(cid: int, rects, z: float, square: float, texture: int, tile: float) -> int:
     """Horizontal rectangles ``(x0, y0, x1, y1)`` at height ``z`` [m], checker-textured with
-    squares of ``square`` [m] aligned to the world axes (continuous across rectangles)."""
+    squares of ``square`` [m] aligned to the world axes (continuous across rectangles).
+
+    Each rectangle is cut into tiles of at most ``tile`` [m]: TinyRenderer drops triangles
+    that reach behind the camera, and small tiles keep what it drops out of the view."""
     verts, uvs, idx = [], [], []
     period = square * _TEXTURE_SQUARES
     for x0, y0, x1, y1 in rects:
-        k = len(verts)
-        for x, y in ((x0, y0), (x1, y0), (x1, y1), (x0, y1)):
-            verts.append((x, y, z))
-            uvs.append((x / period, y / period))
-        idx += [k, k + 1, k + 2, k, k + 2, k + 3]
+        nx = max(1, int(np.ceil((x1 - x0) / tile - 1e-9)))
+        ny = max(1, int(np.ceil((y1 - y0) / tile - 1e-9)))
+        xs, ys = np.linspace(x0, x1, nx + 1), np.linspace(y0, y1, ny + 1)
+        for i in range(nx):
+            for j in range(ny):
+                k = len(verts)
+                for x, y in ((xs[i], ys[j]), (xs[i + 1], ys[j]), (xs[i + 1], ys[j + 1]), (xs[i], ys[j + 1])):
+                    verts.append((x, y, z))
+                    uvs.append((x / period, y / period))
+                idx += [k, k + 1, k + 2, k, k + 2, k + 3]
     return _mesh_body(cid, verts, idx, uvs=uvs, normals=[(0, 0, 1)] * len(verts), texture=texture)
 
 
@@ -193,7 +201,7 @@ def load_into(client_id: int, scene: Scene, furniture: bool = True) -> SceneBodi
             x0, x1 = c[0] - t.size[0] / 2, c[0] + t.size[0] / 2
             y0, y1 = c[1] - t.size[1] / 2, c[1] + t.size[1] / 2
             top = c[2] + t.size[2] / 2 + _QUAD_LIFT
-            body = _checker_rects(cid, [(x0, y0, x1, y1)], top, scene.config.checker_square, texture)
+            body = _checker_rects(cid, [(x0, y0, x1, y1)], top, scene.config.checker_square, texture, tile=0.1)
             out.decorations.append(body)
             out.names[body] = "table_checkerboard"
             body = _box_sides(cid, t)
@@ -201,7 +209,7 @@ def load_into(client_id: int, scene: Scene, furniture: bool = True) -> SceneBodi
             out.names[body] = "table_sides"
             # the floor under the table top is never seen from above it
             floor = [(-h, -h, h, y0), (-h, y1, h, h), (-h, y0, x0, y1), (x1, y0, h, y1)]
-        body = _checker_rects(cid, floor, g.z + _QUAD_LIFT, g.square, texture)
+        body = _checker_rects(cid, floor, g.z + _QUAD_LIFT, g.square, texture, tile=0.5)
         out.decorations.append(body)
         out.names[body] = "ground_checkerboard"
     log.debug("scene '%s' in client %d: %d object bodies, %d furniture", scene.name, cid, len(out.part_bodies),

@@ -463,7 +463,7 @@ class World:
         shows the arm and the object (for mission videos)."""
         c = np.asarray(self.scene.object_center, float)
         target = 0.5 * c + 0.5 * np.array([0.0, 0.0, 0.25])
-        eye = target + np.array([0.45, -1.35, 0.75])
+        eye = target + np.array([0.3, -1.05, 0.55])
         K = Intrinsics.from_fov(width, height, fov_deg)
         rgb, _, _ = render_view(self.client_id, look_at(eye, target), K, 0.05, 6.0, self.lighting)
         return rgb
