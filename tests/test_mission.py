@@ -242,3 +242,19 @@ def test_recorder_repairs_a_torn_last_line_and_images_round_trip(tmp_path: Path)
 
     np.testing.assert_allclose(read_depth(tmp_path / rec.write_depth(0, depth)), [[0.5, 1.234], [0.0, 3.0]], atol=1e-3)
     assert not list(tmp_path.rglob("*.tmp"))  # no temporary file left behind
+
+
+def test_the_readme_scorer_example_runs_on_a_run_directory(full_run: Path, capsys):
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = readme[readme.index("## Using the scorer"):]
+    code = section[section.index("```python") + len("```python"):]
+    code = code[: code.index("```")]
+    assert 'run = "runs/demo"' in code
+    code = code.replace('run = "runs/demo"', f"run = {str(full_run)!r}")
+    if MODEL is not None:
+        code = code.replace('ReachableViewScorer("ur5", ', f'ReachableViewScorer("ur5", model={MODEL!r}, ')
+    namespace: dict = {}
+    exec(compile(code, "README.md", "exec"), namespace)
+    result = namespace["result"]
+    assert result.n_reachable > 0 and len(result.views) == 50
+    assert result.best.reachable and "reachable" in capsys.readouterr().out
