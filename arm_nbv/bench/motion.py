@@ -1,0 +1,145 @@
+"""``arm-nbv bench motion``: OMPL planning + shortcutting + Ruckig timing between views.
+
+A chain of reachable hemisphere views for the robot in a scene (default: UR5, ``car``,
+its object and table as obstacles), each next view sampled locally around the current
+one (``views.sample_local``, as the mission does) and solved by ``reach.filter``. For
+every consecutive pair: ``motion.plan`` → ``motion.time_parametrize`` → ``motion.check``,
+each timed, and the same path timed by TOPPRA (velocity and acceleration limits only,
+cubic spline through the waypoints, chord-length parameter) as the time-optimal peer.
+
+Figures (last line): medians of ``plan_ms``, ``simplify_ms``, ``timing_ms`` and of their
+sum ``total_ms``; ``success_rate`` (a path was found, timed, and passed ``check``);
+``trajectory_s`` and ``toppra_trajectory_s`` (median durations) and
+``duration_ratio_vs_toppra`` (median of the per-pair ratios; ``max_`` beside it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from ._report import emit
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--robot", default="ur5", help="robot preset (robots/<name>.yaml)")
+    parser.add_argument("--object", default="car", help="scene object (sim/objects/<name>.yaml or a mesh path)")
+    parser.add_argument("--pairs", type=int, default=20, help="view pairs to plan between")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the view sampling and of planning")
+    parser.add_argument("--settings", default="motion", help="motion settings (planners/<name>.yaml or a path)")
+    parser.add_argument("--max-angle-deg", type=float, default=60.0, help="largest view change of a pair [deg]")
+
+
+def toppra_duration(path: np.ndarray, velocity_limits: np.ndarray, acceleration_limits: np.ndarray) -> float:
+    """Time-optimal duration [s] of ``path`` (M, nq) under velocity and acceleration limits
+    (TOPPRA on a not-a-knot cubic spline through the waypoints, chord-length parameter)."""
+    import toppra as ta
+    import toppra.algorithm as algo
+    import toppra.constraint as constraint
+
+    ss = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+    geometric = ta.SplineInterpolator(ss / ss[-1], path)
+    vel = constraint.JointVelocityConstraint(np.stack([-velocity_limits, velocity_limits], axis=1))
+    acc = constraint.JointAccelerationConstraint(np.stack([-acceleration_limits, acceleration_limits], axis=1))
+    instance = algo.TOPPRA([vel, acc], geometric, parametrizer="ParametrizeConstAccel",
+                           gridpoints=np.linspace(0.0, 1.0, 401))
+    trajectory = instance.compute_trajectory(0.0, 0.0)
+    return float(trajectory.duration) if trajectory is not None else float("nan")
+
+
+def _view_chain(robot, scene, n_views: int, rng: np.random.Generator, max_angle_deg: float):
+    """``n_views`` reachable configurations, each a local view change from the previous."""
+    from .. import reach, views
+    from ..errors import ArmNbvError
+
+    obstacles = scene.obstacles
+    hemisphere = scene.hemisphere
+    q_now = robot.home
+    start = None
+    for _ in range(20):
+        found = [r for r in reach.filter(robot, views.sample_global(hemisphere, 16, rng), q_now, obstacles, rng=rng)
+                 if r.reachable]
+        if found:
+            start = found[0]
+            break
+    if start is None:
+        raise ArmNbvError(f"no reachable view of '{scene.name}' found for {robot!r}")
+    chain = [start]
+    while len(chain) < n_views:
+        current = chain[-1]
+        poses = views.sample_local(hemisphere, current.camera_to_world, 16, rng, 0.0, max_angle_deg)
+        found = [r for r in reach.filter(robot, poses, current.q, obstacles, rng=rng) if r.reachable]
+        if found:
+            chain.append(found[0])
+    return chain
+
+
+def main(args) -> int:
+    from .. import motion
+    from ..robot import Robot
+    from ..scene import load_scene
+
+    robot = Robot(args.robot)
+    scene = load_scene(args.object)
+    obstacles = scene.obstacles
+    settings = motion.load_motion_settings(args.settings)
+    rng = np.random.default_rng(args.seed)
+    chain = _view_chain(robot, scene, args.pairs + 1, rng, args.max_angle_deg)
+    vmax = robot.velocity_limits * settings.velocity_scale
+    amax = robot.acceleration_limits * settings.acceleration_scale
+    # Warm-up (imports, collision-checker construction, OMPL and Ruckig set-up) outside timing.
+    motion.time_parametrize(motion.plan(robot, chain[0].q, chain[1].q, obstacles, settings), robot, settings, obstacles)
+
+    rows, plan_ms, simplify_ms, timing_ms, total_ms, durations, toppra, ratios = [], [], [], [], [], [], [], []
+    successes = 0
+    for k in range(args.pairs):
+        q_a, q_b = chain[k].q, chain[k + 1].q
+        result = motion.plan(robot, q_a, q_b, obstacles, settings, rng=np.random.default_rng(args.seed + k))
+        row = {"pair": k, "joint_move_rad": float(np.max(np.abs(q_b - q_a))), "planner": result.planner or "-",
+               "status": result.status.value, "waypoints": len(result.path),
+               "plan_ms": 1e3 * result.plan_s, "simplify_ms": 1e3 * result.simplify_s}
+        if result.ok:
+            t0 = time.perf_counter()
+            trajectory = motion.time_parametrize(result, robot, settings, obstacles)
+            t_ms = 1e3 * (time.perf_counter() - t0)
+            report = motion.check(trajectory, robot, obstacles)
+            t_opt = toppra_duration(result.path, vmax, amax)
+            plan_ms.append(row["plan_ms"])
+            simplify_ms.append(row["simplify_ms"])
+            timing_ms.append(t_ms)
+            total_ms.append(row["plan_ms"] + row["simplify_ms"] + t_ms)
+            durations.append(trajectory.duration)
+            toppra.append(t_opt)
+            ratios.append(trajectory.duration / t_opt)
+            successes += int(report.ok)
+            row.update(timing_ms=t_ms, trajectory_s=trajectory.duration, toppra_s=t_opt,
+                       ratio=trajectory.duration / t_opt, check="ok" if report.ok else report.summary())
+        else:
+            row.update(timing_ms=float("nan"), trajectory_s=float("nan"), toppra_s=float("nan"),
+                       ratio=float("nan"), check=result.message)
+        rows.append(row)
+
+    def med(values):
+        return float(np.median(values)) if values else float("nan")
+
+    figures = {
+        "robot": args.robot,
+        "object": args.object,
+        "pairs": args.pairs,
+        "plan_ms": med(plan_ms),
+        "simplify_ms": med(simplify_ms),
+        "timing_ms": med(timing_ms),
+        "total_ms": med(total_ms),
+        "max_total_ms": float(np.max(total_ms)) if total_ms else float("nan"),
+        "success_rate": successes / args.pairs,
+        "direct_rate": sum(r["planner"] == "direct" for r in rows) / args.pairs,
+        "trajectory_s": med(durations),
+        "toppra_trajectory_s": med(toppra),
+        "duration_ratio_vs_toppra": med(ratios),
+        "max_duration_ratio_vs_toppra": float(np.max(ratios)) if ratios else float("nan"),
+    }
+    emit(rows, figures, title=f"motion: {args.pairs} view pairs, {args.robot} in '{args.object}' "
+                              f"(planner {settings.planner}, resolution {settings.collision_resolution} m)")
+    return 0
