@@ -484,7 +484,8 @@ class World:
 
         Raises:
             TrajectoryRejected: ``verify`` and the pre-execution check failed.
-            SimError: an unknown mode, or a trajectory for another robot.
+            SimError: an unknown mode, a trajectory for another robot, or one that does not
+                start where the robot is.
         """
         if mode not in ("kinematic", "physics"):
             raise SimError(f"execution mode must be 'kinematic' or 'physics', got '{mode}'")
@@ -501,6 +502,10 @@ class World:
         if q.ndim != 2 or q.shape[1] != self.robot.nq:
             raise SimError(f"trajectory has {q.shape[-1]} joints, {self.robot.config.name} has {self.robot.nq}")
         q_goal = np.asarray(trajectory.q_end, float)
+        offset = float(np.max(np.abs(self.configuration() - q[0])))
+        if offset > s.goal_tolerance:
+            raise SimError(f"the trajectory starts {offset:.4f} rad away from the robot's configuration "
+                           f"(tolerance {s.goal_tolerance:g} rad); plan from World.configuration()")
         start = time.perf_counter()
         if mode == "kinematic":
             result = self._execute_kinematic(t, q, qd)
