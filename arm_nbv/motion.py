@@ -432,6 +432,10 @@ class _EdgeValidator:
         self.lower = robot.lower - 1e-9
         self.upper = robot.upper + 1e-9
         self.n_checks = 0
+        self.full = robot.collision_checker(self.obstacles)
+        # Culling one state costs about as much as narrow-phase checking ~60 far-apart
+        # pairs (~1.5 µs each); below that, single states are checked in full.
+        self.window_single = len(self.culled.first) > 60
 
     def report(self, q: np.ndarray):
         """The robot's own :class:`~arm_nbv.robot.CollisionResult` at ``q`` (which pair)."""
@@ -439,8 +443,10 @@ class _EdgeValidator:
 
     def state_free(self, q: np.ndarray) -> bool:
         self.n_checks += 1
-        self.culled.window(q)
-        return self.culled.free(q)
+        if self.window_single:
+            self.culled.window(q)
+            return self.culled.free(q)
+        return self.full.is_free(q)
 
     def state_valid(self, q: np.ndarray) -> bool:
         if np.any(q < self.lower) or np.any(q > self.upper):
@@ -1127,18 +1133,29 @@ def time_parametrize(path, robot, settings: MotionSettings | None = None, obstac
     segments: list[_Segment | None] = [None] * (len(w) - 1)
     dirty = set(range(len(w) - 1))
     edge = None
+    n_seg = len(w) - 1
     for _ in range(len(w) * (settings.blend_attempts + 2) + 2):
-        for k in sorted(dirty):
+        recomputed = set()
+        while dirty:
+            k = min(dirty)
+            dirty.discard(k)
             seg = _ruckig_segment(w[k], v[k], w[k + 1], v[k + 1], vmax, amax, jmax)
-            while seg is None:  # Ruckig refused the blend: stop at both ends
-                v[k] = v[k + 1] = 0.0
-                seg = _ruckig_segment(w[k], v[k], w[k + 1], v[k + 1], vmax, amax, jmax)
+            if seg is None:
+                if not np.any(v[k]) and not np.any(v[k + 1]):
+                    raise MotionInputError(f"Ruckig found no rest-to-rest motion from waypoint {k} to {k + 1} "
+                                           f"(limits {list(vmax)}, {list(amax)}, {list(jmax)})")
+                for end in (k, k + 1):  # Ruckig refused the blend: stop there
+                    if np.any(v[end]):
+                        v[end] = 0.0
+                        level[end] = settings.blend_attempts + 1
+                        dirty |= {i for i in (end - 1, end) if 0 <= i < n_seg}
+                continue
             segments[k] = seg
+            recomputed.add(k)
         trajectory = _assemble(w, v, segments, limits, robot.joint_names)
-        bent = [k for k in sorted(dirty) if not (segments[k].straight and _is_straight(trajectory, k))]
-        dirty = set()
+        bent = [k for k in sorted(recomputed) if not (segments[k].straight and _is_straight(trajectory, k))]
         if not bent:
-            break
+            return trajectory
         if edge is None:
             edge = _EdgeValidator(robot, obstacles, settings.collision_resolution)
         for k in bent:
@@ -1146,15 +1163,18 @@ def time_parametrize(path, robot, settings: MotionSettings | None = None, obstac
             failure = _first_invalid_sample(trajectory, edge, t_a, t_b, amax)
             if failure is None:
                 continue
-            log.debug("blend of segment %d leaves the free space at t=%.3f s; slowing it", k, failure[0])
+            log.debug("blend of segment %d: %s at t=%.3f s; slowing it", k, failure[1], failure[0])
             for end in (k, k + 1):
-                if 0 < end < len(w) - 1 and np.any(v[end]):
+                if 0 < end < n_seg and np.any(v[end]):
                     level[end] += 1
                     v[end] = 0.0 if level[end] > settings.blend_attempts else v_full[end] * 0.5 ** level[end]
                     dirty |= {end - 1, end}
         if not dirty:
-            break
-    return trajectory
+            return trajectory
+    # Unreachable by the counting above (each round lowers a level); stop everywhere to be safe.
+    zero = np.zeros_like(w)
+    segments = [_ruckig_segment(w[k], zero[k], w[k + 1], zero[k + 1], vmax, amax, jmax) for k in range(n_seg)]
+    return _assemble(w, zero, segments, limits, robot.joint_names)
 
 
 def _is_straight(trajectory: Trajectory, k: int, samples: int = 33) -> bool:

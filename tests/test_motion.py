@@ -162,7 +162,10 @@ def test_planning_is_deterministic_for_a_seed(ur5, settings):
 
 @pytest.mark.parametrize("planner", ["rrt", "rrt_star", "bit_star", "prm"])
 def test_every_planner_choice_solves_the_box_problem(ur5, planner):
-    s = motion.MotionSettings(planner=planner, time_limit=0.5, try_direct=False)
+    # rrt and prm return at their first solution (the limit only bounds a slow machine);
+    # rrt_star and bit_star optimise for the whole limit
+    limit = 0.5 if planner in ("rrt_star", "bit_star") else 3.0
+    s = motion.MotionSettings(planner=planner, time_limit=limit, try_direct=False)
     result = motion.plan(ur5, Q_A, Q_B, BLOCK, s, rng=np.random.default_rng(0))
     assert result.ok and result.planner == planner, result.message
     assert np.array_equal(result.path[0], Q_A) and np.array_equal(result.path[-1], Q_B)
