@@ -88,6 +88,10 @@ class ReachOptions:
     """Rolls about the optical axis tried per view: ``2π k / n_rolls``, ``k = 0..n_rolls-1``."""
     n_random_seeds: int = 8
     """Random starting configurations per candidate when ``q_now`` gives no free solution."""
+    single_target_seeds: int = 24
+    """Random starts of :func:`solve_ik` (one target: more can be afforded) when ``q_init``
+    gives no acceptable solution. From random starts DLS converges for ~80 % of UR5 and
+    ~45 % of Panda targets, and about half the Panda solutions collide with the arm."""
     max_iterations: int = 60
     """DLS iterations per start."""
     first_pass_iterations: int = 25
@@ -109,8 +113,10 @@ class ReachOptions:
     def __post_init__(self):
         if self.n_rolls < 1:
             raise ValueError(f"n_rolls must be >= 1, got {self.n_rolls}")
-        if self.n_random_seeds < 0 or self.max_iterations < 1:
-            raise ValueError("n_random_seeds must be >= 0 and max_iterations >= 1")
+        if self.n_random_seeds < 0 or self.single_target_seeds < 0 or self.max_iterations < 1:
+            raise ValueError("n_random_seeds and single_target_seeds must be >= 0, max_iterations >= 1")
+        if self.first_pass_iterations < 1:
+            raise ValueError("first_pass_iterations must be >= 1")
         if self.position_tolerance <= 0 or self.orientation_tolerance <= 0 or not 0 < self.refine <= 1:
             raise ValueError("tolerances must be positive and refine in (0, 1]")
         if self.damping < 0 or self.max_step <= 0:
@@ -463,6 +469,8 @@ def _roll_about_z(rolls: np.ndarray) -> np.ndarray:
 
 def _check_poses(poses: np.ndarray) -> np.ndarray:
     poses = np.asarray(poses, float)
+    if poses.ndim == 3 and poses.shape[0] == 0:
+        return poses.reshape(0, 4, 4)
     if poses.ndim == 2:
         poses = poses[None]
     if poses.ndim != 3 or poses.shape[1:] != (4, 4):
@@ -522,6 +530,8 @@ def filter(
     checker = robot.collision_checker(tuple(obstacles))
     solver = _Solver(robot, _kinematics(robot), options)
     N, nq = len(poses), robot.nq
+    if N == 0:
+        return []
     rolls = roll_values(options.n_rolls)
     n_r = len(rolls)
     base_poses = robot.world_to_base @ poses
@@ -545,8 +555,6 @@ def filter(
         for k in order:
             c = cands[idx[k]]
             if c.result is not None:
-                continue
-            if c.best_collision is not None and dist[k] >= c.best_collision[0] and c.best_collision[3] is None:
                 continue
             res = checker.check(q[k])
             if res.free:
@@ -651,7 +659,7 @@ def solve_ik(
         q_init: ``(nq,)`` first start and the reference for "closest" [rad].
         obstacles: ``None``: no collision check (within limits is enough); a tuple of
             obstacles (``()`` for self-collision only): the solution must be free.
-        options: IK settings (``n_random_seeds`` random starts after ``q_init``).
+        options: IK settings (``single_target_seeds`` random starts after ``q_init``).
         rng: Generator for the random starts (``default_rng(0)`` when omitted).
         exhaustive: Solve from every start even when ``q_init`` already gives an
             acceptable solution (by default the random starts run only when it does not).
@@ -667,7 +675,7 @@ def solve_ik(
     solver = _Solver(robot, _kinematics(robot), options)
     checker: CollisionChecker | None = robot.collision_checker(tuple(obstacles)) if obstacles is not None else None
     T = robot.world_to_base @ target
-    random_seeds = rng.uniform(robot.lower, robot.upper, (options.n_random_seeds, robot.nq))
+    random_seeds = rng.uniform(robot.lower, robot.upper, (options.single_target_seeds, robot.nq))
     batches = [np.vstack([q_init[None], random_seeds])] if exhaustive else [q_init[None], random_seeds]
     best_collision: IkResult | None = None
     best_attempt: IkResult | None = None
