@@ -114,8 +114,11 @@ class MotionSettings:
     try_direct: bool = True
     """Check the straight joint-space line first and return it when it is free."""
     shortcut_rounds: int = 3
-    """Rounds of OMPL's random partial shortcuts after the deterministic ones (a count, not
-    a time budget, so that a seed gives the same path on any machine)."""
+    """Rounds of OMPL's random partial shortcuts after the deterministic ones."""
+    shortcut_checks: int = 1500
+    """Collision checks the shortcutting may spend after its first greedy pass; once spent,
+    every further shortcut is refused (the path stays valid). A count rather than a time
+    budget, so that a seed gives the same path on any machine (~20 µs per check)."""
     collision_resolution: float = 0.01
     """Largest motion [m] of any point of the arm between two checked states (see the
     module docstring): nothing at least this thick is passed through unnoticed."""
@@ -148,6 +151,8 @@ class MotionSettings:
         for key in ("velocity_scale", "acceleration_scale", "jerk_scale"):
             if not 0.0 < getattr(self, key) <= 1.0:
                 raise ConfigError(src, key, f"must be in (0, 1], got {getattr(self, key)}")
+        if self.shortcut_checks < 0:
+            raise ConfigError(src, "shortcut_checks", f"must be 0 or more, got {self.shortcut_checks}")
         if self.shortcut_rounds < 0:
             raise ConfigError(src, "shortcut_rounds", f"must be 0 or more, got {self.shortcut_rounds}")
         if self.blend_attempts < 0:
@@ -432,6 +437,7 @@ class _EdgeValidator:
         self.lower = robot.lower - 1e-9
         self.upper = robot.upper + 1e-9
         self.n_checks = 0
+        self.budget = math.inf  # segment checks beyond this count are refused (see _simplify)
         self.full = robot.collision_checker(self.obstacles)
         # Culling one state costs about as much as narrow-phase checking ~60 far-apart
         # pairs (~1.5 µs each); below that, single states are checked in full.
@@ -454,7 +460,10 @@ class _EdgeValidator:
         return self.state_free(q)
 
     def segment_free(self, q_a: np.ndarray, q_b: np.ndarray) -> bool:
-        """Every state on the line from ``q_a`` (assumed valid) to ``q_b`` inclusive is free."""
+        """Every state on the line from ``q_a`` (assumed valid) to ``q_b`` inclusive is free
+        (False, without checking, once :attr:`budget` checks were spent)."""
+        if self.n_checks >= self.budget:
+            return False
         return self.first_collision(q_a, q_b) is None
 
     def first_collision(self, q_a: np.ndarray, q_b: np.ndarray) -> float | None:
@@ -694,8 +703,8 @@ def plan(robot, q_start, q_goal, obstacles=(), settings: MotionSettings | None =
     n_raw = path.getStateCount()
 
     t1 = time.perf_counter()
-    waypoints = _simplify(og, si, path, edge, n, settings.shortcut_rounds, _limits(robot, settings),
-                          settings.blend)
+    waypoints = _simplify(og, si, path, edge, n, settings.shortcut_rounds, settings.shortcut_checks,
+                          _limits(robot, settings), settings.blend)
     waypoints[0], waypoints[-1] = q_start, q_goal
     simplify_s = time.perf_counter() - t1
     return PlanResult(PlanStatus.SUCCESS, waypoints, plan_s, simplify_s,
@@ -730,24 +739,27 @@ def _to_ompl_path(og, si, q: np.ndarray, n: int):
     return path
 
 
-def _simplify(og, si, path, edge: _EdgeValidator, n: int, rounds: int, limits, blend: bool) -> np.ndarray:
+def _simplify(og, si, path, edge: _EdgeValidator, n: int, rounds: int, checks: int, limits,
+              blend: bool) -> np.ndarray:
     """Shortcut ``path`` into few waypoints.
 
     Greedy vertex shortcuts first (deterministic; removes most waypoints of an RRT path),
     then OMPL's rope shortcutting (deterministic: pulls the path taut through segment
     interiors) and ``rounds`` rounds of its partial shortcuts (seeded), then vertex
-    shortcuts again. The shortcut path is kept if it is faster to traverse, blending or
+    shortcuts again, all within ``checks`` collision checks. The shortcut path is kept if it is faster to traverse, blending or
     stopping at the waypoints as :func:`time_parametrize` will (Ruckig): the measure that
     matters here, rather than joint-space length.
     """
     q = _greedy_shortcut(_path_array(path, n), edge)
     if len(q) > 2:
+        edge.budget = edge.n_checks + checks
         candidate = _to_ompl_path(og, si, q, n)
         simplifier = og.PathSimplifier(si)
         simplifier.ropeShortcutPath(candidate)
         for _ in range(rounds):
             simplifier.partialShortcutPath(candidate, 4, 4)
         shorter = _greedy_shortcut(_path_array(candidate, n), edge)
+        edge.budget = math.inf
         if _estimated_duration(shorter, limits, blend) < _estimated_duration(q, limits, blend):
             q = shorter
     keep = [0] + [k for k in range(1, len(q)) if np.any(q[k] != q[k - 1])]
@@ -1258,7 +1270,11 @@ class CheckFailure:
     detail: str = ""
     """For a collision, the two geometries in contact."""
 
+    def __str__(self) -> str:
+        return self.describe()
+
     def describe(self) -> str:
+        """One line: what, where, by how much."""
         if self.kind is FailureKind.COLLISION:
             return f"collision at t={self.time:.3f} s: {self.detail}"
         unit = _UNITS[self.kind]

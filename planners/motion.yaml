@@ -7,6 +7,7 @@ time_limit: 1.0                 # [s] planner budget; no path within it is PlanS
 range: 0.0                      # [rad] tree extension step; 0 lets OMPL choose (20% of the space extent)
 try_direct: true                # check the straight joint-space line first; plan only if it collides
 shortcut_rounds: 3              # rounds of OMPL's random partial shortcuts after the deterministic ones
+shortcut_checks: 1500           # collision checks the shortcutting may spend (a count: same path on any machine)
 # No point of any link moves more than this between two collision-checked states, so no
 # obstacle (and no link) at least this thick can be passed through unnoticed.
 collision_resolution: 0.01      # [m]
