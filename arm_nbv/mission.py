@@ -174,6 +174,24 @@ def _summarise_check(report) -> dict:
     return out
 
 
+def _check_device(device: str) -> None:
+    """A clear error for a torch device this machine does not have."""
+    import torch
+
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError) as exc:
+        raise ArmNbvError(f"--device '{device}' is not a torch device ({exc}); use cpu, cuda or cuda:N") from None
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ArmNbvError(f"--device {device}: this machine has no CUDA device for torch; use --device cpu")
+        if dev.index is not None and dev.index >= torch.cuda.device_count():
+            raise ArmNbvError(f"--device {device}: only {torch.cuda.device_count()} CUDA device(s); "
+                              f"use cuda:0..cuda:{torch.cuda.device_count() - 1}")
+    elif dev.type == "mps" and not torch.backends.mps.is_available():
+        raise ArmNbvError(f"--device {device}: MPS is not available here; use --device cpu")
+
+
 def import_pybullet_quietly() -> None:
     """Import pybullet without the "pybullet build time: ..." line its C code writes to
     stderr on import (redirected at the file-descriptor level for the import only)."""
@@ -232,6 +250,8 @@ class Mission:
         if config.planner.strategy == "uncertainty" or config.planner.save_uncertainty:
             from .nn import Renderer, load_model
 
+            _check_device(device)
+
             self.renderer = Renderer(load_model(config.model, device=device), device=device)
         self.planner = make_planner(config.planner, self.hemisphere, self.renderer)
         self.recorder = RunRecorder(run_dir)
@@ -242,6 +262,9 @@ class Mission:
         self.steps: list[dict] = []
         if resume:
             self._load_finished_steps()
+            saved = self.recorder.read_config()
+            if saved.get("mission") != config_io.to_dict(config):  # e.g. a budget extended with --budget
+                self.recorder.write_config({**self.resolved_config(), "created": saved.get("created")})
         else:
             self.recorder.write_config(self.resolved_config())
 
