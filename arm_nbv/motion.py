@@ -16,18 +16,25 @@ Three verbs, one per step of getting the arm from the current view to the next:
 
 Collision-check resolution (how "fine enough" is derived)
 ---------------------------------------------------------
-For a revolute joint i, every point of the links it carries lies within a radius r_i
-[m] of its axis, for *every* configuration: r_i is bounded by the sum of the fixed
-joint-to-joint offsets down the chain plus the bounding sphere of the farthest
-collision geometry (:func:`sweep_radii`). Moving joint i by Δq_i [rad] moves such a
-point by at most r_i |Δq_i|, so a joint-space step Δq moves every point of the arm by at
-most Σ_i r_i |Δq_i| [m] (prismatic joints: r_i = 1, their travel adds to the offsets).
-A straight segment is therefore checked at ``n = ceil(Σ_i r_i |Δq_i| / d)`` equally
-spaced states, with d = ``collision_resolution``: between two checked states nothing
-moves more than d, so no obstacle, and no link, at least d thick can be passed through
-unnoticed. Relative motion of two links is caused only by the joints between them, so
-the same bound covers self-collisions. OMPL's planners and shortcutting use the same
-rule through a motion validator (:class:`_OmplMotionValidator`).
+For a revolute joint i, every point of a collision geometry g it carries lies within a
+lever L_gi [m] of its axis, for *every* configuration: the bounding sphere of g (around
+its parent joint's origin) plus the fixed joint-to-joint offsets up the chain to joint i
+(triangle inequality; prismatic joints: lever 1, their travel adds to the offsets).
+Moving from q to q' therefore moves no point of g more than Σ_i L_gi |q'_i - q_i| [m].
+A straight segment is checked at ``n = ceil(max_g Σ_i L_gi |Δq_i| / d)`` equally spaced
+states, with d = ``collision_resolution``: between two checked states nothing moves more
+than d, so no obstacle, and no link, at least d thick can be passed through unnoticed.
+Relative motion of two links is caused only by the joints between them, so the same
+bound covers self-collisions. :func:`sweep_radii` gives r_i = max_g L_gi (a UR5:
+1.30, 1.16, 0.72, 0.33, 0.24, 0.14 m/rad, so ~130 checks per radian of the base at
+d = 1 cm). OMPL's planners and shortcutting use the same rule through a motion validator
+(:class:`_OmplMotionValidator`); timed (curved) trajectories use it between samples with
+a velocity bound (:func:`_sweep_times`).
+
+The same levers make the checks cheap: a group of consecutive states is checked with
+only the collision pairs whose bounding boxes, inflated by how far each geometry can
+move within the group, overlap; the other pairs are provably apart at every state of
+the group, so the verdicts equal the robot's full check (:class:`_CulledChecker`).
 
 Timing through waypoints (the community Ruckig has no intermediate waypoints)
 -----------------------------------------------------------------------------

@@ -457,3 +457,13 @@ def test_bench_prints_a_table_then_json(capsys):
         assert key in figures
     assert figures["success_rate"] == 1.0
     assert 1.0 <= figures["duration_ratio_vs_toppra"] < 1.5
+
+
+def test_start_equal_to_goal_gives_a_still_trajectory(ur5, settings):
+    result = motion.plan(ur5, ur5.home, ur5.home, (), settings)
+    assert result.ok and len(result.path) == 2
+    trajectory = motion.time_parametrize(result, ur5, settings)
+    assert trajectory.duration == 0.0 and np.array_equal(trajectory.q_end, ur5.home)
+    t, q, qd, _ = trajectory.sample_uniform(1 / 240)
+    assert len(t) == 1 and np.all(qd == 0)
+    assert motion.check(trajectory, ur5).ok
