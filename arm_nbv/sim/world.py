@@ -364,67 +364,104 @@ class World:
         return out
 
     # ------------------------------------------------------------------ camera
-    def _build_view_boxes(self, margin: float = 0.01) -> None:
-        """Oriented boxes (8 corners in their joint's frame) around every collision geometry
-        of the arm, inflated by ``margin`` [m], for :meth:`robot_in_view`."""
+    _BOX_TRIANGLES = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1], [2, 3, 7], [2, 7, 6],
+                               [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+
+    def _build_view_geometry(self, margin: float = 0.01) -> None:
+        """For :meth:`robot_in_view`: every collision geometry of the arm as triangles in its
+        joint's frame, pushed out by ``margin`` [m] from its centre, with the 8 corners of
+        their bounding box (a quick first test)."""
         robot = self.robot
         geom = robot.geom_model
-        boxes, joints = [], []
         unit = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], float)
         cam_frame = robot.model.frames[robot.camera_frame_id]
         joint_to_camera = np.linalg.inv(cam_frame.placement.homogeneous)
-        K, near = self.intrinsics, self.camera.near
+        items = []
         for i in range(robot.n_robot_geoms):
             ob = geom.geometryObjects[i]
             if ob.name.startswith("camera"):
                 continue  # the camera's own housing surrounds the lens
             g = ob.geometry
-            g9 = np.linspace(-1.0, 1.0, 9)
-            grid = np.stack(np.meshgrid(g9, g9, g9, indexing="ij"), -1).reshape(-1, 3)
-            if hasattr(g, "vertices"):
-                local = np.asarray(g.vertices(), float)
-            elif hasattr(g, "halfSide"):
-                local = grid * np.asarray(g.halfSide, float)
-            elif hasattr(g, "radius"):
-                r = float(g.radius)
-                local = grid * np.array([r, r, float(getattr(g, "halfLength", r))])
+            if hasattr(g, "vertices") and hasattr(g, "num_tris") and g.num_tris > 0:
+                verts = np.asarray(g.vertices(), float)
+                tris = np.array([[t[0], t[1], t[2]] for t in (g.tri_indices(k) for k in range(g.num_tris))], int)
             else:
-                local = grid * 0.1
+                if hasattr(g, "halfSide"):
+                    half = np.asarray(g.halfSide, float)
+                elif hasattr(g, "radius"):
+                    r = float(g.radius)
+                    half = np.array([r, r, float(getattr(g, "halfLength", r))])
+                else:
+                    half = np.full(3, 0.1)
+                verts, tris = unit * half, self._BOX_TRIANGLES
             M = ob.placement.homogeneous
-            pts = local @ M[:3, :3].T + M[:3, 3]
-            lo, hi = pts.min(0) - margin, pts.max(0) + margin
+            verts = verts @ M[:3, :3].T + M[:3, 3]
+            exact = verts[tris]
+            centre = (verts.min(0) + verts.max(0)) / 2
+            out = verts - centre
+            norm = np.linalg.norm(out, axis=1, keepdims=True)
+            verts = verts + margin * out / np.maximum(norm, 1e-12)
+            tri_pts = verts[tris]  # (T, 3, 3) in the joint frame
+            lo, hi = verts.min(0), verts.max(0)
             corners = lo + (unit + 1) / 2 * (hi - lo)
             if ob.parentJoint == cam_frame.parentJoint:
-                # Rigid with the camera: seen always or never; test its points once.
-                c = pts @ joint_to_camera[:3, :3].T + joint_to_camera[:3, 3]
-                z = np.maximum(c[:, 2], 1e-12)
-                u, v = K.fx * c[:, 0] / z + K.cx, K.fy * c[:, 1] / z + K.cy
-                seen = (c[:, 2] > near) & (u > -2) & (u < K.width + 2) & (v > -2) & (v < K.height + 2)
-                if not seen.any():
+                # rigid with the camera: seen always or never, decided once on the exact
+                # geometry (no margin: a hand's fingers pass close to the field of view)
+                if not self._triangles_in_view(exact, joint_to_camera):
                     continue
-            boxes.append(corners)
-            joints.append(ob.parentJoint)
-        self._view_boxes = np.stack(boxes) if boxes else np.zeros((0, 8, 3))
-        self._view_box_joints = np.asarray(joints, int)
+            items.append((int(ob.parentJoint), corners, tri_pts))
+        self._view_geometry = items
         self._pin_data = robot.model.createData()
+
+    def _triangles_in_view(self, tri_pts: np.ndarray, to_camera: np.ndarray) -> bool:
+        """Whether any triangle ``(T, 3, 3)`` (mapped by ``to_camera``) overlaps the image:
+        each triangle is clipped by the near plane and its projection bounded by a box."""
+        K, near = self.intrinsics, self.camera.near
+        P = tri_pts @ to_camera[:3, :3].T + to_camera[:3, 3]
+        z = P[..., 2]
+        front = z >= near
+        keep = front.any(1)
+        if not keep.any():
+            return False
+        P, z, front = P[keep], z[keep], front[keep]
+        pts = [np.where(front[..., None], P, np.nan)]
+        for i, j in ((0, 1), (1, 2), (2, 0)):
+            a, b = P[:, i], P[:, j]
+            za, zb = z[:, i], z[:, j]
+            cross = front[:, i] != front[:, j]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                s_ = (near - za) / (zb - za)
+                q = a + s_[:, None] * (b - a)
+            pts.append(np.where(cross[:, None], q, np.nan)[:, None])
+        Q = np.concatenate(pts, 1)  # (T, 6, 3): front vertices and near-plane crossings
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = K.fx * Q[..., 0] / Q[..., 2] + K.cx
+            v = K.fy * Q[..., 1] / Q[..., 2] + K.cy
+        u0, u1 = np.nanmin(u, 1), np.nanmax(u, 1)
+        v0, v1 = np.nanmin(v, 1), np.nanmax(v, 1)
+        m = 2.0  # [px]
+        hit = (u1 >= -m) & (u0 <= K.width + m) & (v1 >= -m) & (v0 <= K.height + m)
+        return bool(hit.any())
 
     def robot_in_view(self, camera_to_world: np.ndarray | None = None) -> bool:
         """Whether a link of the arm may appear in the wrist camera's image.
 
-        Each collision geometry of the arm (Pinocchio's model, the same links PyBullet
-        draws) is bounded by a box in its joint's frame, inflated by 1 cm; a box that is
-        not entirely outside one plane of the view frustum may be seen. A conservative
-        test: ``True`` can be a false alarm, ``False`` is certain up to the margin."""
+        Every collision geometry of the arm (Pinocchio's model of the same URDF PyBullet
+        draws), pushed out by 1 cm, is tested against the view frustum: first its bounding
+        box in its joint's frame against the frustum's planes, then, if that cannot rule
+        it out, each of its triangles, clipped by the near plane, by the box around its
+        projection. Conservative: ``True`` can be a false alarm, ``False`` is certain up
+        to the margin."""
         import pinocchio as pin
 
-        if not hasattr(self, "_view_boxes"):
-            self._build_view_boxes()
+        if not hasattr(self, "_view_geometry"):
+            self._build_view_geometry()
         T = self.camera_pose() if camera_to_world is None else np.asarray(camera_to_world, float)
         pin.forwardKinematics(self.robot.model, self._pin_data, self.configuration())
         world_to_camera = np.linalg.inv(T) @ self.robot.base_to_world
         K, near = self.intrinsics, self.camera.near
-        for corners, j in zip(self._view_boxes, self._view_box_joints):
-            M = world_to_camera @ self._pin_data.oMi[int(j)].homogeneous
+        for j, corners, tri_pts in self._view_geometry:
+            M = world_to_camera @ self._pin_data.oMi[j].homogeneous
             c = corners @ M[:3, :3].T + M[:3, 3]
             x, y, z = c[:, 0], c[:, 1], c[:, 2]
             if np.all(z < near):
@@ -433,7 +470,8 @@ class World:
                 continue
             if np.all(y < -K.cy * z / K.fy) or np.all(y > (K.height - K.cy) * z / K.fy):
                 continue
-            return True
+            if self._triangles_in_view(tri_pts, M):
+                return True
         return False
 
     def capture(self) -> Capture:
