@@ -1217,14 +1217,17 @@ def _sweep_times(trajectory: Trajectory, t_a: float, t_b: float, dt: float, amax
     by h times that; the interval is split into enough equal parts for Σ_i r_i · travel_i.
     """
     n = max(1, int(math.ceil((t_b - t_a) / dt - 1e-9)))
-    t = np.linspace(t_a, t_b, n + 1)
+    t = np.append(t_a + np.arange(n) * dt, t_b)  # the rate's own instants, then the end
     qd = trajectory.sample(t)[1]
     h = np.diff(t)
     speed = (np.abs(qd[:-1]) + np.abs(qd[1:]) + amax * h[:, None]) / 2.0
     sweep = (speed * h[:, None]) @ radii
     parts = np.maximum(1, np.ceil(sweep / resolution - 1e-12).astype(int))
-    pieces = [t[:1]] + [t[k] + h[k] * np.arange(1, parts[k] + 1) / parts[k] for k in range(n)]
-    return np.concatenate(pieces)
+    first = np.cumsum(parts) - parts  # index of each interval's first sub-sample
+    j = np.arange(int(parts.sum())) - np.repeat(first, parts) + 1  # 1..parts[k] within interval k
+    sub = np.repeat(t[:-1], parts) + np.repeat(h / parts, parts) * j
+    sub[np.cumsum(parts) - 1] = t[1:]  # interval ends exactly on the rate's samples
+    return np.concatenate([t[:1], sub])
 
 
 def _first_invalid_sample(trajectory: Trajectory, edge: _EdgeValidator, t_a: float, t_b: float,
