@@ -24,15 +24,16 @@ vectorised solve.
 
 The filter
 ----------
-1. Every candidate, at every roll of ``ReachOptions.n_rolls`` (the view does not fix the
-   roll), is solved from the current configuration ``q_now``. Converged solutions are
+1. Every candidate is solved from the current configuration ``q_now`` at the
+   ``first_pass_rolls`` rolls (of ``n_rolls``; the view does not fix the roll) that turn
+   the camera least from its current orientation. Converged solutions are
    collision-checked in order of joint-space distance to ``q_now``; the first free one is
    the answer (the closest collision-free solution among those found).
-2. Candidates without a free solution are solved again from seeded random
-   configurations (``n_random_seeds`` per candidate, rolls in turn) and, in the same
-   batch, from ``q_now`` with the position limits ignored: a candidate that only the
-   latter reaches is reachable only outside the limits (``JOINT_LIMITS``); one that
-   nothing reaches is ``NO_IK``.
+2. Candidates without a free solution are solved again, in one batch: at the other
+   rolls from ``q_now``; from seeded random configurations (``n_random_seeds`` per
+   candidate, rolls in turn); and from ``q_now`` with the position limits ignored. A
+   candidate that only the last reaches is reachable only outside the limits
+   (``JOINT_LIMITS``); one that nothing reaches is ``NO_IK``.
 
 A candidate whose solutions all collide gets ``SELF_COLLISION`` or
 ``ENVIRONMENT_COLLISION`` (the kind of the closest colliding solution).
@@ -86,6 +87,9 @@ class ReachOptions:
 
     n_rolls: int = 8
     """Rolls about the optical axis tried per view: ``2π k / n_rolls``, ``k = 0..n_rolls-1``."""
+    first_pass_rolls: int = 8
+    """Rolls solved in the first pass: those closest to the camera's current orientation;
+    the others are tried in the second pass for candidates still without a solution."""
     n_random_seeds: int = 8
     """Random starting configurations per candidate when ``q_now`` gives no free solution."""
     single_target_seeds: int = 24
@@ -253,6 +257,8 @@ class BatchKinematics:
             C.append(np.hstack([P, P @ self.K[k], P @ self.K2[k], self.t_place[k][:, None], (P @ self.axes[k])[:, None]]))
         self._C = C
         self._C_cam = np.hstack([self.R_cam, self.t_cam[:, None]])
+        self._cols = [self.idx_q[j - 1] for j in self.camera_chain]
+        self._rev = np.array([self.revolute[j - 1] for j in self.camera_chain])
 
     def camera_pose_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Camera rotation ``(B, 3, 3)``, position ``(B, 3)`` [m] and Jacobian ``(B, 6, nq)``
@@ -260,45 +266,45 @@ class BatchKinematics:
         if not hasattr(self, "_C"):
             self._constants()
         B = q.shape[0]
+        n = len(self.camera_chain)
         R: dict[int, np.ndarray] = {}
         p: dict[int, np.ndarray] = {}
-        axes_w, origins, cols, revolute = [], [], [], []
-        for j in self.camera_chain:
+        W = np.empty((B, 3, n))  # joint axes in the base frame
+        O = np.empty((B, 3, n))  # joint origins
+        S, Cq = np.sin(q), np.cos(q)
+        for col_k, j in enumerate(self.camera_chain):
             k = j - 1
             parent = self.parents[k]
             C = self._C[k]
             if parent == 0:
-                X = np.broadcast_to(C, (B, 3, 11))
-                pp = 0.0
+                X, pp = C[None], 0.0  # the root joint: constants, broadcast over the batch
             else:
                 X = (R[parent].reshape(3 * B, 3) @ C).reshape(B, 3, 11)
                 pp = p[parent]
-            qk = q[:, self.idx_q[k]]
+            qi = self.idx_q[k]
             p0 = pp + X[:, :, 9]
             if self.revolute[k]:
-                s, c = np.sin(qk)[:, None, None], np.cos(qk)[:, None, None]
+                s, c = S[:, qi, None, None], Cq[:, qi, None, None]
                 R[j] = X[:, :, 0:3] + s * X[:, :, 3:6] + (1.0 - c) * X[:, :, 6:9]
-                p[j] = p0
+                p[j] = np.broadcast_to(p0, (B, 3)) if parent == 0 else p0
             else:
-                R[j] = np.ascontiguousarray(X[:, :, 0:3])
-                p[j] = p0 + qk[:, None] * X[:, :, 10]
-            axes_w.append(X[:, :, 10])
-            origins.append(p[j])
-            cols.append(self.idx_q[k])
-            revolute.append(self.revolute[k])
+                R[j] = np.broadcast_to(X[:, :, 0:3], (B, 3, 3)).copy()
+                p[j] = p0 + q[:, qi, None] * X[:, :, 10]
+            W[:, :, col_k] = X[:, :, 10]
+            O[:, :, col_k] = p[j]
         Y = (R[self.camera_joint].reshape(3 * B, 3) @ self._C_cam).reshape(B, 3, 4)
         R_cam = Y[:, :, 0:3]
         p_cam = p[self.camera_joint] + Y[:, :, 3]
-        W = np.stack(axes_w, axis=-1)  # (B, 3, n) joint axes
-        D = p_cam[:, :, None] - np.stack(origins, axis=-1)  # (B, 3, n) joint origin → camera
-        rev = np.array(revolute)
+        D = p_cam[:, :, None] - O  # (B, 3, n) joint origin → camera
+        cols = self._cols
+        rev = self._rev
         lin = np.empty_like(W)
         lin[:, 0] = W[:, 1] * D[:, 2] - W[:, 2] * D[:, 1]
         lin[:, 1] = W[:, 2] * D[:, 0] - W[:, 0] * D[:, 2]
         lin[:, 2] = W[:, 0] * D[:, 1] - W[:, 1] * D[:, 0]
         if not rev.all():
             lin[:, :, ~rev] = W[:, :, ~rev]
-            W = np.where(rev, W, 0.0)
+            W[:, :, ~rev] = 0.0
         J = np.zeros((B, 6, self.nq))
         J[:, :3, cols] = lin
         J[:, 3:, cols] = W
@@ -562,15 +568,25 @@ def filter(
             elif c.best_collision is None or dist[k] < c.best_collision[0]:
                 c.best_collision = (dist[k], q[k], rolls[roll_idx[k]], res.kind, res.pair, e_p[k], e_o[k])
 
-    # 1. From q_now, every roll.
-    idx = np.repeat(np.arange(N), n_r)
-    roll_idx = np.tile(np.arange(n_r), N)
-    q, e_p, e_o = solver.solve(R_all.reshape(-1, 3, 3), p_all.reshape(-1, 3), np.tile(q_now, (N * n_r, 1)), groups=idx,
+    # 1. From q_now, the rolls that turn the camera least from its current orientation
+    #    (their solutions are the nearest in joint space, as the wrist turns least).
+    R_now = (robot.world_to_base @ robot.camera_pose(q_now))[:3, :3]
+    closeness = np.einsum("ij,nrij->nr", R_now, R_all)  # trace(R_nowᵀ R*) = 1 + 2 cos(angle)
+    order = np.argsort(-closeness, axis=1, kind="stable")
+    k1 = min(max(options.first_pass_rolls, 1), n_r)
+    idx = np.repeat(np.arange(N), k1)
+    roll_idx = order[:, :k1].reshape(-1)
+    q, e_p, e_o = solver.solve(R_all[idx, roll_idx], p_all[idx, roll_idx], np.tile(q_now, (len(idx), 1)), groups=idx,
                                max_iterations=min(options.first_pass_iterations, options.max_iterations))
     consider(idx, roll_idx, q, e_p, e_o)
     unresolved = np.array([c.result is None for c in cands])
     going = unresolved[idx] & ~solver.converged(e_p, e_o) & (e_p + e_o < _CONTINUE_ERROR)
     cont_idx, cont_roll, cont_q = idx[going], roll_idx[going], q[going]
+    # The other rolls, from q_now, join the second pass.
+    rest = np.flatnonzero(unresolved)
+    cont_idx = np.concatenate([cont_idx, np.repeat(rest, n_r - k1)])
+    cont_roll = np.concatenate([cont_roll, order[rest, k1:].reshape(-1)])
+    cont_q = np.vstack([cont_q, np.tile(q_now, (len(rest) * (n_r - k1), 1))])
 
     # 2. For candidates without a free solution, in one batch: random restarts (inside
     #    the limits), and the limits ignored from q_now (every roll), which tells
