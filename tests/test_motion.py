@@ -467,3 +467,29 @@ def test_start_equal_to_goal_gives_a_still_trajectory(ur5, settings):
     t, q, qd, _ = trajectory.sample_uniform(1 / 240)
     assert len(t) == 1 and np.all(qd == 0)
     assert motion.check(trajectory, ur5).ok
+
+
+def test_check_samples_include_the_sim_instants_and_keep_every_point_within_resolution(ur5, settings):
+    path = _random_path(ur5, np.random.default_rng(4), 3, step=0.8)
+    trajectory = motion.time_parametrize(path, ur5, settings)
+    radii = motion.sweep_radii(ur5)
+    times = motion._sweep_times(trajectory, 0.0, trajectory.duration, 1 / 240, ur5.acceleration_limits, radii, 0.01)
+    sim_t = trajectory.sample_uniform(1 / 240)[0]
+    assert np.all(np.isin(sim_t[sim_t < trajectory.duration], times)) and times[-1] == trajectory.duration
+    assert np.all(np.diff(times) > 0) and len(times) > len(sim_t)
+    data = ur5.model.createData()
+    gd = pin.GeometryData(ur5.geom_model)
+    corners = [motion._aabb_corners(ur5.geom_model.geometryObjects[k].geometry) for k in range(ur5.n_robot_geoms)]
+
+    def points(q):
+        pin.updateGeometryPlacements(ur5.model, data, ur5.geom_model, gd, q)
+        return np.concatenate([motion._se3_apply(gd.oMg[k], corners[k]) for k in range(ur5.n_robot_geoms)])
+
+    qs = trajectory.sample(times)[0]
+    # between consecutive samples, also at the midpoint in time (the arc, not only the chord)
+    mids = trajectory.sample((times[:-1] + times[1:]) / 2)[0]
+    worst = 0.0
+    for k in range(0, len(times) - 1, 3):
+        p0, pm, p1 = points(qs[k]), points(mids[k]), points(qs[k + 1])
+        worst = max(worst, np.max(np.linalg.norm(pm - p0, axis=1) + np.linalg.norm(p1 - pm, axis=1)))
+    assert worst <= 0.01
