@@ -221,3 +221,23 @@ def test_bad_input_is_a_clear_error(ur5):
 
 def test_reachable_fraction():
     assert reach.reachable_fraction([]) == 0.0
+
+
+def test_bench_prints_a_table_then_one_json_line(capsys):
+    import argparse
+    import json
+
+    from arm_nbv.bench import reach as bench
+
+    parser = argparse.ArgumentParser()
+    bench.add_arguments(parser)
+    args = parser.parse_args(["--seeds", "1", "--candidates", "8", "--targets", "4"])
+    assert bench.main(args) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    figures = json.loads(lines[-1])
+    for key in ("ms_per_candidate", "success_rate", "pybullet_ms_per_candidate", "pybullet_success_rate",
+                "reachable_fraction", "cpu_ms_per_candidate"):
+        assert key in figures
+    assert 0.0 <= figures["reachable_fraction"] <= 1.0 and 0.0 <= figures["success_rate"] <= 1.0
+    assert figures["ms_per_candidate"] > 0 and sum(figures["reasons"].values()) == 8
+    assert any("seed" in line for line in lines[:-1])

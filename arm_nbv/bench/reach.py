@@ -16,6 +16,8 @@ mission step), and
   the position limits (revolute joints wrapped by 2π first).
 
 The figures are medians over seeds (times) and pooled rates, all measured in this run.
+``ms_per_candidate`` is wall-clock time; ``cpu_ms_per_candidate`` is this process's CPU
+time over the same calls (the steadier figure on a machine shared with other jobs).
 """
 
 from __future__ import annotations
@@ -166,7 +168,7 @@ def main(args: argparse.Namespace) -> int:
     robot.collision_checker(obstacles)  # build (and load the meshes) before timing
     ik = PyBulletIk(robot)
     rows = []
-    ours_ms, pb_ms, ours_ik_ms, pb_ik_ms = [], [], [], []
+    ours_ms, pb_ms, ours_ik_ms, pb_ik_ms, ours_cpu, pb_cpu = [], [], [], [], [], []
     n_reach = n_pb_reach = n_cand = 0
     n_ok = n_pb_ok = n_targets = 0
     reasons = {r: 0 for r in reach.Reason}
@@ -179,12 +181,14 @@ def main(args: argparse.Namespace) -> int:
             q_now = start.q
             cands = views.sample_local(hemisphere, start.camera_to_world, args.candidates, rng)
 
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             results = reach.filter(robot, cands, q_now, obstacles, options, rng=np.random.default_rng(seed))
             ms = (time.perf_counter() - t0) * 1e3 / len(cands)
-            t0 = time.perf_counter()
+            cpu_ms = (time.process_time() - c0) * 1e3 / len(cands)
+            t0, c0 = time.perf_counter(), time.process_time()
             pb_results = pybullet_filter(ik, robot, cands, q_now, obstacles, options)
             pms = (time.perf_counter() - t0) * 1e3 / len(cands)
+            pcpu_ms = (time.process_time() - c0) * 1e3 / len(cands)
 
             targets = _targets(robot, q_now, obstacles, args.targets, rng)
             t0 = time.perf_counter()
@@ -201,6 +205,8 @@ def main(args: argparse.Namespace) -> int:
                 reasons[r.reason] += 1
             ours_ms.append(ms)
             pb_ms.append(pms)
+            ours_cpu.append(cpu_ms)
+            pb_cpu.append(pcpu_ms)
             ours_ik_ms.append(ik_ms)
             pb_ik_ms.append(pik_ms)
             n_reach += reach_n
@@ -212,8 +218,10 @@ def main(args: argparse.Namespace) -> int:
             rows.append({
                 "seed": seed,
                 "filter_ms/cand": ms,
+                "cpu_ms/cand": cpu_ms,
                 "reachable": f"{reach_n}/{len(cands)}",
                 "pybullet_ms/cand": pms,
+                "pb_cpu_ms/cand": pcpu_ms,
                 "pb_reachable": f"{sum(pb_results)}/{len(cands)}",
                 "ik_success": f"{ok}/{len(targets)}",
                 "ik_ms": ik_ms,
@@ -230,6 +238,8 @@ def main(args: argparse.Namespace) -> int:
         "ms_per_candidate": float(np.median(ours_ms)),
         "reachable_fraction": n_reach / n_cand,
         "pybullet_ms_per_candidate": float(np.median(pb_ms)),
+        "cpu_ms_per_candidate": float(np.median(ours_cpu)),
+        "pybullet_cpu_ms_per_candidate": float(np.median(pb_cpu)),
         "pybullet_reachable_fraction": n_pb_reach / n_cand,
         "success_rate": n_ok / n_targets,
         "pybullet_success_rate": n_pb_ok / n_targets,
