@@ -49,9 +49,12 @@ LIGHTING = Lighting()
 
 def view_matrix(camera_to_world: np.ndarray) -> list[float]:
     """PyBullet's (column-major, OpenGL) view matrix of an OpenCV ``camera_to_world``."""
-    T = np.asarray(camera_to_world, float) @ _CV_TO_GL
-    world_to_gl = np.linalg.inv(T)
-    return list(world_to_gl.T.ravel())
+    T = np.asarray(camera_to_world, float)
+    R = T[:3, :3] * np.array([1.0, -1.0, -1.0])  # OpenGL camera axes in the world
+    world_to_gl = np.eye(4)
+    world_to_gl[:3, :3] = R.T
+    world_to_gl[:3, 3] = -R.T @ T[:3, 3]
+    return world_to_gl.T.ravel().tolist()
 
 
 def projection_matrix(intrinsics: Intrinsics, near: float, far: float) -> list[float]:
@@ -69,13 +72,13 @@ def projection_matrix(intrinsics: Intrinsics, near: float, far: float) -> list[f
     P[2, 2] = -(far + near) / (far - near)
     P[2, 3] = -2.0 * far * near / (far - near)
     P[3, 2] = -1.0
-    return list(P.T.ravel())
+    return P.T.ravel().tolist()
 
 
 def linearize_depth(zbuffer: np.ndarray, near: float, far: float) -> np.ndarray:
     """Metric depth along the optical axis [m] from OpenGL's [0, 1] depth buffer."""
-    z = np.asarray(zbuffer, dtype=np.float64)
-    return (far * near / (far - (far - near) * z)).astype(np.float32)
+    z = np.asarray(zbuffer, dtype=np.float32)
+    return (np.float32(far * near) / (np.float32(far) - np.float32(far - near) * z)).astype(np.float32, copy=False)
 
 
 def render_view(client_id: int, camera_to_world: np.ndarray, intrinsics: Intrinsics, near: float = 0.02,
@@ -110,7 +113,7 @@ def render_view(client_id: int, camera_to_world: np.ndarray, intrinsics: Intrins
         renderer=p.ER_TINY_RENDERER,
         physicsClientId=client_id,
     )
-    rgb = np.asarray(rgba, dtype=np.uint8).reshape(H, W, 4)[..., :3].astype(np.float32) / 255.0
+    rgb = np.asarray(rgba, dtype=np.uint8).reshape(H, W, 4)[..., :3] * np.float32(1.0 / 255.0)
     depth = linearize_depth(np.asarray(zbuf, dtype=np.float32).reshape(H, W), near, far)
     seg = np.asarray(seg, dtype=np.int32).reshape(H, W)
     return rgb, depth, seg
