@@ -73,17 +73,9 @@ class PyBulletIk:
         self.joint_ids = [names[n] for n in robot.joint_names]
         self.locked = {names[n]: v for n, v in robot.config.locked_joints.items()}
         self.ik_index = [self.movable.index(n) for n in robot.joint_names]
-        # PyBullet's IK drives the link's inertial frame; aim that frame where the tool
-        # frame must be (identity when the link has no inertial offset).
-        dyn = pb.getDynamicsInfo(self.body, tool_link, physicsClientId=self.client)
-        link_to_inertial = np.eye(4)
-        link_to_inertial[:3, :3] = np.reshape(pb.getMatrixFromQuaternion(dyn[4]), (3, 3))
-        link_to_inertial[:3, 3] = dyn[3]
-        tool_to_camera = robot.config.tool_to_camera.matrix
-        self.camera_to_inertial = np.linalg.inv(tool_to_camera) @ link_to_inertial
-        self.rest = [0.0] * len(self.movable)
-        for j, v in self.locked.items():
-            self.rest[self.movable.index(pb.getJointInfo(self.body, j, physicsClientId=self.client)[1].decode())] = v
+        # PyBullet's IK drives the link's URDF frame (checked: aiming its inertial frame
+        # instead misses the Panda hand by centimetres): aim it where the tool frame must be.
+        self.camera_to_tool = np.linalg.inv(robot.config.tool_to_camera.matrix)
 
     def solve(self, camera_to_world: np.ndarray, q_start: np.ndarray) -> np.ndarray:
         """PyBullet's answer for camera pose ``camera_to_world``, starting at ``q_start``."""
@@ -94,7 +86,7 @@ class PyBulletIk:
             pb.resetJointState(self.body, j, float(v), physicsClientId=self.client)
         for j, v in self.locked.items():
             pb.resetJointState(self.body, j, v, physicsClientId=self.client)
-        T = camera_to_world @ self.camera_to_inertial
+        T = camera_to_world @ self.camera_to_tool
         sol = pb.calculateInverseKinematics(
             self.body, self.tool_link, T[:3, 3].tolist(), Rotation.from_matrix(T[:3, :3]).as_quat().tolist(),
             maxNumIterations=100, residualThreshold=1e-6, physicsClientId=self.client)
