@@ -562,34 +562,53 @@ class Mission:
 # ---------------------------------------------------------------------------- CLI
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from .planners import known_planners
+    from .robot import known_robots
+    from .scene import known_objects
 
-    parser.formatter_class = argparse.ArgumentDefaultsHelpFormatter
-    parser.description = ("Photograph an object with a wrist camera, choosing each next view with an NBV planner, and "
-                          "write a run directory (images, depth, poses, trajectories, steps.jsonl, transforms.json, "
-                          "summary.png, mission.gif).")
-    parser.add_argument("--robot", default="ur5", help="robot preset (robots/*.yaml) or a YAML path")
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.description = ("Photograph an object with a wrist camera, choosing each next view with an NBV\n"
+                          "planner, and write a run directory: config.yaml, steps.jsonl, images/, depth/,\n"
+                          "uncertainty/, trajectories/, transforms.json (instant-ngp, nerfstudio), summary.png,\n"
+                          "mission.gif. Every file is complete when its step ends; Ctrl-C leaves a run that\n"
+                          "--resume continues.")
+    parser.epilog = ("examples:\n"
+                     "  arm-nbv run --robot ur5 --object car\n"
+                     "  arm-nbv run --robot panda --object teddy --planner random --budget 10 --seed 3 --out runs/t\n"
+                     "  arm-nbv run --resume runs/t            # continue an interrupted run\n"
+                     "  arm-nbv run --resume runs/t --budget 30   # or extend a finished one")
+    parser.add_argument("--robot", default="ur5",
+                        help=f"robot preset ({', '.join(known_robots())}) or a robot YAML path (default: ur5)")
     parser.add_argument("--object", default="car",
-                        help="object preset (sim/objects/*.yaml), random:NNN, or a .obj/.stl/.urdf path")
+                        help=f"object preset ({', '.join(known_objects())}) or a path to an .obj, .stl or .urdf "
+                             "(default: car)")
     parser.add_argument("--planner", default="uncertainty",
-                        help=f"NBV planner preset: {', '.join(known_planners())}, or a YAML path")
-    parser.add_argument("--budget", type=int, default=None, help="images in all, initial views included "
-                        "(default: the planner preset's, 20)")
+                        help=f"NBV planner preset ({', '.join(known_planners())}) or a planner YAML path "
+                             "(default: uncertainty)")
+    parser.add_argument("--budget", type=int, default=None,
+                        help="images in all, initial views included (default: the planner preset's, 20)")
     parser.add_argument("--candidates", type=int, default=None,
-                        help="reachable candidates per planning step (default: the preset's, 50)")
-    parser.add_argument("--initial-views", type=int, default=None, help="random initial views (default: the preset's, 2)")
-    parser.add_argument("--seed", type=int, default=0, help="seeds every random choice: same seed, same views")
-    parser.add_argument("--out", default=None, help="run directory (default: runs/<time>_<robot>_<object>_<planner>_s<seed>)")
+                        help="reachable candidates per planning step (default: the planner preset's, 50)")
+    parser.add_argument("--initial-views", type=int, default=None,
+                        help="random reachable views before planning (default: the planner preset's, 2)")
+    parser.add_argument("--seed", type=int, default=0, help="seeds every random choice: same seed, same views (default: 0)")
+    parser.add_argument("--out", metavar="DIR", default=None,
+                        help="run directory; must not hold another run (default: "
+                             "runs/<time>_<robot>_<object>_<planner>_s<seed>)")
     parser.add_argument("--resume", metavar="DIR", default=None,
-                        help="continue the interrupted run in DIR with its own config (--budget may extend it)")
-    parser.add_argument("--gui", action="store_true", help="show the PyBullet window")
-    parser.add_argument("--device", default="cpu", help="torch device of the uncertainty network (cpu, cuda, cuda:1)")
-    parser.add_argument("--model", default=None, help="checkpoint of the uncertainty network (default: the shipped one)")
+                        help="continue the run in DIR with its own configuration; --budget may extend it")
+    parser.add_argument("--gui", action="store_true", help="show the PyBullet window (needs a display)")
+    parser.add_argument("--device", default="cpu", help="torch device of the uncertainty network: cpu, cuda, cuda:N "
+                                                        "(default: cpu)")
+    parser.add_argument("--model", metavar="PATH", default=None,
+                        help="checkpoint of the uncertainty network (default: the shipped arm_nbv/models/default.pt)")
     parser.add_argument("--execution", choices=("kinematic", "physics"), default="kinematic",
-                        help="execute trajectories by setting joint states, or with PyBullet's position control")
-    parser.add_argument("--motion", default="motion", help="motion settings preset (planners/motion.yaml) or a YAML path")
+                        help="kinematic: joint states set along the trajectory; physics: PyBullet's position "
+                             "control at the simulation rate (default: kinematic)")
+    parser.add_argument("--motion", default="motion",
+                        help="motion settings preset (planners/motion.yaml) or a YAML path (default: motion)")
     parser.add_argument("--no-gif", action="store_true", help="do not write mission.gif")
     parser.add_argument("--no-summary", action="store_true", help="do not write summary.png")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 
 
 def _default_out(cfg: MissionConfig) -> Path:
