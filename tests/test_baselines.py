@@ -184,7 +184,7 @@ def test_every_method_trains_saves_and_loads_through_one_interface(method, tmp_p
     assert torch.equal(model.mlp_feat[0].weight, reference.mlp_feat[0].weight)
     o, d, refs, y = _rays_and_refs(model)
     loss, mse = method_loss(method, model, o, d, refs, y)
-    assert loss.requires_grad and 0 <= float(mse) <= 1
+    assert loss.requires_grad and 0 <= float(mse.detach()) <= 1
     if method == "ours":
         mu, logvar, _ = model(o, d, refs)
         assert float(loss) == pytest.approx(float(logistic_normal_nll(mu, logvar, y).mean()), rel=1e-6)
@@ -209,7 +209,8 @@ def test_volume_twin_shares_the_encoder_and_feature_mlp():
     shared = [k for k in model.state_dict() if k.startswith(("encoder.", "mlp_feat."))]
     assert shared and all(torch.equal(model.state_dict()[k], twin.state_dict()[k]) for k in shared)
     images, ref_poses, _, intr = _scene()
-    enc_a = __import__("arm_nbv.nn.render", fromlist=["Renderer"]).Renderer(model).encode(images, ref_poses, intr,
-                                                                                         np.zeros(3), 0.75)
+    from arm_nbv.nn.render import Renderer
+
+    enc_a = Renderer(model).encode(images, ref_poses, intr, np.zeros(3), 0.75)
     enc_b = VolumeRenderer(twin).encode(images, ref_poses, intr, np.zeros(3), 0.75)
     assert torch.allclose(enc_a.features, enc_b.features)
