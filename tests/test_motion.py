@@ -449,14 +449,15 @@ def test_bench_prints_a_table_then_json(capsys):
 
     parser = argparse.ArgumentParser()
     bench.add_arguments(parser)
-    assert bench.main(parser.parse_args(["--pairs", "3"])) == 0
+    assert bench.main(parser.parse_args(["--pairs", "3", "--planned-pairs", "2"])) == 0
     lines = capsys.readouterr().out.strip().splitlines()
     figures = json.loads(lines[-1])
     for key in ("plan_ms", "simplify_ms", "timing_ms", "success_rate", "trajectory_s", "toppra_trajectory_s",
                 "duration_ratio_vs_toppra"):
         assert key in figures
-    assert figures["success_rate"] == 1.0
+    assert figures["success_rate"] == 1.0 and figures["planned_success_rate"] == 1.0
     assert 1.0 <= figures["duration_ratio_vs_toppra"] < 1.5
+    assert figures["planned_duration_ratio_vs_toppra"] < figures["planned_stop_ratio_vs_toppra"]
 
 
 def test_start_equal_to_goal_gives_a_still_trajectory(ur5, settings):

@@ -11,6 +11,11 @@ Figures (last line): medians of ``plan_ms``, ``simplify_ms``, ``timing_ms`` and 
 sum ``total_ms``; ``success_rate`` (a path was found, timed, and passed ``check``);
 ``trajectory_s`` and ``toppra_trajectory_s`` (median durations) and
 ``duration_ratio_vs_toppra`` (median of the per-pair ratios; ``max_`` beside it).
+
+Between hemisphere views the straight joint-space line is nearly always free, so a
+second table exercises OMPL: ``--planned-pairs`` random collision-free configurations of
+the same scene whose straight line collides (figures prefixed ``planned_``, with the
+ratio to TOPPRA both blending through the waypoints and stopping at each).
 """
 
 from __future__ import annotations
@@ -30,6 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of the view sampling and of planning")
     parser.add_argument("--settings", default="motion", help="motion settings (planners/<name>.yaml or a path)")
     parser.add_argument("--max-angle-deg", type=float, default=60.0, help="largest view change of a pair [deg]")
+    parser.add_argument("--planned-pairs", type=int, default=10,
+                        help="random configuration pairs whose straight line collides (0: none)")
 
 
 def toppra_duration(path: np.ndarray, velocity_limits: np.ndarray, acceleration_limits: np.ndarray) -> float:
@@ -74,6 +81,65 @@ def _view_chain(robot, scene, n_views: int, rng: np.random.Generator, max_angle_
         if found:
             chain.append(found[0])
     return chain
+
+
+def _colliding_pairs(robot, obstacles, n: int, rng: np.random.Generator, max_draws: int = 20000):
+    """``n`` pairs of valid configurations whose straight joint-space line collides."""
+    from .. import motion
+
+    checker = robot.collision_checker(obstacles)
+    pairs = []
+    for _ in range(max_draws):
+        if len(pairs) == n:
+            break
+        a, b = robot.random_configuration(rng), robot.random_configuration(rng)
+        if checker.is_valid(a) and checker.is_valid(b) and \
+                motion.first_collision_on_segment(robot, a, b, obstacles) is not None:
+            pairs.append((a, b))
+    return pairs
+
+
+def _planned_figures(robot, obstacles, settings, pairs, seed: int, vmax, amax):
+    from .. import motion
+
+    rows, plan_ms, simplify_ms, timing_ms, ratios, stop_ratios = [], [], [], [], [], []
+    ok = 0
+    stop = motion.MotionSettings(**{**settings.__dict__, "blend": False})
+    for k, (a, b) in enumerate(pairs):
+        result = motion.plan(robot, a, b, obstacles, settings, rng=np.random.default_rng(seed + 1000 + k))
+        row = {"pair": k, "status": result.status.value, "waypoints": len(result.path),
+               "plan_ms": 1e3 * result.plan_s, "simplify_ms": 1e3 * result.simplify_s}
+        if result.ok:
+            t0 = time.perf_counter()
+            trajectory = motion.time_parametrize(result, robot, settings, obstacles)
+            t_ms = 1e3 * (time.perf_counter() - t0)
+            stopping = motion.time_parametrize(result, robot, stop, obstacles)
+            report = motion.check(trajectory, robot, obstacles)
+            t_opt = toppra_duration(result.path, vmax, amax)
+            ok += int(report.ok)
+            plan_ms.append(row["plan_ms"])
+            simplify_ms.append(row["simplify_ms"])
+            timing_ms.append(t_ms)
+            ratios.append(trajectory.duration / t_opt)
+            stop_ratios.append(stopping.duration / t_opt)
+            row.update(timing_ms=t_ms, trajectory_s=trajectory.duration, stop_s=stopping.duration, toppra_s=t_opt,
+                       ratio=ratios[-1], check="ok" if report.ok else report.summary())
+        rows.append(row)
+    n = max(1, len(pairs))
+    figures = {
+        "planned_pairs": len(pairs),
+        "planned_success_rate": ok / n,
+        "planned_plan_ms": _median(plan_ms),
+        "planned_simplify_ms": _median(simplify_ms),
+        "planned_timing_ms": _median(timing_ms),
+        "planned_duration_ratio_vs_toppra": _median(ratios),
+        "planned_stop_ratio_vs_toppra": _median(stop_ratios),
+    }
+    return rows, figures
+
+
+def _median(values) -> float:
+    return float(np.median(values)) if values else float("nan")
 
 
 def main(args) -> int:
@@ -121,8 +187,11 @@ def main(args) -> int:
                        ratio=float("nan"), check=result.message)
         rows.append(row)
 
-    def med(values):
-        return float(np.median(values)) if values else float("nan")
+    med = _median
+    planned_rows, planned = [], {}
+    if args.planned_pairs > 0:
+        pairs = _colliding_pairs(robot, obstacles, args.planned_pairs, np.random.default_rng(args.seed + 1))
+        planned_rows, planned = _planned_figures(robot, obstacles, settings, pairs, args.seed, vmax, amax)
 
     figures = {
         "robot": args.robot,
@@ -139,7 +208,16 @@ def main(args) -> int:
         "toppra_trajectory_s": med(toppra),
         "duration_ratio_vs_toppra": med(ratios),
         "max_duration_ratio_vs_toppra": float(np.max(ratios)) if ratios else float("nan"),
+        **planned,
     }
-    emit(rows, figures, title=f"motion: {args.pairs} view pairs, {args.robot} in '{args.object}' "
-                              f"(planner {settings.planner}, resolution {settings.collision_resolution} m)")
+    title = (f"motion: {args.pairs} view pairs, {args.robot} in '{args.object}' "
+             f"(planner {settings.planner}, resolution {settings.collision_resolution} m)")
+    if planned_rows:
+        from ._report import table
+
+        print(table(rows, title) + "\n")
+        emit(planned_rows, figures, title=f"planned: {len(planned_rows)} random configuration pairs whose straight "
+                                          "line collides (OMPL, shortcutting, blended Ruckig timing)")
+    else:
+        emit(rows, figures, title=title)
     return 0
