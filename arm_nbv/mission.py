@@ -98,6 +98,12 @@ class MissionConfig:
     summary: bool = True
     """Write ``summary.png`` at the end."""
 
+    def __post_init__(self):
+        if self.noise_std is not None and not self.noise_std >= 0:
+            raise ValueError(f"noise_std must be >= 0 (0-1 scale), got {self.noise_std}")
+        if not (self.position_tolerance > 0 and self.orientation_tolerance > 0):
+            raise ValueError("position_tolerance and orientation_tolerance must be positive")
+
 
 @dataclass(frozen=True)
 class StepOutcome:
@@ -345,8 +351,8 @@ class Mission:
         return self.planner_config.budget
 
     def _rngs(self, step: int) -> dict[str, np.random.Generator]:
-        seqs = np.random.SeedSequence([int(self.config.seed), int(step)]).spawn(4)
-        return dict(zip(("sample", "reach", "planner", "motion"), (np.random.default_rng(s) for s in seqs)))
+        seqs = np.random.SeedSequence([int(self.config.seed), int(step)]).spawn(5)
+        return dict(zip(("sample", "reach", "planner", "motion", "noise"), (np.random.default_rng(s) for s in seqs)))
 
     def run(self, on_step: Callable[[StepOutcome], None] | None = None, max_steps: int | None = None) -> MissionSummary:
         """Take views until the budget is spent (or ``max_steps`` more were taken).
@@ -485,6 +491,7 @@ class Mission:
         timings["map_s"] = time.perf_counter() - t
 
         t = time.perf_counter()
+        world.rng = rngs["noise"]  # the camera noise of step k, whether the run was resumed or not
         cap = world.capture()
         q_final = np.asarray(getattr(execution, "q_final", cap.q), float)
         third = world.third_person_image(320, 240) if self.config.third_person else None
@@ -604,6 +611,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--execution", choices=("kinematic", "physics"), default="kinematic",
                         help="kinematic: joint states set along the trajectory; physics: PyBullet's position "
                              "control at the simulation rate (default: kinematic)")
+    parser.add_argument("--noise-std", type=float, default=None,
+                        help="RGB noise of the wrist camera on the 0-1 scale, e.g. 0.0078 (2/255, the paper's "
+                             "simulator) (default: sim/camera.yaml's)")
     parser.add_argument("--motion", default="motion",
                         help="motion settings preset (planners/motion.yaml) or a YAML path (default: motion)")
     parser.add_argument("--no-gif", action="store_true", help="do not write mission.gif")
@@ -620,8 +630,12 @@ def _default_out(cfg: MissionConfig) -> Path:
 def config_from_args(args: argparse.Namespace) -> MissionConfig:
     planner = load_planner_config(args.planner, budget=args.budget, candidates=args.candidates,
                                   initial_views=args.initial_views)
-    return MissionConfig(robot=args.robot, object=args.object, planner=planner, seed=args.seed, motion=args.motion,
-                         execution=args.execution, model=args.model, gif=not args.no_gif, summary=not args.no_summary)
+    try:
+        return MissionConfig(robot=args.robot, object=args.object, planner=planner, seed=args.seed,
+                             motion=args.motion, execution=args.execution, model=args.model, noise_std=args.noise_std,
+                             gif=not args.no_gif, summary=not args.no_summary)
+    except ValueError as exc:
+        raise ConfigError("command line", None, str(exc)) from None
 
 
 def _format_summary(summary: MissionSummary) -> str:

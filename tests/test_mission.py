@@ -36,7 +36,7 @@ motion_attempts: 5
 
 def _run(out: Path, *extra: str, planner: Path) -> int:
     argv = ["run", "--robot", "ur5", "--object", "car", "--planner", str(planner), "--seed", "3", "--out", str(out),
-            "--no-progress", *extra]
+            "--noise-std", "0.01", "--no-progress", *extra]  # with camera noise: seeded per step too
     if MODEL is not None:
         argv += ["--model", MODEL]
     return cli.main(argv)
