@@ -50,11 +50,29 @@ def _source_presets() -> set[str]:
     return names
 
 
+def _copy_sources(dest: Path) -> Path:
+    """The files a build reads (pyproject, README, the folders pyproject maps), so that the
+    build's scratch folders stay out of the checkout."""
+    import shutil
+    import tomllib
+
+    meta = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    folders = set(meta["tool"]["setuptools"]["package-dir"].values())
+    for name in ("pyproject.toml", "README.md", "LICENSE"):
+        if (ROOT / name).is_file():
+            shutil.copy2(ROOT / name, dest / name)
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
+    for folder in folders:
+        shutil.copytree(ROOT / folder, dest / folder, ignore=ignore)
+    return dest
+
+
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> Path:
+    src = _copy_sources(tmp_path_factory.mktemp("src"))
     out = tmp_path_factory.mktemp("wheel")
     subprocess.run([sys.executable, "-m", "pip", "wheel", ".", "--no-deps", "--no-build-isolation", "-q", "-w", str(out)],
-                   cwd=ROOT, check=True, capture_output=True)
+                   cwd=src, check=True, capture_output=True)
     (whl,) = out.glob("arm_nbv-*.whl")
     return whl
 
