@@ -431,8 +431,8 @@ def _culled_checker(robot, obstacles: tuple) -> _CulledChecker:
 class _EdgeValidator:
     """State and straight-segment validity of one robot among fixed obstacles."""
 
-    GROUP = 8
-    """States checked per culling window."""
+    GROUP = 32
+    """States checked per culling window (more: fewer windows, more pairs left on)."""
 
     def __init__(self, robot, obstacles, resolution: float):
         self.robot = robot
@@ -487,14 +487,17 @@ class _EdgeValidator:
         n_groups = -(-n // size)
         step_sweep = (self.levers @ np.abs(dq)) / n  # (n_robot,) [m] per step
         culled = self.culled
+        free = culled.free
         for g in _bisection_order(n_groups):
             k0, k1 = g * size + 1, min(n, (g + 1) * size)
             mid = 0.5 * (k0 + k1)
             culled.window(q_a + dq * (mid / n), step_sweep * (0.5 * (k1 - k0)))
-            for k in range(k0, k1 + 1):
+            ks = np.arange(k0, k1 + 1)
+            states = q_a + np.outer(ks / n, dq)
+            for k, q in zip(ks, states):
                 self.n_checks += 1
-                if not culled.free(q_a + dq * (k / n)):
-                    return k / n
+                if not free(q):
+                    return int(k) / n
         return None
 
     def first_collision_among(self, qs: np.ndarray) -> int | None:
