@@ -9,9 +9,9 @@ from scipy.spatial.transform import Rotation
 
 from arm_nbv.geometry import Box, Mesh, pose_matrix
 from arm_nbv.presets import preset_dir
-from arm_nbv.robot import Robot, load_robot_config
+from arm_nbv.robot import Robot, known_robots, load_robot_config
 
-ROBOTS = ["ur5", "ur10", "panda"]
+ROBOTS = known_robots()  # every preset: adding a robot YAML adds it to these tests
 
 
 @pytest.fixture(scope="module")
@@ -105,7 +105,7 @@ def _finite_difference_jacobians(robot, q, h=1e-6):
     return J_world, J_local
 
 
-@pytest.mark.parametrize("name", ["ur5", "panda", "moved"])
+@pytest.mark.parametrize("name", ROBOTS + ["moved"])
 def test_camera_jacobian_matches_finite_differences(robots, name, tmp_path):
     robot = _moved_base_robot(tmp_path) if name == "moved" else robots[name]
     rng = np.random.default_rng(2)
