@@ -407,7 +407,7 @@ class _Solver:
                     deadline[hit] = np.minimum(deadline[hit], it + _GRACE)
             done |= deadline[active] <= it
             if it and it % _STALL_WINDOW == 0:
-                # A start whose error fell by less than a tenth over the window, while
+                # A start whose error fell by less than a fifth over the window, while
                 # still far from the target, is in a local minimum (or the target is out
                 # of reach): drop it, the caller tries other starts.
                 err = np_ + no_
