@@ -341,3 +341,37 @@ def test_execution_must_start_where_the_robot_is(ur5_world, ur5, planned):
     with pytest.raises(SimError, match="starts"):
         ur5_world.execute(traj)
     ur5_world.set_configuration(ur5.home)
+
+
+def _colliding_path(robot, obstacles, accept, seed=0):
+    """A straight line from home to the first random configuration whose coal collision ``accept``s."""
+    rng = np.random.default_rng(seed)
+    checker = robot.collision_checker(obstacles)
+    for _ in range(20000):
+        q = robot.random_configuration(rng)
+        res = checker.check(q)
+        if res.kind == "environment" and accept(res.pair):
+            return np.stack([robot.home + (q - robot.home) * s for s in np.linspace(0.0, 1.0, 6)]), res.pair
+    raise AssertionError("no such configuration found")
+
+
+@pytest.mark.parametrize("what", ["object", "housing"])
+def test_contacts_with_the_object_and_of_the_camera_housing_are_reported(ur5_world, ur5, what):
+    w = ur5_world
+    obstacles = w.scene.obstacles
+    if what == "object":
+        accept = lambda pair: pair[1].startswith("obstacle:object:")  # noqa: E731
+    else:
+        accept = lambda pair: pair[0] == "camera_housing"  # noqa: E731
+    path, pair = _colliding_path(ur5, obstacles, accept)
+    traj = motion.time_parametrize(path, ur5, motion.load_motion_settings(), ())
+    w.set_configuration(ur5.home)
+    result = w.execute(traj, mode="kinematic", verify=False)
+    w.set_configuration(ur5.home)
+    assert result.status is ExecutionStatus.CONTACT
+    # at the configuration where coal finds the collision, PyBullet finds the same pair
+    w.set_configuration(path[-1])
+    found = {(c.robot_link, c.body) for c in w.contacts()}
+    w.set_configuration(ur5.home)
+    link = "camera_housing" if pair[0] == "camera_housing" else pair[0].rsplit("_", 1)[0]
+    assert (link, pair[1].removeprefix("obstacle:")) in found, (pair, found)

@@ -303,6 +303,22 @@ class World:
         for j, value in self.locked.items():
             p.resetJointState(body, j, value, 0.0, physicsClientId=cid)
             p.setJointMotorControl2(body, j, p.POSITION_CONTROL, targetPosition=value, force=200.0, physicsClientId=cid)
+        self._housing_id = None
+        if getattr(robot.config, "camera_box_size", None):
+            # The camera housing of the robot's collision model (a box behind the lens): a
+            # separate body that follows the camera link, drawn and checked like the arm.
+            size = np.asarray(robot.config.camera_box_size, float)
+            half = list(size / 2)
+            vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=[0.15, 0.15, 0.17, 1.0], physicsClientId=cid)
+            col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid)
+            self._housing_id = p.createMultiBody(0, col, vis, physicsClientId=cid)
+            camera_to_housing = np.eye(4)
+            camera_to_housing[2, 3] = -size[2] / 2
+            tool_to_housing = self.tool_to_camera @ camera_to_housing
+            self._tool_to_housing = (tool_to_housing[:3, 3].tolist(),
+                                     Rotation.from_matrix(tool_to_housing[:3, :3]).as_quat().tolist())
+            for link in range(-1, p.getNumJoints(body, physicsClientId=cid)):
+                p.setCollisionFilterPair(body, self._housing_id, link, -1, 0, physicsClientId=cid)
         # Motors of PyBullet's default velocity controller would resist: disable them until driven.
         p.setJointMotorControlArray(body, self.joint_indices, p.VELOCITY_CONTROL, forces=[0.0] * len(self.joint_indices),
                                     physicsClientId=cid)
@@ -323,6 +339,16 @@ class World:
         qd = np.zeros_like(q) if qd is None else np.asarray(qd, float).reshape(q.shape)
         p.resetJointStatesMultiDof(self.robot_id, self.joint_indices, targetValues=[[float(v)] for v in q],
                                    targetVelocities=[[float(v)] for v in qd], physicsClientId=self.client_id)
+        self._sync_housing()
+
+    def _sync_housing(self) -> None:
+        """Move the camera housing body to the camera link's current pose."""
+        if self._housing_id is None:
+            return
+        cid = self.client_id
+        st = p.getLinkState(self.robot_id, self.tool_link, computeForwardKinematics=True, physicsClientId=cid)
+        pos, quat = p.multiplyTransforms(st[4], st[5], *self._tool_to_housing)
+        p.resetBasePositionAndOrientation(self._housing_id, pos, quat, physicsClientId=cid)
 
     def configuration(self) -> np.ndarray:
         """The robot's current joint configuration ``(nq,)`` [rad]."""
@@ -337,7 +363,7 @@ class World:
             st = p.getLinkState(self.robot_id, link, computeForwardKinematics=True, physicsClientId=self.client_id)
             pos, quat = st[4], st[5]
         T = np.eye(4)
-        T[:3, :3] = Rotation.from_quat(quat).as_matrix()
+        T[:3, :3] = np.reshape(p.getMatrixFromQuaternion(quat), (3, 3))
         T[:3, 3] = pos
         return T
 
@@ -361,6 +387,15 @@ class World:
                 continue
             out.append(Contact(float(t), self._link_names.get(link, str(link)), names[body],
                                tuple(float(v) for v in c[5]), float(dist)))
+        if self._housing_id is not None:
+            lo, hi = p.getAABB(self._housing_id, -1, physicsClientId=cid)
+            pad = max(limit, 0.0) + 1e-4
+            near = p.getOverlappingObjects([v - pad for v in lo], [v + pad for v in hi], physicsClientId=cid) or ()
+            for body in sorted({b for b, _ in near if b in names}):
+                for c in p.getClosestPoints(self._housing_id, body, distance=max(limit, 0.0) + 1e-9, physicsClientId=cid):
+                    if c[8] <= limit:
+                        out.append(Contact(float(t), "camera_housing", names[body], tuple(float(v) for v in c[5]),
+                                           float(c[8])))
         return out
 
     # ------------------------------------------------------------------ camera
@@ -596,6 +631,7 @@ class World:
                                             targetVelocities=list(qd[k]), forces=self.max_forces,
                                             positionGains=kp, velocityGains=kv, physicsClientId=cid)
                 p.stepSimulation(physicsClientId=cid)
+                self._sync_housing()
                 sim_time += s.time_step
                 tracking = max(tracking, float(np.max(np.abs(self.configuration() - q[k]))))
                 found = self.contacts(t[k])
@@ -612,6 +648,7 @@ class World:
                                             targetVelocities=zeros, forces=self.max_forces,
                                             positionGains=kp, velocityGains=kv, physicsClientId=cid)
                 p.stepSimulation(physicsClientId=cid)
+                self._sync_housing()
                 sim_time += s.time_step
                 found = self.contacts(t[-1] + sim_time)
                 if found:
