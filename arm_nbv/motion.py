@@ -44,8 +44,12 @@ zero velocity at both ends of a segment, Ruckig's Phase synchronization keeps it
 straight line (the one collision-checked by :func:`plan`). At an interior waypoint the
 pass-through velocity V_k points along the bisector of the two adjacent unit directions;
 a joint that changes direction there (or does not move on one side) gets zero velocity;
-the magnitude is the largest for which every joint stays within its velocity limit and
-could still stop, jerk-limited, within either adjacent segment's share of its travel.
+each joint is capped by its velocity limit and by the speed from which it could still
+stop, jerk-limited, within either adjacent segment's share of its travel; of that
+largest admissible velocity, the fraction (0, ¼, ½, ¾, 1) that makes the two adjacent
+Ruckig segments shortest is taken, waypoint by waypoint from stop-and-go, in two
+sweeps (so the duration never exceeds stopping at every waypoint; on OMPL paths in the
+``car`` scene it comes within ~1.07× of TOPPRA's, against ~1.35× when stopping).
 Blended segments leave the straight lines, so each is re-checked densely (same
 resolution rule, with a velocity bound between samples); a segment that collides or
 leaves the position limits halves the blend velocities at its two ends, and after
@@ -649,7 +653,11 @@ def plan(robot, q_start, q_goal, obstacles=(), settings: MotionSettings | None =
     (:attr:`PlanStatus.NO_PATH` if it finds no exact solution), then shortcutting.
 
     Args:
-        rng: Seeds OMPL's random choices; ``np.random.default_rng(settings.seed)`` when None.
+        rng: Seeds OMPL's random choices (one draw, only when OMPL runs);
+            ``np.random.default_rng(settings.seed)`` when None. With ``rrt_connect`` and
+            ``rrt``, which stop at their first solution, a seed gives the same path on any
+            machine; the anytime planners (``rrt_star``, ``bit_star``, ``prm``) return what
+            they reached when the time limit ran out.
     """
     settings = settings or load_motion_settings()
     q_start = _as_configuration(robot, q_start, "q_start")
