@@ -482,17 +482,28 @@ def load_camera_config(path: str | os.PathLike | None = None, **overrides) -> Ca
 def load_scene(name_or_path: str | os.PathLike | SceneConfig = "car", **overrides) -> Scene:
     """Resolve a scene (see :func:`load_scene_config` for what ``name_or_path`` may be)."""
     cfg = name_or_path if isinstance(name_or_path, SceneConfig) else load_scene_config(name_or_path, **overrides)
-    return _resolve(cfg)
+    return _resolve(cfg, _source_stamps(cfg))
+
+
+def _source_stamps(cfg: SceneConfig) -> tuple:
+    """Modification times of the object source files (a changed file is read again)."""
+    stamps = []
+    for spec in cfg.objects:
+        try:
+            stamps.append(os.path.getmtime(resolve_source(spec.source, cfg.source)))
+        except (AssetError, OSError):
+            stamps.append(None)  # reported with its reason when resolved
+    return tuple(stamps)
 
 
 @lru_cache(maxsize=64)
-def _resolve(cfg: SceneConfig) -> Scene:
+def _resolve(cfg: SceneConfig, stamps: tuple = ()) -> Scene:
     support_z = cfg.table.top_z if cfg.table is not None else cfg.ground.z
     parts: list[ObjectPart] = []
     used_names: set[str] = set()
     tops: dict[str, float] = {}
-    for spec in cfg.objects:
-        raw = _raw_parts(spec.source, cfg.source)
+    for spec, stamp in zip(cfg.objects, stamps or (None,) * len(cfg.objects)):
+        raw = _raw_parts(spec.source, cfg.source, stamp)
         obj_name = spec.name or _default_name(spec.source)
         base = obj_name
         k = 1
@@ -587,7 +598,7 @@ def resolve_source(source: str, origin: str = "") -> Path:
 
 
 @lru_cache(maxsize=256)
-def _raw_parts(source: str, origin: str = "") -> tuple[_RawPart, ...]:
+def _raw_parts(source: str, origin: str = "", stamp: float | None = None) -> tuple[_RawPart, ...]:
     path = resolve_source(source, origin)
     suffix = path.suffix.lower()
     if suffix == ".urdf":

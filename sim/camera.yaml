@@ -7,3 +7,6 @@ fov_deg: 50.0                 # [deg] vertical (square pixels)
 near: 0.02                    # [m]
 far: 3.0                      # [m]
 noise_std: 0.0                # RGB noise std on the 0-1 scale; the paper's simulator: 2/255 = 0.00784
+# Lighting is fixed in code (arm_nbv.sim.render.LIGHTING): one white directional light from
+# above, behind and left of the robot (direction (-0.4, 0.3, 1.0)), ambient 0.6, diffuse
+# 0.35, specular 0.05, no shadows; every view of every scene is lit the same way.

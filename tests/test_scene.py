@@ -291,3 +291,14 @@ def test_checker_texture():
     img = sc.checker_texture(4, 2)
     assert img.shape == (8, 8, 3) and img.dtype == np.uint8
     assert (img[0, 0] != img[0, 2]).all() and (img[0, 0] == img[2, 2]).all()
+
+
+def test_a_changed_user_mesh_is_read_again(tmp_path):
+    import os
+
+    path = _write_cube_obj(tmp_path / "c.obj", edge=2.0)
+    a = sc.load_scene(str(path))
+    _write_cube_obj(path, edge=2.0, mtl_color=(1.0, 0.0, 0.0))
+    os.utime(path, (1e9, 1e9))
+    b = sc.load_scene(str(path))
+    assert a.parts[0].rgba != b.parts[0].rgba == (1.0, 0.0, 0.0, 1.0)
