@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -158,11 +159,26 @@ def test_no_reachable_candidate_is_a_value_and_best_explains(setup):
 
 
 def test_the_scorer_never_imports_the_simulator():
-    code = ("import sys, numpy as np\n"
-            "import arm_nbv\n"
-            "from arm_nbv import ReachableViewScorer\n"
-            "import arm_nbv.scorer, arm_nbv.planners, arm_nbv.reach\n"
-            "bad = [m for m in sys.modules if m == 'pybullet' or m.startswith('arm_nbv.sim') or m == 'arm_nbv.cli'"
-            " or m == 'arm_nbv.mission']\n"
-            "assert not bad, bad\n")
-    subprocess.run([sys.executable, "-c", code], check=True, cwd=str(__import__("pathlib").Path(__file__).parents[1]))
+    """A whole scoring call in a fresh interpreter loads neither pybullet nor the simulator, CLI or mission."""
+    code = f"""
+import sys
+import numpy as np
+from arm_nbv import ReachableViewScorer
+from arm_nbv.camera import Intrinsics
+from arm_nbv.geometry import Box, pose_matrix
+from arm_nbv.views import Hemisphere, sample_global, sample_local
+
+hemi = Hemisphere((0.45, 0.0, 0.1), 0.4, 15.0)
+table = Box("table", (0.8, 1.0, 0.04), pose_matrix((0.55, 0.0, -0.03)))
+scorer = ReachableViewScorer("ur5", {_MODEL!r}, (table,), scene_center=hemi.center, scene_radius=hemi.radius,
+                             resolution=(8, 8), rays_per_view=16)
+rng = np.random.default_rng(0)
+poses = sample_global(hemi, 2, rng)
+images = rng.random((2, 32, 32, 3))
+result = scorer.score(images, poses, sample_local(hemi, poses[-1], 6, rng), scorer.robot.home,
+                      Intrinsics.from_fov(32, 32, 50.0))
+assert len(result.views) == 6
+bad = [m for m in sys.modules if m == "pybullet" or m.startswith("arm_nbv.sim") or m in ("arm_nbv.cli", "arm_nbv.mission")]
+assert not bad, bad
+"""
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=str(Path(__file__).resolve().parents[1]))
