@@ -220,3 +220,26 @@ def test_limits_come_from_the_urdf_unless_narrowed(robots):
     assert panda.nq == 7 and len(panda.joint_names) == 7 and "panda_finger_joint1" not in panda.joint_names
     assert ur5.acceleration_limits.shape == ur5.jerk_limits.shape == (6,)
     assert math.isclose(ur5.velocity_limits[0], 3.15)
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda"])
+def test_broad_phase_agrees_with_testing_every_pair(robots, name, tmp_path):
+    robot = robots[name]
+    obj = tmp_path / "tetra.obj"
+    obj.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n")
+    obstacles = (
+        Box("table", (0.8, 1.0, 0.04), pose_matrix((0.55, 0.0, -0.03))),
+        Box("post", (0.05, 0.05, 0.6), pose_matrix((0.35, 0.25, 0.3))),
+        Mesh("tetra", str(obj), (0.3, 0.3, 0.3), pose_matrix((0.3, -0.3, 0.1))),
+    )
+    checker = robot.collision_checker(obstacles)
+    rng = np.random.default_rng(4)
+    kinds = {"free": 0, "self": 0, "environment": 0}
+    for _ in range(400):
+        q = robot.random_configuration(rng)
+        free = checker.is_free(q)
+        assert free == checker.is_free_pairwise(q)
+        res = checker.check(q)
+        assert res.free == free
+        kinds[res.kind] += 1
+    assert min(kinds.values()) > 10  # all three outcomes were exercised
