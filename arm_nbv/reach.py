@@ -594,7 +594,7 @@ def filter(
     todo = np.array([i for i in range(N) if cands[i].result is None], int)
     S = options.n_random_seeds
     L = n_r if options.classify_joint_limits else 0
-    if len(todo) and S + L:
+    if len(todo) and S + L + len(cont_idx):
         idx_r = np.repeat(todo, S)
         roll_r = (np.tile(np.arange(S), len(todo)) + rng.integers(0, n_r, len(idx_r))) % n_r
         seeds = rng.uniform(robot.lower, robot.upper, (len(idx_r), nq))

@@ -241,3 +241,17 @@ def test_bench_prints_a_table_then_one_json_line(capsys):
     assert 0.0 <= figures["reachable_fraction"] <= 1.0 and 0.0 <= figures["success_rate"] <= 1.0
     assert figures["ms_per_candidate"] > 0 and sum(figures["reasons"].values()) == 8
     assert any("seed" in line for line in lines[:-1])
+
+
+@pytest.mark.parametrize("options", [ReachOptions(n_rolls=1, n_random_seeds=0, classify_joint_limits=False),
+                                     ReachOptions(first_pass_rolls=2), ReachOptions(n_rolls=3, first_pass_iterations=5)])
+def test_filter_under_other_options_gives_valid_verdicts(ur5, options):
+    hemi = views.Hemisphere((0.45, 0.0, 0.03), 0.4, 15.0)
+    poses = views.sample_global(hemi, 12, np.random.default_rng(0))
+    results = reach.filter(ur5, poses, ur5.home, options=options)
+    assert len(results) == 12 and any(r.reachable for r in results)
+    rolls = reach.roll_values(options.n_rolls)
+    for r in results:
+        if r.reachable:
+            assert np.min(np.abs(rolls - r.roll)) < 1e-12
+            assert r.position_error <= TOL_P and r.orientation_error <= TOL_O
