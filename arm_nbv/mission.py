@@ -180,6 +180,16 @@ def _summarise_check(report) -> dict:
     return out
 
 
+def _file_sha1(path: str) -> str | None:
+    import hashlib
+
+    try:
+        with open(path, "rb") as f:
+            return hashlib.sha1(f.read()).hexdigest()[:16]
+    except OSError:
+        return None
+
+
 def _check_device(device: str) -> None:
     """A clear error for a torch device this machine does not have."""
     import torch
@@ -260,6 +270,9 @@ class Mission:
 
             self.renderer = Renderer(load_model(config.model, device=device), device=device)
         self.planner = make_planner(config.planner, self.hemisphere, self.renderer)
+        if not resume and RunRecorder.holds_run(run_dir):
+            raise ArmNbvError(f"{run_dir} already holds a run: resume it (arm-nbv run --resume {run_dir}) "
+                              "or write elsewhere")
         self.recorder = RunRecorder(run_dir)
         self.run_dir = self.recorder.root
         self.world = None
@@ -300,7 +313,7 @@ class Mission:
             "camera": config_io.to_dict(self.camera),
             "intrinsics": self.intrinsics.to_dict(),
             "motion": config_io.to_dict(self.motion_settings),
-            "model": {"path": model_path,
+            "model": {"path": model_path, "sha1": _file_sha1(model_path),
                       "config": config_io.to_dict(self.renderer.config) if self.renderer is not None else None},
             "versions": {"arm_nbv": __version__, "python": platform.python_version(), "torch": torch.__version__},
             "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
@@ -688,9 +701,17 @@ def main(args: argparse.Namespace) -> int:
         summary = mission.run(on_step=tick)
         bar.close()
         bar = None
+    except MissionError:
+        if bar is not None:
+            bar.close()
+            bar = None
+        if mission.steps:  # what was taken stays inspectable
+            mission.finish()
+        raise
     except KeyboardInterrupt:
         if bar is not None:
             bar.close()
+            bar = None
         print(f"\narm-nbv run: interrupted after {len(mission.steps)} finished views; continue with\n"
               f"  arm-nbv run --resume {run_dir}", file=sys.stderr)
         return 130

@@ -143,6 +143,12 @@ class RunRecorder:
         self.root = Path(directory)
         self.root.mkdir(parents=True, exist_ok=True)
 
+    @staticmethod
+    def holds_run(directory: str | os.PathLike) -> bool:
+        """Whether ``directory`` already holds (part of) a run: a config or a finished step."""
+        d = Path(directory)
+        return (d / CONFIG).is_file() or ((d / STEPS).is_file() and (d / STEPS).stat().st_size > 0)
+
     # ---------------------------------------------------------------- config
     def write_config(self, resolved: dict) -> Path:
         """The resolved configuration as ``config.yaml``."""

@@ -258,3 +258,14 @@ def test_the_readme_scorer_example_runs_on_a_run_directory(full_run: Path, capsy
     result = namespace["result"]
     assert result.n_reachable > 0 and len(result.views) == 50
     assert result.best.reachable and "reachable" in capsys.readouterr().out
+
+
+def test_a_step_that_cannot_take_a_view_fails_clearly_and_keeps_the_run(tmp_path: Path, planner_yaml: Path, capsys):
+    far = tmp_path / "far.yaml"  # the duck 2.5 m in front of a UR5 (reach ~0.85 m): no view is reachable
+    far.write_text("objects:\n  - source: pybullet_data:duck_vhacd.urdf\nobject_xy: [2.5, 0.0]\ntable: null\n")
+    out = tmp_path / "run"
+    argv = ["run", "--object", str(far), "--planner", str(planner_yaml), "--out", str(out), "--no-progress"]
+    assert cli.main(argv + ([] if MODEL is None else ["--model", MODEL])) == 2
+    err = capsys.readouterr().err
+    assert "step 0" in err and "reachable" in err and f"--resume {out}" in err
+    assert (out / "config.yaml").is_file() and RunRecorder(out).read_steps() == []
