@@ -30,7 +30,6 @@ Frames: world = robot base at the origin, z up; the object stands in front of th
 from __future__ import annotations
 
 import logging
-import math
 import os
 import re
 import struct

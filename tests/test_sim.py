@@ -15,7 +15,7 @@ import pybullet as p
 import pytest
 
 from arm_nbv import motion, reach, views
-from arm_nbv.camera import Intrinsics, look_at, project
+from arm_nbv.camera import look_at, project
 from arm_nbv.errors import ArmNbvError, TrajectoryRejected
 from arm_nbv.geometry import angle_between_rotations
 from arm_nbv.robot import Robot

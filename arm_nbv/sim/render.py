@@ -22,7 +22,6 @@ from ..camera import Intrinsics
 
 __all__ = ["Lighting", "LIGHTING", "render_view", "view_matrix", "projection_matrix", "linearize_depth"]
 
-_CV_TO_GL = np.diag([1.0, -1.0, -1.0, 1.0])  # OpenCV camera axes → OpenGL camera axes
 
 
 @dataclass(frozen=True)
