@@ -44,6 +44,7 @@ from __future__ import annotations
 import enum
 import logging
 import math
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -453,11 +454,14 @@ class _Solver:
         return (e_p <= self.options.position_tolerance) & (e_o <= self.options.orientation_tolerance)
 
 
+_KINEMATICS: "weakref.WeakKeyDictionary[Robot, BatchKinematics]" = weakref.WeakKeyDictionary()
+
+
 def _kinematics(robot: Robot) -> BatchKinematics:
-    kin = getattr(robot, "_batch_kinematics", None)
+    """The robot's :class:`BatchKinematics`, built once per robot."""
+    kin = _KINEMATICS.get(robot)
     if kin is None:
-        kin = BatchKinematics(robot)
-        robot._batch_kinematics = kin
+        kin = _KINEMATICS[robot] = BatchKinematics(robot)
     return kin
 
 
