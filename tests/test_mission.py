@@ -269,3 +269,36 @@ def test_a_step_that_cannot_take_a_view_fails_clearly_and_keeps_the_run(tmp_path
     err = capsys.readouterr().err
     assert "step 0" in err and "reachable" in err and f"--resume {out}" in err
     assert (out / "config.yaml").is_file() and RunRecorder(out).read_steps() == []
+
+
+def test_no_path_to_the_best_view_takes_the_next_ranked_one(tmp_path: Path, planner_yaml: Path, monkeypatch):
+    """The planner's verdict for the winner of step 2 is forced to NO_PATH (as if OMPL ran out
+    of time); every other call is the real planner."""
+    from arm_nbv import mission, motion
+
+    real_plan = motion.plan
+    refused = []
+
+    def plan(robot, q_start, q_goal, *args, **kwargs):
+        if len(calls) == 2 and not refused:  # the third step's first attempt
+            refused.append(np.asarray(q_goal))
+            return motion.PlanResult(motion.PlanStatus.NO_PATH, np.zeros((0, robot.nq)), 1.0, 0.0, "refused in a test")
+        return real_plan(robot, q_start, q_goal, *args, **kwargs)
+
+    calls = []
+    real_step = mission.Mission.step
+
+    def step(self):
+        out = real_step(self)
+        calls.append(out)
+        return out
+
+    monkeypatch.setattr(motion, "plan", plan)
+    monkeypatch.setattr(mission.Mission, "step", step)
+    assert _run(tmp_path / "run", "--budget", "3", "--no-gif", "--no-summary", planner=planner_yaml) == 0
+    s = _steps(tmp_path / "run")[2]
+    first, second = s["motion"]["attempts"][:2]
+    assert first["status"] == "NO_PATH" and first["rank"] == 0 and first["candidate"] == s["ranking"][0]
+    assert second["status"] == "SUCCESS" and second["rank"] == 1
+    assert s["choice"]["rank"] == 1 and s["choice"]["candidate"] == s["ranking"][1] and s["reached"]
+    np.testing.assert_allclose(refused[0], next(c["q"] for c in s["candidates"] if c["index"] == s["ranking"][0]))
