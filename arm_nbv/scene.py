@@ -686,9 +686,7 @@ def _urdf_parts(path: Path) -> list[_RawPart]:
                     rgba = materials[mat.get("name")]
             pose = T_link @ _origin(vis, where)
             if g.tag == "mesh":
-                fn = g.get("filename", "")
-                fn = re.sub(r"^package://[^/]+/", "", fn).removeprefix("file://")
-                mpath = (path.parent / fn).resolve() if not os.path.isabs(fn) else Path(fn)
+                mpath = _mesh_path(path, g.get("filename", ""))
                 if mpath.suffix.lower() not in MESH_SUFFIXES:
                     raise AssetError(str(mpath), f"mesh format '{mpath.suffix}' (in {path.name}, link '{lname}') is "
                                      f"not supported; convert it to one of {', '.join(MESH_SUFFIXES)}")
@@ -707,6 +705,25 @@ def _urdf_parts(path: Path) -> list[_RawPart]:
                 r = float(g.get("radius", 0))
                 parts.append(_RawPart(lname, "sphere", "", (1, 1, 1), (r, r, r), pose, rgba, False))
     return parts
+
+
+def _mesh_path(urdf: Path, filename: str) -> Path:
+    """The file a URDF's ``<mesh filename>`` names: relative to the URDF, absolute,
+    ``file://`` or ``package://<package>/<path>`` (the package is looked for as a folder
+    above the URDF, then the path relative to the URDF's folder and its parent)."""
+    if filename.startswith("file://"):
+        return Path(filename[len("file://"):])
+    m = re.match(r"^package://([^/]+)/(.*)$", filename)
+    if m:
+        package, rest = m.groups()
+        candidates = [parent / rest for parent in urdf.resolve().parents if parent.name == package]
+        candidates += [urdf.parent / rest, urdf.parent.parent / rest]
+        for c in candidates:
+            if c.is_file():
+                return c.resolve()
+        return candidates[0] if candidates else urdf.parent / rest
+    p = Path(filename)
+    return p if p.is_absolute() else (urdf.parent / p).resolve()
 
 
 def _mesh_material(path: Path) -> tuple[Rgba | None, bool]:

@@ -302,3 +302,15 @@ def test_a_changed_user_mesh_is_read_again(tmp_path):
     os.utime(path, (1e9, 1e9))
     b = sc.load_scene(str(path))
     assert a.parts[0].rgba != b.parts[0].rgba == (1.0, 0.0, 0.0, 1.0)
+
+
+def test_urdf_package_paths_resolve(tmp_path):
+    pkg = tmp_path / "my_pkg"
+    (pkg / "meshes").mkdir(parents=True)
+    (pkg / "urdf").mkdir()
+    _write_cube_obj(pkg / "meshes" / "cube.obj")
+    (pkg / "urdf" / "thing.urdf").write_text(
+        "<robot name='t'><link name='a'><visual><geometry><mesh filename='package://my_pkg/meshes/cube.obj'/>"
+        "</geometry></visual></link></robot>")
+    s = sc.load_scene(str(pkg / "urdf" / "thing.urdf"))
+    assert s.parts[0].path == str((pkg / "meshes" / "cube.obj").resolve())
