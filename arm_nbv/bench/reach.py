@@ -10,10 +10,12 @@ mission step), and
 - the same filter with PyBullet's ``calculateInverseKinematics`` as the IK (from
   ``q_now``, rolls in turn, same tolerance, limits and collision checks): the same two
   figures;
-- IK success on targets known to be reachable: the camera poses of random collision-free
-  configurations within ±0.5 rad of ``q_now``; both solvers start at ``q_now``; an answer
-  succeeds when Pinocchio's FK of it is within 1 mm / 1 mrad of the target and within
-  the position limits (revolute joints wrapped by 2π first).
+- IK success on targets known to be reachable (``success_rate``): the camera poses of
+  random collision-free configurations within ±0.5 rad of ``q_now``; both solvers start
+  at ``q_now``; an answer succeeds when Pinocchio's FK of it is within 1 mm / 1 mrad of
+  the target and within the position limits (revolute joints wrapped by 2π first).
+  ``candidate_success_rate``: the same on the local candidates that either filter found
+  reachable, at the roll it used.
 
 The figures are medians over seeds (times) and pooled rates, all measured in this run.
 ``ms_per_candidate`` is wall-clock time; ``cpu_ms_per_candidate`` is this process's CPU
@@ -111,19 +113,26 @@ def _judge(robot: Robot, q: np.ndarray, target: np.ndarray, options: reach.Reach
     return bool(ok and robot.within_limits(q)), q
 
 
-def pybullet_filter(ik: PyBulletIk, robot: Robot, poses: np.ndarray, q_now: np.ndarray, obstacles, options) -> list[bool]:
-    """The reach filter with PyBullet's IK: rolls in turn from ``q_now``, first free answer wins."""
+def _rolled(pose: np.ndarray, roll: float) -> np.ndarray:
+    c, s = math.cos(roll), math.sin(roll)
+    out = pose.copy()
+    out[:3, :3] = pose[:3, :3] @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return out
+
+
+def pybullet_filter(ik: PyBulletIk, robot: Robot, poses: np.ndarray, q_now: np.ndarray, obstacles,
+                    options) -> list[float | None]:
+    """The reach filter with PyBullet's IK: rolls in turn from ``q_now``, first free answer
+    wins; the roll used per candidate, ``None`` when unreachable."""
     checker = robot.collision_checker(obstacles)
     out = []
     for pose in poses:
-        found = False
+        found = None
         for roll in reach.roll_values(options.n_rolls):
-            target = pose.copy()
-            c, s = math.cos(roll), math.sin(roll)
-            target[:3, :3] = pose[:3, :3] @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+            target = _rolled(pose, roll)
             ok, q = _judge(robot, ik.solve(target, q_now), target, options)
             if ok and checker.is_free(q):
-                found = True
+                found = float(roll)
                 break
         out.append(found)
     return out
@@ -163,6 +172,7 @@ def main(args: argparse.Namespace) -> int:
     ours_ms, pb_ms, ours_ik_ms, pb_ik_ms, ours_cpu, pb_cpu = [], [], [], [], [], []
     n_reach = n_pb_reach = n_cand = 0
     n_ok = n_pb_ok = n_targets = 0
+    n_union = n_union_ok = n_union_pb_ok = 0
     reasons = {r: 0 for r in reach.Reason}
     try:
         # Warm-up (imports, caches) outside the timings.
@@ -191,6 +201,15 @@ def main(args: argparse.Namespace) -> int:
             answers = [ik.solve(T, q_now) for T in targets]
             pik_ms = (time.perf_counter() - t0) * 1e3 / len(targets)
             pb_ok = sum(_judge(robot, q, T, options)[0] for q, T in zip(answers, targets))
+            # Second target set: the candidates either filter reached, at the roll it used.
+            union = [_rolled(r.target, r.roll) if r.reachable else _rolled(r.target, pr)
+                     for r, pr in zip(results, pb_results) if r.reachable or pr is not None]
+            u_ok = sum(reach.solve_ik(robot, T, q_now, options=options, rng=np.random.default_rng(seed)).success
+                       for T in union)
+            u_pb_ok = sum(_judge(robot, ik.solve(T, q_now), T, options)[0] for T in union)
+            n_union += len(union)
+            n_union_ok += u_ok
+            n_union_pb_ok += u_pb_ok
 
             reach_n = sum(r.reachable for r in results)
             for r in results:
@@ -202,7 +221,7 @@ def main(args: argparse.Namespace) -> int:
             ours_ik_ms.append(ik_ms)
             pb_ik_ms.append(pik_ms)
             n_reach += reach_n
-            n_pb_reach += sum(pb_results)
+            n_pb_reach += sum(r is not None for r in pb_results)
             n_cand += len(cands)
             n_ok += ok
             n_pb_ok += pb_ok
@@ -214,7 +233,7 @@ def main(args: argparse.Namespace) -> int:
                 "reachable": f"{reach_n}/{len(cands)}",
                 "pybullet_ms/cand": pms,
                 "pb_cpu_ms/cand": pcpu_ms,
-                "pb_reachable": f"{sum(pb_results)}/{len(cands)}",
+                "pb_reachable": f"{sum(r is not None for r in pb_results)}/{len(cands)}",
                 "ik_success": f"{ok}/{len(targets)}",
                 "ik_ms": ik_ms,
                 "pb_ik_success": f"{pb_ok}/{len(targets)}",
@@ -235,6 +254,8 @@ def main(args: argparse.Namespace) -> int:
         "pybullet_reachable_fraction": n_pb_reach / n_cand,
         "success_rate": n_ok / n_targets,
         "pybullet_success_rate": n_pb_ok / n_targets,
+        "candidate_success_rate": n_union_ok / max(n_union, 1),
+        "pybullet_candidate_success_rate": n_union_pb_ok / max(n_union, 1),
         "ik_ms_per_target": float(np.median(ours_ik_ms)),
         "pybullet_ik_ms_per_target": float(np.median(pb_ik_ms)),
         "speedup_vs_pybullet_filter": float(np.median(pb_ms) / np.median(ours_ms)),
