@@ -238,6 +238,10 @@ class World:
                 p.disconnect(self._view_client)
             raise
         self.set_configuration(self.robot.home)
+        if gui:
+            c = np.asarray(self.scene.object_center, float)
+            p.configureDebugVisualizer(p.COV_ENABLE_GUI, 0, physicsClientId=cid)
+            p.resetDebugVisualizerCamera(1.4, 35.0, -30.0, (0.5 * c).tolist(), physicsClientId=cid)
 
     # ------------------------------------------------------------------ set-up
     @staticmethod
