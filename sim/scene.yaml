@@ -7,7 +7,9 @@
 # 0.45 m in front of the base; the camera looks at it from a hemisphere of 0.4 m radius
 # (the paper's 2 m hemisphere around a ~0.6 m ShapeNet object, scaled to a UR5's reach).
 # Measured share of reachable views (arm_nbv.reach.filter from home, 150 views of
-# views.sample_global, seed 0, scene obstacles): car UR5 0.81, Panda 0.73; UR10 ~0.95.
+# views.sample_global, seed 0, scene obstacles, camera housing included):
+#   car: UR5 0.81, Panda 0.75, UR10 0.92;  duck: UR5 0.76, Panda 0.69, UR10 0.93;
+#   random:000: UR5 0.81, Panda 0.74, UR10 0.92.
 # The unreachable ones are the far side at low elevation.
 object_radius: 0.12           # [m]
 object_xy: [0.45, 0.0]        # [m]
