@@ -139,7 +139,24 @@ def _as_direction(x: np.ndarray) -> np.ndarray:
 
 
 def _poses(hemisphere: Hemisphere, directions: np.ndarray) -> np.ndarray:
-    return np.stack([view_pose(hemisphere, d) for d in directions]) if len(directions) else np.zeros((0, 4, 4))
+    """``(n, 4, 4)`` roll-0 views in unit ``directions`` ``(n, 3)``: :func:`view_pose`, vectorised."""
+    d = np.asarray(directions, float).reshape(-1, 3)
+    n = len(d)
+    c = hemisphere.center_array
+    z = -d  # optical axis: from the camera to the centre
+    x = np.cross(z, np.array([0.0, 0.0, 1.0]))  # as camera.look_at: right = forward × up
+    norm = np.linalg.norm(x, axis=-1)
+    vertical = norm < 1e-9
+    if np.any(vertical):  # looking straight down (or up): world x is the reference
+        x[vertical] = np.cross(z[vertical], np.array([1.0, 0.0, 0.0]))
+        norm[vertical] = np.linalg.norm(x[vertical], axis=-1)
+    x /= norm[:, None]
+    y = np.cross(z, x)
+    T = np.zeros((n, 4, 4))
+    T[:, :3, 0], T[:, :3, 1], T[:, :3, 2] = x, y, z
+    T[:, :3, 3] = c + hemisphere.radius * d
+    T[:, 3, 3] = 1.0
+    return T
 
 
 def sample_global(hemisphere: Hemisphere, n: int, rng: np.random.Generator) -> np.ndarray:

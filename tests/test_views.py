@@ -124,3 +124,14 @@ def test_impossible_bounds_and_bad_hemispheres_are_clear_errors():
     with pytest.raises(ValueError, match="max_angle_deg"):
         views.sample_local(HEMI, views.sample_global(HEMI, 1, np.random.default_rng(0))[0], 3,
                            np.random.default_rng(0), min_angle_deg=50.0, max_angle_deg=40.0)
+
+
+def test_sampled_poses_equal_look_at():
+    from arm_nbv.camera import look_at
+
+    hemi = Hemisphere((0.2, -0.1, 0.3), 0.5, 0.0, 90.0)
+    poses = views.sample_global(hemi, 50, np.random.default_rng(12))
+    for T in poses:
+        np.testing.assert_allclose(T, look_at(T[:3, 3], hemi.center), atol=1e-12)
+    top = views._poses(hemi, np.array([[0.0, 0.0, 1.0]]))[0]
+    np.testing.assert_allclose(top, views.view_pose(hemi, [0.0, 0.0, 1.0]), atol=1e-12)
