@@ -375,3 +375,21 @@ def test_contacts_with_the_object_and_of_the_camera_housing_are_reported(ur5_wor
     w.set_configuration(ur5.home)
     link = "camera_housing" if pair[0] == "camera_housing" else pair[0].rsplit("_", 1)[0]
     assert (link, pair[1].removeprefix("obstacle:")) in found, (pair, found)
+
+
+def test_bench_prints_a_table_then_the_figures(capsys):
+    import argparse
+    import json
+
+    from arm_nbv.bench import sim as bench
+
+    parser = argparse.ArgumentParser()
+    bench.add_arguments(parser)
+    args = parser.parse_args(["--views", "3", "--repeats", "1", "--trajectories", "1"])
+    assert bench.main(args) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    figures = json.loads(lines[-1])
+    for key in ("capture_ms", "kinematic_exec_realtime_factor", "physics_exec_realtime_factor"):
+        assert figures[key] > 0
+    assert figures["trajectories"] == 1 and figures["kinematic_success"] == 1 == figures["physics_success"]
+    assert any("capture" in line for line in lines[:-1])
