@@ -47,7 +47,7 @@ log = logging.getLogger(__name__)
 __all__ = ["MissionConfig", "MissionError", "Mission", "MissionSummary", "StepOutcome", "STAGES", "import_pybullet_quietly",
            "add_arguments", "main"]
 
-STAGES = ("sample", "reach", "score", "motion", "execute", "capture", "map", "record")
+STAGES = ("sample", "reach", "score", "motion", "execute", "capture", "map", "frames", "record")
 """Timed stages of a step; ``plan_step`` = sample + reach + score + motion."""
 PLAN_STAGES = ("sample", "reach", "score", "motion")
 
@@ -93,6 +93,9 @@ class MissionConfig:
     """... and this [rad] of the pose the reach filter solved for."""
     third_person: bool = True
     """Save a third-person frame per step (for ``mission.gif``)."""
+    motion_frames: int = 2
+    """Extra ``mission.gif`` frames per step along the executed motion (wrist and third-person
+    views rendered at trajectory samples after the step's capture); 0 for none."""
     gif: bool = True
     """Write ``mission.gif`` at the end."""
     summary: bool = True
@@ -511,6 +514,15 @@ class Mission:
         timings["capture_s"] = time.perf_counter() - t
 
         t = time.perf_counter()
+        frames = []
+        if third is not None and self.config.motion_frames > 0:
+            for j, t_j in enumerate(np.linspace(0.0, trajectory.duration, self.config.motion_frames + 2)[1:-1]):
+                world.set_configuration(trajectory.sample(float(t_j))[0])
+                frames.append(self.recorder.write_frame(k, j, world.capture().rgb, world.third_person_image(320, 240)))
+            world.set_configuration(q_final)
+        timings["frames_s"] = time.perf_counter() - t
+
+        t = time.perf_counter()
         pos_err = float(np.linalg.norm(cap.camera_to_world[:3, 3] - cand.camera_to_world[:3, 3]))
         ang_err = float(angle_between_rotations(cap.camera_to_world[:3, :3], cand.camera_to_world[:3, :3]))
         reached = pos_err <= self.config.position_tolerance and ang_err <= self.config.orientation_tolerance
@@ -523,6 +535,8 @@ class Mission:
             files["uncertainty"] = rec.write_uncertainty(k, u_map)
         if third is not None:
             files["third_person"] = rec.write_third_person(k, third)
+        if frames:
+            files["motion_frames"] = frames
         score = float(ranking.scores[pos])
         utility = score if ranking.score_name == "utility" else (float(u_map.mean()) if u_map is not None else None)
         record = {

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .recorder import RunRecorder, atomic_write_bytes, image_to_uint8, read_image
+from .recorder import RunRecorder, atomic_write_bytes, image_to_uint8, read_image, side_by_side
 
 log = logging.getLogger(__name__)
 
@@ -109,32 +109,32 @@ def _fmt(v) -> str:
     return "-" if v is None else f"{v:.4f}"
 
 
-def write_gif(run_dir: str | Path, path: str | Path | None = None, frame_s: float = 0.6) -> Path:
-    """Draw ``mission.gif``: per step, the wrist image beside the third-person view."""
-    import cv2
+def write_gif(run_dir: str | Path, path: str | Path | None = None, frame_s: float = 0.25, view_s: float = 1.0) -> Path:
+    """Draw ``mission.gif``: per step, the frames along its motion (``frame_s`` each), then
+    the captured wrist image beside the third-person view (``view_s``)."""
     import imageio.v2 as imageio
 
     rec = RunRecorder(run_dir)
     steps = rec.read_steps()
     path = Path(path) if path is not None else rec.root / "mission.gif"
-    frames = []
+    frames, durations = [], []
     for s in steps:
+        for f in s.get("motion_frames") or ():
+            frames.append(image_to_uint8(read_image(rec.root / f)))
+            durations.append(frame_s)
         wrist = image_to_uint8(read_image(rec.root / s["image"]))
-        third = image_to_uint8(read_image(rec.root / s["third_person"])) if s.get("third_person") else None
-        h = wrist.shape[0] if third is None else max(wrist.shape[0], third.shape[0])
-        panels = [_fit_height(wrist, h, cv2)] + ([] if third is None else [_fit_height(third, h, cv2)])
-        frames.append(np.concatenate(panels, axis=1))
+        if s.get("third_person"):
+            frames.append(side_by_side(wrist, image_to_uint8(read_image(rec.root / s["third_person"]))))
+        else:
+            frames.append(wrist)
+        durations.append(view_s)
     if not frames:
         raise ValueError(f"{run_dir}: no finished step to draw")
+    h = max(f.shape[0] for f in frames)
     w = max(f.shape[1] for f in frames)
-    frames = [np.pad(f, ((0, 0), (0, w - f.shape[1]), (0, 0))) for f in frames]
+    frames = [np.pad(f, ((0, h - f.shape[0]), (0, w - f.shape[1]), (0, 0))) for f in frames]
     buf = io.BytesIO()
-    imageio.mimsave(buf, frames, format="GIF", duration=frame_s * 1000.0, loop=0)
+    imageio.mimsave(buf, frames, format="GIF", duration=[d * 1000.0 for d in durations], loop=0)
     return atomic_write_bytes(path, buf.getvalue())
 
 
-def _fit_height(img: np.ndarray, h: int, cv2) -> np.ndarray:
-    if img.shape[0] == h:
-        return img
-    w = int(round(img.shape[1] * h / img.shape[0]))
-    return cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)

@@ -17,6 +17,7 @@ Layout::
     uncertainty/NNN.png    the same, colour-mapped (0 … 0.25)
     trajectories/NNN.npz   the executed joint trajectory (motion.Trajectory.save)
     third_person/NNN.png   a third-person frame after the step (for mission.gif)
+    frames/NNN_KK.png      wrist | third-person frames along the step's motion (for mission.gif)
     transforms.json        instant-ngp / nerfstudio camera file (see arm_nbv.export)
     summary.png, mission.gif
 """
@@ -106,6 +107,20 @@ def read_depth(path: str | os.PathLike) -> np.ndarray:
     if a is None:
         raise ArmNbvError(f"{path}: not a readable depth image")
     return a.astype(np.float32) / 1000.0
+
+
+def side_by_side(*images: np.ndarray) -> np.ndarray:
+    """uint8 RGB images next to each other, each scaled to the tallest one's height."""
+    import cv2
+
+    h = max(im.shape[0] for im in images)
+    out = []
+    for im in images:
+        if im.shape[0] != h:
+            w = int(round(im.shape[1] * h / im.shape[0]))
+            im = cv2.resize(im, (w, h), interpolation=cv2.INTER_AREA if im.shape[0] > h else cv2.INTER_LINEAR)
+        out.append(im)
+    return np.concatenate(out, axis=1)
 
 
 def _jsonable(obj: Any) -> Any:
@@ -201,6 +216,13 @@ class RunRecorder:
 
     def write_third_person(self, step: int, rgb: np.ndarray) -> str:
         p = atomic_write_bytes(self.path("third_person", step, "png"), _png_bytes(image_to_uint8(rgb)))
+        return str(p.relative_to(self.root))
+
+    def write_frame(self, step: int, index: int, wrist: np.ndarray, third_person: np.ndarray) -> str:
+        """One ``mission.gif`` frame along step ``step``'s motion: the wrist image beside the
+        third-person view, as ``frames/NNN_KK.png``."""
+        p = atomic_write_bytes(self.root / "frames" / f"{step:03d}_{index:02d}.png",
+                               _png_bytes(side_by_side(image_to_uint8(wrist), image_to_uint8(third_person))))
         return str(p.relative_to(self.root))
 
     def write_json(self, name: str, obj: Any) -> Path:
