@@ -239,18 +239,28 @@ class Robot:
         self.self_pairs = list(keep)
 
     # -------------------------------------------------------------- kinematics
+    def _q(self, q) -> np.ndarray:
+        q = np.asarray(q, float)
+        if q.shape != (self.nq,):
+            raise ValueError(f"a configuration of {self.config.name} has {self.nq} joint values "
+                             f"({', '.join(self.joint_names)}), got shape {q.shape}")
+        return q
+
     def camera_pose(self, q: np.ndarray) -> np.ndarray:
         """``camera_to_world`` (4×4, OpenCV axes) at configuration ``q`` [rad]."""
         import pinocchio as pin
 
-        pin.framesForwardKinematics(self.model, self.data, np.asarray(q, float))
+        pin.framesForwardKinematics(self.model, self.data, self._q(q))
         return self.base_to_world @ self.data.oMf[self.camera_frame_id].homogeneous
 
     def frame_pose(self, q: np.ndarray, frame: str) -> np.ndarray:
         """Pose in the world of URDF frame ``frame`` at ``q``."""
         import pinocchio as pin
 
-        pin.framesForwardKinematics(self.model, self.data, np.asarray(q, float))
+        if not self.model.existFrame(frame):
+            raise ValueError(f"no frame '{frame}' in {Path(self.urdf_path).name}; "
+                             f"frames: {', '.join(f.name for f in self.model.frames)}")
+        pin.framesForwardKinematics(self.model, self.data, self._q(q))
         return self.base_to_world @ self.data.oMf[self.model.getFrameId(frame)].homogeneous
 
     def camera_jacobian(self, q: np.ndarray, reference: str = "world") -> np.ndarray:
@@ -262,7 +272,7 @@ class Robot:
         """
         import pinocchio as pin
 
-        q = np.asarray(q, float)
+        q = self._q(q)
         pin.computeJointJacobians(self.model, self.data, q)  # also updates data.oMi
         pin.updateFramePlacements(self.model, self.data)
         if reference == "local":

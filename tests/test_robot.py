@@ -243,3 +243,13 @@ def test_broad_phase_agrees_with_testing_every_pair(robots, name, tmp_path):
         assert res.free == free
         kinds[res.kind] += 1
     assert min(kinds.values()) > 10  # all three outcomes were exercised
+
+
+def test_bad_configurations_and_frames_are_clear_errors(robots):
+    robot = robots["ur5"]
+    with pytest.raises(ValueError, match="6 joint values .*shoulder_pan_joint"):
+        robot.camera_pose(np.zeros(7))
+    with pytest.raises(ValueError, match="6 joint values"):
+        robot.camera_jacobian(np.zeros(5))
+    with pytest.raises(ValueError, match="no frame 'tool9'.*tool0"):
+        robot.frame_pose(robot.home, "tool9")
