@@ -393,3 +393,20 @@ def test_bench_prints_a_table_then_the_figures(capsys):
         assert figures[key] > 0
     assert figures["trajectories"] == 1 and figures["kinematic_success"] == 1 == figures["physics_success"]
     assert any("capture" in line for line in lines[:-1])
+
+
+def test_camera_pose_with_a_moved_base():
+    import dataclasses
+
+    from arm_nbv.geometry import Pose
+    from arm_nbv.robot import load_robot_config
+
+    robot = Robot(dataclasses.replace(load_robot_config("ur5"), base_pose=Pose((0.1, 0.2, 0.05), (0.0, 0.0, 30.0))))
+    rng = np.random.default_rng(1)
+    with World(robot, "duck") as world:
+        for _ in range(10):
+            q = robot.random_configuration(rng)
+            world.set_configuration(q)
+            T_sim, T_fk = world.camera_pose(), robot.camera_pose(q)
+            assert np.linalg.norm(T_sim[:3, 3] - T_fk[:3, 3]) < 1e-3
+            assert angle_between_rotations(T_sim[:3, :3], T_fk[:3, :3]) < 1e-3
