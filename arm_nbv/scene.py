@@ -126,7 +126,8 @@ class GroundConfig:
 
 @dataclass(frozen=True)
 class PedestalConfig:
-    """The column the robot stands on, from the floor up to the robot base (z = 0)."""
+    """The column the robot stands on, from the floor up to z = 0, centred at the world
+    origin (where a robot with the default ``base_pose`` stands)."""
 
     size_xy: tuple[float, float] = (0.3, 0.3)
     """Footprint [m]."""
