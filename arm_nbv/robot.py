@@ -147,6 +147,11 @@ class Robot:
             model, geom = pin.buildReducedModel(full, full_geom, lock_ids, q_ref)
         else:
             model, geom = full, full_geom.copy()
+        if model.nq != model.nv:
+            kinds = sorted({model.joints[i].shortname() for i in range(1, model.njoints) if model.joints[i].nq != 1})
+            raise ConfigError(config.source, "loader", f"'{config.loader}' has joints of types {', '.join(kinds)} "
+                              "(continuous or free joints, more than one coordinate each); only 1-dof revolute "
+                              "and prismatic joints are supported: lock the others with locked_joints")
         self.model = model
         self.nq = model.nq
         self.joint_names = [model.names[i] for i in range(1, model.njoints)]

@@ -142,3 +142,16 @@ def test_unknown_preset_names_list_the_known_ones():
     assert "ur5" in preset_names("robots")
     with pytest.raises(ValueError, match="preset folder"):
         preset_dir("models")
+
+
+def test_a_model_with_continuous_joints_is_refused_by_name(tmp_path):
+    from arm_nbv.robot import Robot
+
+    path = tmp_path / "kinova.yaml"
+    path.write_text(yaml.safe_dump({
+        "loader": "kinova", "tool_frame": "j2s6s200_end_effector",
+        "tool_to_camera": {"xyz": [0, 0, 0], "rpy_deg": [0, 0, 0]},
+        "acceleration_limits": [1.0] * 6, "jerk_limits": [10.0] * 6, "home": [0.0] * 6}))
+    with pytest.raises(ConfigError, match="continuous") as info:
+        Robot(load_robot_config(path))
+    assert info.value.key == "loader" and "kinova.yaml" in str(info.value)
