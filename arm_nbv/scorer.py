@@ -221,13 +221,15 @@ class ReachableViewScorer:
             camera_to_world_poses: ``(N, 4, 4)`` their camera poses (OpenCV axes) [m].
             candidate_poses: ``(M, 4, 4)`` candidate camera_to_world poses.
             q_now: ``(nq,)`` [rad] the arm's current configuration (IK seeds from it).
-            intrinsics: :class:`arm_nbv.camera.Intrinsics` of ``images``.
+            intrinsics: :class:`arm_nbv.camera.Intrinsics` of ``images``, or their 3×3
+                camera matrix ``K`` [px] (OpenCV convention, pixel centres at +0.5).
             return_uncertainty: Also render each reachable candidate's ``(h, w)`` map.
             rng: Seeds the IK's random restarts (default: seed 0, so a call repeats).
         """
         from . import reach
 
-        images, poses, cands, q_now = self._check_inputs(images, camera_to_world_poses, candidate_poses, q_now, intrinsics)
+        images, poses, cands, q_now, intrinsics = self._check_inputs(images, camera_to_world_poses, candidate_poses,
+                                                                     q_now, intrinsics)
         rng = np.random.default_rng(0) if rng is None else rng
         t0 = time.perf_counter()
         verdicts = reach.filter(self.robot, cands, q_now, self.obstacles, self.reach_options, rng)
@@ -248,12 +250,10 @@ class ReachableViewScorer:
         return ScoreResult(tuple(views), reach_s, ranking.score_s)
 
     def _check_inputs(self, images, poses, cands, q_now, intrinsics):
-        if not isinstance(intrinsics, Intrinsics):
-            raise ScorerInputError("intrinsics", "expected an arm_nbv.camera.Intrinsics "
-                                   "(e.g. Intrinsics(width, height, fx, fy, cx, cy) or Intrinsics.from_fov)")
         images = np.asarray(images)
         if images.ndim != 4 or images.shape[-1] != 3:
             raise ScorerInputError("images", f"expected (N, H, W, 3) RGB images, got shape {images.shape}")
+        intrinsics = _as_intrinsics(intrinsics, images.shape[2], images.shape[1])
         if len(images) == 0:
             raise ScorerInputError("images", "at least one image taken so far is needed")
         if images.dtype != np.uint8:
@@ -272,7 +272,19 @@ class ReachableViewScorer:
         if q_now.shape != (self.robot.nq,) or not np.all(np.isfinite(q_now)):
             raise ScorerInputError("q_now", f"expected {self.robot.nq} finite joint values [rad] "
                                    f"({', '.join(self.robot.joint_names)}), got shape {q_now.shape}")
-        return images, poses, cands, q_now
+        return images, poses, cands, q_now, intrinsics
+
+
+def _as_intrinsics(intrinsics, width: int, height: int) -> Intrinsics:
+    """An :class:`Intrinsics`, or a 3×3 camera matrix ``K`` [px] of the ``width`` × ``height`` images."""
+    if isinstance(intrinsics, Intrinsics):
+        return intrinsics
+    K = np.asarray(intrinsics, dtype=float) if not isinstance(intrinsics, (str, bytes)) else np.zeros(0)
+    if K.shape == (3, 3) and np.all(np.isfinite(K)) and K[0, 0] > 0 and K[1, 1] > 0 \
+            and np.allclose(K[2], [0, 0, 1]) and K[1, 0] == 0 and K[0, 1] == 0:
+        return Intrinsics(int(width), int(height), float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]))
+    raise ScorerInputError("intrinsics", "expected an arm_nbv.camera.Intrinsics (e.g. Intrinsics.from_fov(w, h, fov_deg)) "
+                           "or a 3×3 pinhole matrix [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] in pixels")
 
 
 def _check_poses(name: str, poses) -> np.ndarray:

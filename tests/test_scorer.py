@@ -137,7 +137,8 @@ def test_uint8_images_score_like_their_float_version(setup):
     (dict(poses=np.tile(np.diag([1.0, 1, 2, 1]), (3, 1, 1))), "camera_to_world_poses"),
     (dict(candidates=np.zeros((5, 3, 4))), "candidate_poses"),
     (dict(q_now=np.zeros(4)), "q_now"),
-    (dict(intr=np.eye(3)), "intrinsics"),
+    (dict(intr=np.zeros((3, 3))), "intrinsics"),
+    (dict(intr="fx=200"), "intrinsics"),
 ])
 def test_bad_input_is_named(setup, bad, argument):
     s = setup
@@ -182,3 +183,11 @@ bad = [m for m in sys.modules if m == "pybullet" or m.startswith("arm_nbv.sim") 
 assert not bad, bad
 """
     subprocess.run([sys.executable, "-c", code], check=True, cwd=str(Path(__file__).resolve().parents[1]))
+
+
+def test_a_camera_matrix_works_like_intrinsics(setup):
+    s = setup
+    a = s["scorer"].score(s["images"], s["poses"], s["candidates"][:6], s["q_now"], s["intr"])
+    b = s["scorer"].score(s["images"], s["poses"], s["candidates"][:6], s["q_now"], s["intr"].K)
+    assert a.ranking == b.ranking
+    np.testing.assert_allclose([v.utility for v in a.views if v.reachable], [v.utility for v in b.views if v.reachable])
