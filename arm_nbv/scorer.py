@@ -10,9 +10,11 @@ per-pixel uncertainty (paper Eq. 3). Candidates come back ranked, best first.
 Plain numpy in, plain frozen dataclasses out; no simulator, no CLI::
 
     from arm_nbv import ReachableViewScorer
+    from arm_nbv.camera import Intrinsics
 
-    scorer = ReachableViewScorer("ur5", obstacles=(table,), scene_center=(0.55, 0, 0.1), scene_radius=0.4)
-    result = scorer.score(images, camera_to_world_poses, candidate_poses, q_now, intrinsics)
+    scorer = ReachableViewScorer("ur5", obstacles=(table,), scene_center=(0.45, 0, 0.1), scene_radius=0.4,
+                                 intrinsics=Intrinsics.from_fov(200, 200, 50.0))
+    result = scorer.score(images, camera_to_world_poses, candidate_poses, q_now)
     best = result.best                       # the most uncertain reachable view
     best.q, best.utility, best.camera_to_world
 
@@ -51,7 +53,7 @@ class ScorerInputError(ArmNbvError, ValueError):
 
 
 def rank_by_utility(renderer, images: np.ndarray, camera_to_world: np.ndarray, intrinsics: Intrinsics,
-                    candidate_poses: np.ndarray, *, scene_center: np.ndarray, scene_radius: float,
+                    candidate_poses: np.ndarray, *, scene_center: np.ndarray | None, scene_radius: float | None,
                     max_references: int = 5, resolution: tuple[int, int] = (60, 60), rays_per_view: int | None = 144,
                     steps: int | None = None, return_maps: bool = False) -> Ranking:
     """Rank ``candidate_poses (M, 4, 4)`` by utility, highest first.
@@ -61,7 +63,8 @@ def rank_by_utility(renderer, images: np.ndarray, camera_to_world: np.ndarray, i
     view direction about ``scene_center``) and its utility is the mean predicted
     uncertainty over a stratified grid of ``rays_per_view`` rays of the ``resolution``
     image (every pixel when None). With ``return_maps`` the full ``(M, h, w)``
-    uncertainty maps are rendered too.
+    uncertainty maps are rendered too. ``scene_center``/``scene_radius`` None: estimated
+    from the reference cameras (:func:`arm_nbv.nn.estimate_scene`).
     """
     t0 = time.perf_counter()
     M = len(candidate_poses)
@@ -166,7 +169,11 @@ class ReachableViewScorer:
         obstacles: :class:`arm_nbv.geometry.Box` / ``Mesh`` values the arm must not touch.
         scene_center: Centre [m] of the observed object (what the views look at).
         scene_radius: Distance [m] of the cameras from it (the view hemisphere's radius):
-            the network works in a frame normalised by it.
+            the network works in a frame normalised by it. Give both, or neither: then
+            they are estimated from the images' camera poses at every call (the point
+            nearest to all optical axes, the mean camera distance to it).
+        intrinsics: The camera of the images (:class:`arm_nbv.camera.Intrinsics` or a 3×3
+            ``K`` [px]), when every call uses the same one.
         max_references: At most this many nearest images condition each candidate.
         resolution: ``(h, w)`` [px] at which uncertainty is rendered.
         rays_per_view: Rays averaged per candidate for its utility (None: every pixel).
@@ -175,21 +182,29 @@ class ReachableViewScorer:
         device: torch device of the network.
     """
 
-    def __init__(self, robot, model=None, obstacles: Sequence = (), *, scene_center: Sequence[float],
-                 scene_radius: float, max_references: int = 5, resolution: tuple[int, int] = (60, 60),
+    def __init__(self, robot, model=None, obstacles: Sequence = (), *, scene_center: Sequence[float] | None = None,
+                 scene_radius: float | None = None, intrinsics=None, max_references: int = 5,
+                 resolution: tuple[int, int] = (60, 60),
                  rays_per_view: int | None = 144, steps: int | None = None, reach_options=None, device: str = "cpu",
                  renderer=None):
         from .robot import Robot
 
         self.robot = robot if isinstance(robot, Robot) else Robot(str(robot))
         self.obstacles = tuple(obstacles)
-        center = np.asarray(scene_center, dtype=float).reshape(-1)
-        if center.shape != (3,) or not np.all(np.isfinite(center)):
-            raise ScorerInputError("scene_center", f"expected 3 finite coordinates [m], got {scene_center!r}")
-        if not (np.isfinite(scene_radius) and scene_radius > 0):
-            raise ScorerInputError("scene_radius", f"expected a positive distance [m], got {scene_radius!r}")
-        self.scene_center = center
-        self.scene_radius = float(scene_radius)
+        if (scene_center is None) != (scene_radius is None):
+            raise ScorerInputError("scene_center" if scene_center is None else "scene_radius",
+                                   "give scene_center and scene_radius together (or neither, to estimate both)")
+        if scene_center is not None:
+            center = np.asarray(scene_center, dtype=float).reshape(-1)
+            if center.shape != (3,) or not np.all(np.isfinite(center)):
+                raise ScorerInputError("scene_center", f"expected 3 finite coordinates [m], got {scene_center!r}")
+            if not (isinstance(scene_radius, (int, float, np.floating)) and np.isfinite(scene_radius)
+                    and scene_radius > 0):
+                raise ScorerInputError("scene_radius", f"expected a positive distance [m], got {scene_radius!r}")
+            self.scene_center, self.scene_radius = center, float(scene_radius)
+        else:
+            self.scene_center, self.scene_radius = None, None
+        self.intrinsics = intrinsics
         if max_references < 1:
             raise ScorerInputError("max_references", f"must be at least 1, got {max_references}")
         self.max_references = int(max_references)
@@ -212,7 +227,7 @@ class ReachableViewScorer:
         return cls(robot, model, scene.obstacles, scene_center=h.center, scene_radius=h.radius, **kwargs)
 
     def score(self, images: np.ndarray, camera_to_world_poses: np.ndarray, candidate_poses: np.ndarray,
-              q_now: np.ndarray, intrinsics: Intrinsics, return_uncertainty: bool = False,
+              q_now: np.ndarray, intrinsics: Intrinsics | np.ndarray | None = None, return_uncertainty: bool = False,
               rng: np.random.Generator | None = None) -> ScoreResult:
         """Score ``candidate_poses (M, 4, 4)`` given the images taken so far.
 
@@ -222,7 +237,8 @@ class ReachableViewScorer:
             candidate_poses: ``(M, 4, 4)`` candidate camera_to_world poses.
             q_now: ``(nq,)`` [rad] the arm's current configuration (IK seeds from it).
             intrinsics: :class:`arm_nbv.camera.Intrinsics` of ``images``, or their 3×3
-                camera matrix ``K`` [px] (OpenCV convention, pixel centres at +0.5).
+                camera matrix ``K`` [px] (OpenCV convention, pixel centres at +0.5); the
+                constructor's when None.
             return_uncertainty: Also render each reachable candidate's ``(h, w)`` map.
             rng: Seeds the IK's random restarts (default: seed 0, so a call repeats).
         """
@@ -250,6 +266,11 @@ class ReachableViewScorer:
         return ScoreResult(tuple(views), reach_s, ranking.score_s)
 
     def _check_inputs(self, images, poses, cands, q_now, intrinsics):
+        if intrinsics is None:
+            intrinsics = self.intrinsics
+        if intrinsics is None:
+            raise ScorerInputError("intrinsics", "the images' camera is needed: pass intrinsics to score() or to "
+                                   "the constructor (an arm_nbv.camera.Intrinsics or a 3×3 K)")
         images = np.asarray(images)
         if images.ndim != 4 or images.shape[-1] != 3:
             raise ScorerInputError("images", f"expected (N, H, W, 3) RGB images, got shape {images.shape}")

@@ -191,3 +191,19 @@ def test_a_camera_matrix_works_like_intrinsics(setup):
     b = s["scorer"].score(s["images"], s["poses"], s["candidates"][:6], s["q_now"], s["intr"].K)
     assert a.ranking == b.ranking
     np.testing.assert_allclose([v.utility for v in a.views if v.reachable], [v.utility for v in b.views if v.reachable])
+
+
+def test_camera_at_construction_and_an_estimated_scene(setup):
+    s = setup
+    scorer = ReachableViewScorer(s["robot"], obstacles=s["scene"].obstacles, intrinsics=s["intr"].K, max_references=2,
+                                 resolution=RES, rays_per_view=RAYS, renderer=s["renderer"])
+    res = scorer.score(s["images"], s["poses"], s["candidates"][:6], s["q_now"])  # the four arguments
+    assert len(res.views) == 6 and res.n_reachable > 0
+    u = [v.utility for v in res.views if v.reachable]
+    assert np.all(np.diff(u) <= 0)
+    with pytest.raises(ScorerInputError, match="scene_radius"):
+        ReachableViewScorer(s["robot"], scene_center=(0, 0, 0), renderer=s["renderer"])
+    with pytest.raises(ScorerInputError) as err:
+        ReachableViewScorer(s["robot"], renderer=s["renderer"]).score(s["images"], s["poses"], s["candidates"][:2],
+                                                                      s["q_now"])
+    assert err.value.argument == "intrinsics"
