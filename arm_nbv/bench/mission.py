@@ -30,6 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--model", default=None, help="checkpoint (default: the shipped model)")
     parser.add_argument("--device", default="cpu", help="torch device")
     parser.add_argument("--out", default=None, help="keep the run directory here (default: a temporary one)")
+    parser.add_argument("--fidelity", type=int, default=0, metavar="K",
+                        help="also re-score K planned steps with every pixel of the planner's resolution and report "
+                             "how often the fast ranking picks the same view (slow: ~25x a scoring step each)")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -44,6 +47,7 @@ def main(args: argparse.Namespace) -> int:
         with Mission(cfg, out, device=args.device) as mission:
             summary = mission.run()
         mission_s = time.perf_counter() - t0
+        fidelity = _fidelity(mission, summary.steps, args.fidelity) if args.fidelity > 0 else {}
     med, tot = summary.stage_medians(), summary.stage_totals()
     rows = [{"stage": st, "median_s": med[st], "total_s": tot[st]} for st in STAGES]
     rows.append({"stage": "plan_step", "median_s": med["plan_step"], "total_s": float("nan")})
@@ -64,6 +68,41 @@ def main(args: argparse.Namespace) -> int:
         "meets_targets": bool(med["plan_step"] <= TARGETS["plan_step_s"] and mission_s <= TARGETS["mission_s"]
                               and summary.reached_fraction >= TARGETS["reached_fraction"]),
     }
+    figures.update(fidelity)
     emit(rows, figures, title=f"mission: {args.robot} {args.object} {args.planner}, {summary.views} views, seed {args.seed} "
                               "(medians over planned views)")
     return 0
+
+
+def _fidelity(mission, steps: list[dict], k: int) -> dict:
+    """Rank agreement of the planner's fast utilities with full-resolution ones on ``k``
+    planned steps: the same inputs (the images before the step, read back from the run
+    directory, and its reachable candidates), every pixel of ``resolution`` rendered."""
+    import numpy as np
+    from scipy.stats import spearmanr
+
+    from ..recorder import read_image
+    from ..scorer import rank_by_utility
+
+    cfg = mission.planner_config
+    planned = [i for i, s in enumerate(steps) if s["kind"] == "planned" and s["score_name"] == "utility"]
+    if not planned or mission.renderer is None:
+        return {}
+    picks = [planned[int(j)] for j in np.linspace(0, len(planned) - 1, min(k, len(planned)))]
+    same, rhos = 0, []
+    for i in picks:
+        s = steps[i]
+        cands = [c for c in s["candidates"] if c["reason"] == "REACHABLE" and c.get("score") is not None]
+        poses = np.array([c["camera_to_world"] for c in cands])
+        fast = np.array([c["score"] for c in cands])
+        images = np.stack([read_image(mission.run_dir / steps[j]["image"]) for j in range(i)])
+        refs = np.array([steps[j]["camera_to_world"] for j in range(i)])
+        h = mission.hemisphere
+        full = rank_by_utility(mission.renderer, images, refs, mission.intrinsics, poses,
+                               scene_center=np.asarray(h.center), scene_radius=h.radius,
+                               max_references=cfg.max_references, resolution=cfg.resolution, rays_per_view=None,
+                               steps=cfg.steps)
+        same += int(np.argmax(full.scores) == np.argmax(fast))
+        rhos.append(float(spearmanr(full.scores, fast)[0]))
+    return {"fidelity_steps": len(picks), "fidelity_same_choice": same / len(picks),
+            "fidelity_spearman_median": float(np.median(rhos))}
