@@ -397,8 +397,13 @@ class Mission:
         if self.config.gif:
             write_gif(self.run_dir)
 
-    def _sample(self, step: int, rngs) -> tuple[np.ndarray, list, int]:
-        """Candidates of a step and their reach verdicts: ``(poses (S, 4, 4), verdicts, wanted)``."""
+    def _sample(self, step: int, rngs) -> tuple[np.ndarray, list, dict]:
+        """Candidates of a step and their reach verdicts: ``(poses (S, 4, 4), verdicts, timings)``.
+
+        Batches are sampled (on the whole hemisphere for the initial views, else within
+        ``max_angle_deg`` of the current view) until ``candidates`` are reachable or
+        ``max_samples`` were drawn; verdict indices count over all batches.
+        """
         from . import reach, views
 
         cfg = self.planner_config
