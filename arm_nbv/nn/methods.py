@@ -50,16 +50,18 @@ def build_model(method: str, config: ModelConfig) -> torch.nn.Module:
 
 
 def training_loss(method: str, model: torch.nn.Module, origins: torch.Tensor, directions: torch.Tensor,
-                  refs: References, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """``(loss, mse)`` of one batch of rays ``(V, R, 3)`` with colours ``target (V, R, 3)``:
-    the method's training loss (mean over rays) and the squared error of its colour."""
+                  refs: References, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``(loss, mse, depth)`` of one batch of rays ``(V, R, 3)`` with colours ``target (V, R, 3)``:
+    the method's training loss (mean over rays), the squared error of its colour, and its
+    distance along each ray ``(V, R)`` (normalised units; for a depth term the trainer adds
+    alike to every method)."""
     check_method(method)
     if method == "entropy":
         from .volume import volume_loss
 
         out = model(origins, directions, refs)
-        return volume_loss(out, target), ((out.rgb - target) ** 2).mean()
-    mu, logvar, _ = model(origins, directions, refs)
+        return volume_loss(out, target), ((out.rgb - target) ** 2).mean(), out.depth
+    mu, logvar, t = model(origins, directions, refs)
     rgb = torch.sigmoid(mu)
     if method == "confidence":
         from .confidence import confidence_from_head, confidence_loss
@@ -69,7 +71,7 @@ def training_loss(method: str, model: torch.nn.Module, origins: torch.Tensor, di
         from .loss import logistic_normal_nll
 
         loss = logistic_normal_nll(mu, logvar, target).mean()
-    return loss, ((rgb - target) ** 2).mean()
+    return loss, ((rgb - target) ** 2).mean(), t
 
 
 def save_method_checkpoint(method: str, path: str | os.PathLike, model: torch.nn.Module, meta: dict | None = None,
