@@ -183,11 +183,12 @@ def test_every_method_trains_saves_and_loads_through_one_interface(method, tmp_p
     assert torch.equal(model.encoder.fuse.weight, reference.encoder.fuse.weight)
     assert torch.equal(model.mlp_feat[0].weight, reference.mlp_feat[0].weight)
     o, d, refs, y = _rays_and_refs(model)
-    loss, mse = method_loss(method, model, o, d, refs, y)
+    loss, mse, depth = method_loss(method, model, o, d, refs, y)
+    assert depth.shape == (1, 10) and bool((depth >= SMALL.near - 1e-6).all() & (depth <= SMALL.far + 1e-6).all())
     assert loss.requires_grad and 0 <= float(mse.detach()) <= 1
     if method == "ours":
         mu, logvar, _ = model(o, d, refs)
-        assert float(loss) == pytest.approx(float(logistic_normal_nll(mu, logvar, y).mean()), rel=1e-6)
+        assert float(loss.detach()) == pytest.approx(float(logistic_normal_nll(mu, logvar, y).mean().detach()), rel=1e-6)
     save_method_checkpoint(method, tmp_path / "m.pt", model, {"note": "x"})
     assert method_of_checkpoint(tmp_path / "m.pt") == method
     images, ref_poses, target, intr = _scene()
@@ -214,3 +215,48 @@ def test_volume_twin_shares_the_encoder_and_feature_mlp():
     enc_a = Renderer(model).encode(images, ref_poses, intr, np.zeros(3), 0.75)
     enc_b = VolumeRenderer(twin).encode(images, ref_poses, intr, np.zeros(3), 0.75)
     assert torch.allclose(enc_a.features, enc_b.features)
+
+
+def test_parse_method_models_names_what_is_missing():
+    from arm_nbv.errors import ArmNbvError
+    from arm_nbv.evaluation.calibration_methods import parse_method_models
+
+    assert parse_method_models("ours,entropy", ["entropy=e.pt"], None) == {"ours": None, "entropy": "e.pt"}
+    assert parse_method_models("ours", ["ours=o.pt"], "default.pt") == {"ours": "o.pt"}
+    with pytest.raises(ArmNbvError, match="--method-model confidence=PATH"):
+        parse_method_models("ours,confidence", [], None)
+    with pytest.raises(ArmNbvError, match="unknown method 'pixelnerf'"):
+        parse_method_models("ours,pixelnerf", [], None)
+    with pytest.raises(ArmNbvError, match="METHOD=PATH"):
+        parse_method_models("entropy", ["entropy"], None)
+
+
+def test_every_method_is_evaluated_on_the_same_test_sets(tmp_path):
+    """Three methods on one rendered held-out object: the same sets (hence the same PSNR of
+    the copied nearest reference for all), figures in range."""
+    pytest.importorskip("arm_nbv.evaluation.calibration")
+    from arm_nbv.data import DataOptions, object_list, render_dataset
+    from arm_nbv.evaluation.calibration_methods import compare_methods, methods_table
+    from arm_nbv.nn.methods import build_model, save_method_checkpoint
+
+    folders = render_dataset(tmp_path / "data", object_list("950"), seed=0, opts=DataOptions(views=8, size=32),
+                             progress=False)
+    models = {}
+    for method in ("ours", "entropy", "confidence"):
+        torch.manual_seed(0)
+        model = build_model(method, SMALL)
+        if method == "entropy":
+            model.volume = VolumeConfig(coarse_samples=8, fine_samples=4)
+        save_method_checkpoint(method, tmp_path / f"{method}.pt", model)
+        models[method] = str(tmp_path / f"{method}.pt")
+    comp = compare_methods(models, folders, sets=6, references=3, resolution=8, seed=1, progress=False)
+    res = comp["results"]
+    assert comp["objects"] == ["random_950"] and all(len(r) == 1 for r in res.values())
+    nearest = {m: r[0].psnr_nearest for m, r in res.items()}
+    assert len(set(nearest.values())) == 1
+    assert len({r[0].psnr for r in res.values()}) == 3  # but three different renderers
+    rows, figures = methods_table(comp)
+    assert [r["object"] for r in rows] == ["random_950", "mean"]
+    for m in models:
+        assert 0.0 <= figures[f"ause_{m}"] <= 1.0 and figures[f"psnr_{m}"] > 0
+        assert math.isnan(figures[f"srcc_{m}"]) or -1.0 <= figures[f"srcc_{m}"] <= 1.0
