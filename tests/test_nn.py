@@ -105,7 +105,7 @@ def test_sampled_feature_is_the_pixel_the_point_projects_to():
     point = (pose[:3, :3] @ (0.7 * d_cam) + pose[:3, 3])[None, None].astype(np.float32)
     x_ref = torch.einsum("vkij,vrj->vkri", refs.rotation, torch.from_numpy(point)) + refs.translation[:, :, None]
     _, grid, valid = project_points(x_ref, refs.intrinsics[:, :, None], refs.image_size)
-    sampled = torch.nn.functional.grid_sample(refs.rgb, grid.reshape(1, 1, 1, 2), align_corners=False)
+    sampled = torch.nn.functional.grid_sample(enc.rgb, grid.reshape(1, 1, 1, 2), align_corners=False)
     np.testing.assert_allclose(sampled[0, :, 0, 0].numpy(), img[0, v, u], atol=1e-5)
     assert valid.all()
 

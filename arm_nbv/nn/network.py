@@ -67,33 +67,83 @@ class References:
     """The references of a batch of ``V`` target views, ``K`` per view (padded with ``mask``).
 
     Attributes:
-        features: encoder features ``(V*K, L, Hf, Wf)`` (view-major).
-        rgb: the resized reference images ``(V*K, 3, H, W)`` in [0, 1].
+        maps: per distinct reference image, its sampling map ``(N, C, Hf, Wf)``
+            (:meth:`UncertaintyNetwork.sampling_map`).
+        rgb: the reference images ``(N, 3, H, W)`` in [0, 1] (None when the model does
+            not use the raw colour).
         rotation: world → camera rotations ``(V, K, 3, 3)`` (normalised frame).
         translation: world → camera translations ``(V, K, 3)`` (normalised units).
         intrinsics: ``(V, K, 4)``: fx, fy, cx, cy in pixels of the ``(H, W)`` images.
         mask: ``(V, K)`` bool, False for padding.
+        index: ``(V, K)`` long, the map of each (view, reference) pair; None means pair
+            ``v·K + k`` uses map ``v·K + k`` (training: every pair has its own image).
     """
 
-    features: torch.Tensor
-    rgb: torch.Tensor
+    maps: torch.Tensor
+    rgb: torch.Tensor | None
     rotation: torch.Tensor
     translation: torch.Tensor
     intrinsics: torch.Tensor
     mask: torch.Tensor
+    index: torch.Tensor | None = None
+    image_size: tuple[int, int] | None = None
+    """``(H, W)`` of the images the intrinsics refer to (default: ``rgb``'s size)."""
+    gather_limit: int = 4_000_000
+    """With ``index``: gather a copy of each pair's map when all copies hold at most this
+    many values, else sample map by map (many pairs sharing few maps)."""
 
-    @property
-    def image_size(self) -> tuple[int, int]:
+    def size(self) -> tuple[int, int]:
+        if self.image_size is not None:
+            return self.image_size
+        if self.rgb is None:
+            raise ValueError("References needs image_size when it holds no rgb")
         return int(self.rgb.shape[-2]), int(self.rgb.shape[-1])
+
+    def groups(self) -> list[tuple[int, torch.Tensor]]:
+        """(map, flat pair indices) for every map in use (cached per instance)."""
+        cached = self.__dict__.get("_groups")
+        if cached is None:
+            flat = self.index.reshape(-1)
+            cached = [(int(n), torch.nonzero(flat == n)[:, 0]) for n in torch.unique(flat)]
+            object.__setattr__(self, "_groups", cached)
+        return cached
+
+    def sample(self, grid: torch.Tensor) -> torch.Tensor:
+        """Bilinear samples ``(V*K, R, C [+ 3])`` of each pair's map (and colour) at ``grid (V*K, R, 2)``."""
+        sources = [self.maps] if self.rgb is None else [self.maps, self.rgb]
+        if self.index is None:
+            outs = [F.grid_sample(src, grid[:, :, None, :], mode="bilinear", padding_mode="zeros",
+                                  align_corners=False)[..., 0].transpose(1, 2) for src in sources]
+            return torch.cat(outs, -1)
+        P, R, _ = grid.shape
+        flat = self.index.reshape(-1)
+        if P * sum(src[0].numel() for src in sources) <= self.gather_limit:
+            # few pairs: gather each pair's map once and sample them all in one call
+            outs = [F.grid_sample(src[flat], grid[:, :, None, :], mode="bilinear", padding_mode="zeros",
+                                  align_corners=False)[..., 0].transpose(1, 2) for src in sources]
+            return torch.cat(outs, -1)
+        C = sum(src.shape[1] for src in sources)
+        out = grid.new_zeros((P, R, C))
+        for n, pairs in self.groups():
+            g = grid[pairs].reshape(1, -1, 1, 2)
+            s = torch.cat([F.grid_sample(src[n : n + 1], g, mode="bilinear", padding_mode="zeros",
+                                         align_corners=False)[0, :, :, 0] for src in sources], 0)
+            out[pairs] = s.T.reshape(len(pairs), R, C)
+        return out
 
 
 def positional_encoding(x: torch.Tensor, frequencies: int) -> torch.Tensor:
-    """γ(x) = (x, sin(2^k π x), cos(2^k π x)) for k < ``frequencies``: ``(..., 3)`` → ``(..., 3 + 6F)``."""
+    """γ(x) = (x, sin(2^k π x)…, cos(2^k π x)…) for k < ``frequencies``: ``(..., 3)`` → ``(..., 3 + 6F)``."""
     if frequencies == 0:
         return x
-    scales = (2.0 ** torch.arange(frequencies, dtype=x.dtype, device=x.device)) * math.pi
-    xs = (x[..., None, :] * scales[:, None]).flatten(-2)
-    return torch.cat([x, torch.sin(xs), torch.cos(xs)], -1)
+    # sin/cos of the lowest octave, then the double-angle formulas (cheaper than sin/cos)
+    s, c = torch.sin(math.pi * x), torch.cos(math.pi * x)
+    sins, coss = [s], [c]
+    for _ in range(frequencies - 1):
+        s, c = 2.0 * s * c, 1.0 - 2.0 * s * s
+        sins.append(s)
+        coss.append(c)
+    return torch.cat([x] + sins + coss, -1)
 
 
 def project_points(points_camera: torch.Tensor, intrinsics: torch.Tensor, image_size: tuple[int, int]):
@@ -125,15 +175,24 @@ def _mlp(sizes: list[int]) -> nn.Sequential:
 
 
 class UncertaintyNetwork(nn.Module):
-    """Encoder + MLP_feat + pooling + LSTM marcher + MLP_out (see the module docstring)."""
+    """Encoder + MLP_feat + pooling + LSTM marcher + MLP_out (see the module docstring).
+
+    MLP_feat's first layer is split by its inputs. The part that acts on the image
+    feature is linear, so it is applied once per feature-map *pixel* (:meth:`sampling_map`,
+    a 1×1 convolution) and bilinear-sampled afterwards, which is the same as sampling
+    first and multiplying after; the parts acting on the sampled raw colour and on the
+    pose feature (γ(x_n), d_n) are applied per point.
+    """
 
     def __init__(self, config: ModelConfig | None = None):
         super().__init__()
         self.config = config = config or ModelConfig()
         self.encoder = Encoder(config)
         pe_dim = 3 * (1 + 2 * config.pe_frequencies)
-        in_dim = config.feature_dim + (3 if config.use_reference_rgb else 0) + pe_dim + 3
-        self.mlp_feat = _mlp([in_dim] + [config.feat_hidden] * config.feat_layers + [config.agg_dim + 1])
+        h = config.feat_hidden
+        self.feat_in_image = nn.Conv2d(config.feature_dim, h, 1)
+        self.feat_in_point = nn.Linear(pe_dim + 3 + (3 if config.use_reference_rgb else 0), h, bias=False)
+        self.mlp_feat = _mlp([h] * config.feat_layers + [config.agg_dim + 1])
         self.lstm = nn.LSTMCell(2 * config.agg_dim, config.lstm_hidden)
         self.step_head = nn.Linear(config.lstm_hidden, 1)
         self.mlp_out = _mlp([2 * config.agg_dim, config.out_hidden, config.out_hidden, 6])
@@ -144,33 +203,51 @@ class UncertaintyNetwork(nn.Module):
             self.step_head.weight.mul_(0.1)
             self.step_head.bias.fill_((1.0 - config.near) / config.steps / self.step_scale)
 
-    def encode(self, images: torch.Tensor) -> torch.Tensor:
-        """Feature volumes ``(B, L, Hf, Wf)`` of images ``(B, 3, H, W)`` in [0, 1]."""
-        return self.encoder(images)
+    def sampling_map(self, images: torch.Tensor) -> torch.Tensor:
+        """MLP_feat's first layer on the encoder features ``(B, feat_hidden, H/2, W/2)`` of
+        images ``(B, 3, H, W)`` in [0, 1]."""
+        return self.feat_in_image(self.encoder(images))
 
-    def aggregate(self, points: torch.Tensor, directions: torch.Tensor, refs: References) -> torch.Tensor:
-        """Pooled feature ``(V, R, 2·agg_dim)`` (weighted mean ‖ variance) at ``points (V, R, 3)``."""
+    def ray_frames(self, origins: torch.Tensor, directions: torch.Tensor, refs: References):
+        """Rays ``(V, R, 3)`` expressed in every reference's camera frame, computed once per
+        march: origins and directions ``(V, K, R, 3)`` and the direction's share of
+        MLP_feat's first layer ``(V, K, R, feat_hidden)``."""
+        rot_t = refs.rotation.transpose(-1, -2)
+        o_ref = torch.matmul(origins[:, None], rot_t) + refs.translation[:, :, None, :]
+        d_ref = torch.matmul(directions[:, None], rot_t)
+        pe_dim = 3 * (1 + 2 * self.config.pe_frequencies)
+        d_term = F.linear(d_ref, self.feat_in_point.weight[:, pe_dim : pe_dim + 3])
+        return o_ref, d_ref, d_term
+
+    def aggregate_at(self, t: torch.Tensor, frames, refs: References) -> torch.Tensor:
+        """Pooled feature ``(V, R, 2·agg_dim)`` (weighted mean ‖ variance) at distance
+        ``t (V, R, 1)`` along rays given by :meth:`ray_frames`."""
         cfg = self.config
-        V, R, _ = points.shape
-        K = refs.mask.shape[1]
-        x_ref = torch.einsum("vkij,vrj->vkri", refs.rotation, points) + refs.translation[:, :, None, :]
-        d_ref = torch.einsum("vkij,vrj->vkri", refs.rotation, directions)
-        _, grid, valid = project_points(x_ref, refs.intrinsics[:, :, None, :], refs.image_size)
+        o_ref, d_ref, d_term = frames
+        V, K, R, _ = o_ref.shape
+        x_ref = o_ref + t[:, None] * d_ref  # (V, K, R, 3)
+        _, grid, valid = project_points(x_ref, refs.intrinsics[:, :, None, :], refs.size())
         valid = valid & refs.mask[:, :, None]
-        grid = grid.clamp(-2.0, 2.0).reshape(V * K, R, 1, 2)
-        f = F.grid_sample(refs.features, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
-        parts = [f[..., 0].transpose(1, 2).reshape(V, K, R, -1)]
+        sampled = refs.sample(grid.clamp(-2.0, 2.0).reshape(V * K, R, 2))
+        C = cfg.feat_hidden
+        pe_dim = 3 * (1 + 2 * cfg.pe_frequencies)
+        weight = self.feat_in_point.weight
+        pre = sampled[..., :C].reshape(V, K, R, C) + d_term
+        pre = pre + F.linear(positional_encoding(x_ref, cfg.pe_frequencies), weight[:, :pe_dim])
         if cfg.use_reference_rgb:
-            c = F.grid_sample(refs.rgb, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
-            parts.append(c[..., 0].transpose(1, 2).reshape(V, K, R, 3))
-        parts += [positional_encoding(x_ref, cfg.pe_frequencies), d_ref]
-        h = self.mlp_feat(torch.cat(parts, -1))
+            pre = pre + F.linear(sampled[..., C:].reshape(V, K, R, 3), weight[:, pe_dim + 3 :])
+        h = self.mlp_feat(torch.relu(pre))
         feat = h[..., : cfg.agg_dim]
         w = torch.sigmoid(h[..., cfg.agg_dim]) * valid.to(h.dtype)  # (V, K, R)
         w = w / (w.sum(1, keepdim=True) + 1e-6)
         mean = (w[..., None] * feat).sum(1)
         var = (w[..., None] * (feat - mean[:, None]) ** 2).sum(1)
         return torch.cat([mean, var], -1)
+
+    def aggregate(self, points: torch.Tensor, directions: torch.Tensor, refs: References) -> torch.Tensor:
+        """Pooled feature ``(V, R, 2·agg_dim)`` at ``points (V, R, 3)`` seen along ``directions``."""
+        t = torch.zeros(points.shape[:-1] + (1,), dtype=points.dtype, device=points.device)
+        return self.aggregate_at(t, self.ray_frames(points, directions, refs), refs)
 
     def forward(self, origins: torch.Tensor, directions: torch.Tensor, refs: References, steps: int | None = None):
         """March rays ``(V, R, 3)`` (normalised frame, unit directions).
@@ -182,15 +259,16 @@ class UncertaintyNetwork(nn.Module):
         cfg = self.config
         steps = cfg.steps if steps is None else int(steps)
         V, R, _ = origins.shape
+        frames = self.ray_frames(origins, directions, refs)
         t = torch.full((V, R, 1), cfg.near, dtype=origins.dtype, device=origins.device)
         h = torch.zeros(V * R, cfg.lstm_hidden, dtype=origins.dtype, device=origins.device)
         c = torch.zeros_like(h)
         for _ in range(steps):
-            agg = self.aggregate(origins + t * directions, directions, refs)
+            agg = self.aggregate_at(t, frames, refs)
             h, c = self.lstm(agg.reshape(V * R, -1), (h, c))
             dt = self.step_head(h).reshape(V, R, 1) * self.step_scale
             t = (t + dt).clamp(cfg.near, cfg.far)
-        agg = self.aggregate(origins + t * directions, directions, refs)
+        agg = self.aggregate_at(t, frames, refs)
         out = self.mlp_out(agg)
         mu = out[..., :3]
         raw = out[..., 3:]

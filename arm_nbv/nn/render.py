@@ -54,7 +54,7 @@ class EncodedReferences:
     """Reference images encoded once (:meth:`Renderer.encode`).
 
     Attributes:
-        features: ``(N, L, Hf, Wf)`` encoder features.
+        features: ``(N, C, H/2, W/2)`` sampling maps (:meth:`UncertaintyNetwork.sampling_map`).
         rgb: ``(N, 3, H, W)`` the images resized to the model's input size.
         world_to_camera: ``(N, 4, 4)`` float32, normalised scene frame.
         intrinsics: ``(N, 4)`` fx, fy, cx, cy in pixels of the resized images.
@@ -187,7 +187,7 @@ class Renderer:
         cfg = self.config
         small = resize_images(images, cfg.input_height, cfg.input_width)
         rgb = torch.from_numpy(small).permute(0, 3, 1, 2).contiguous().to(self.device)
-        feats = self.model.encode(rgb)
+        feats = self.model.sampling_map(rgb)
         k = intrinsics.scaled(cfg.input_width, cfg.input_height)
         w2c = invert_pose(normalise_poses(poses, center, radius))
         return EncodedReferences(
@@ -227,10 +227,10 @@ class Renderer:
         V, K = idx.shape
         w2c = encoded.world_to_camera[t].reshape(V, K, 4, 4)
         return References(
-            features=encoded.features[t], rgb=encoded.rgb[t],
-            rotation=w2c[..., :3, :3].contiguous(), translation=w2c[..., :3, 3].contiguous(),
-            intrinsics=encoded.intrinsics[t].reshape(V, K, 4),
-            mask=torch.as_tensor(mask, device=self.device),
+            maps=encoded.features, rgb=encoded.rgb if self.config.use_reference_rgb else None,
+            image_size=tuple(encoded.rgb.shape[-2:]), rotation=w2c[..., :3, :3].contiguous(), translation=w2c[..., :3, 3].contiguous(),
+            intrinsics=encoded.intrinsics[t].reshape(V, K, 4), mask=torch.as_tensor(mask, device=self.device),
+            index=t.reshape(V, K),
         )
 
     @torch.inference_mode()

@@ -1,0 +1,224 @@
+"""Uncertainty calibration on held-out objects (paper Sec. IV-B, Table I): ``arm-nbv eval calibration``.
+
+Protocol, per test object: ``sets`` (100) test sets of 4 distinct random views, 3 as
+references and 1 as the test view. For each test view the renderer predicts colour and
+per-pixel uncertainty; the view's mean uncertainty and its MSE against the ground truth
+give one pair, and the object's **SRCC** is Spearman's rank correlation over its pairs.
+**AUSE**: pixels are removed in order of decreasing predicted uncertainty and, for the
+oracle, of decreasing true error; after removing each fraction 0, 0.01, …, 1 the MSE of
+the remaining pixels, divided by the full image's MSE, forms the two sparsification
+curves; the area (trapezoid rule) between them is the view's AUSE, averaged over the
+object's views. PSNR and SSIM of the renders are reported beside them.
+
+Two trivial references on the same sets: the SRCC of "angular distance from the test
+view to its nearest reference" as the uncertainty, and the PSNR of copying that nearest
+reference as the render.
+
+Output: a table (one row per object and a mean row) printed and written as CSV and
+Markdown under ``--out``, then, as the last line, one JSON object with ``srcc_mean``,
+``ause_mean``, ``psnr_mean``, ``ssim_mean`` (and the baselines') over the objects.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import logging
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+__all__ = ["sparsification_curve", "ause", "ObjectCalibration", "calibrate_object", "draw_test_sets"]
+
+FRACTIONS = np.linspace(0.0, 1.0, 101)
+"""Removed fractions of the pixels: 0 to 1 in 1 % steps."""
+
+
+def sparsification_curve(error: np.ndarray, order: np.ndarray, fractions: np.ndarray = FRACTIONS) -> np.ndarray:
+    """Mean of ``error`` over the pixels left after removing the first ``f·P`` of ``order``,
+    for each fraction ``f``, divided by the mean over all pixels (1 at f = 0, 0 at f = 1).
+
+    Args:
+        error: per-pixel error ``(P,)``.
+        order: pixel indices ``(P,)`` in the order they are removed.
+    """
+    e = np.asarray(error, dtype=np.float64).ravel()[order]
+    n = len(e)
+    full = e.mean()
+    if n == 0 or full <= 0.0:
+        return np.zeros(len(fractions))
+    tail = np.concatenate([np.cumsum(e[::-1])[::-1], [0.0]])  # tail[k] = sum of e[k:]
+    k = np.clip(np.round(np.asarray(fractions) * n).astype(int), 0, n)
+    remaining = np.where(k < n, tail[k] / np.maximum(n - k, 1), 0.0)
+    return remaining / full
+
+
+def ause(uncertainty: np.ndarray, error: np.ndarray, fractions: np.ndarray = FRACTIONS) -> float:
+    """Area under the sparsification error curve of one view (trapezoid rule).
+
+    ``uncertainty`` and ``error`` are per-pixel maps of the same size; 0 means the
+    uncertainty ranks the pixels exactly as the error does.
+    """
+    u = np.asarray(uncertainty, dtype=np.float64).ravel()
+    e = np.asarray(error, dtype=np.float64).ravel()
+    if u.shape != e.shape:
+        raise ValueError(f"uncertainty {u.shape} and error {e.shape} must have the same number of pixels")
+    by_uncertainty = sparsification_curve(e, np.argsort(-u, kind="stable"), fractions)
+    oracle = sparsification_curve(e, np.argsort(-e, kind="stable"), fractions)
+    return float(np.trapezoid(by_uncertainty - oracle, fractions))
+
+
+def draw_test_sets(n_views: int, sets: int, references: int, rng: np.random.Generator) -> np.ndarray:
+    """``(sets, references + 1)`` distinct view indices per set; the last one is the test view."""
+    if n_views < references + 1:
+        raise ValueError(f"an object needs at least {references + 1} views, it has {n_views}")
+    return np.stack([rng.choice(n_views, references + 1, replace=False) for _ in range(sets)])
+
+
+@dataclass(frozen=True)
+class ObjectCalibration:
+    """The figures of one object (means over its test views)."""
+
+    object: str
+    srcc: float
+    ause: float
+    psnr: float
+    ssim: float
+    srcc_distance: float
+    psnr_nearest: float
+    mean_uncertainty: float
+    views: int
+
+
+def _spearman(a: np.ndarray, b: np.ndarray) -> float:
+    from scipy.stats import spearmanr
+
+    if np.ptp(a) == 0 or np.ptp(b) == 0:
+        return float("nan")
+    return float(spearmanr(a, b).statistic)
+
+
+def calibrate_object(renderer, views, sets: int = 100, references: int = 3, resolution: int = 64,
+                     rng: np.random.Generator | None = None, steps: int | None = None,
+                     samples: int = 100, seed: int = 0) -> ObjectCalibration:
+    """Run the protocol on one object's :class:`arm_nbv.data.ObjectViews`."""
+    from ..views import angular_distance
+    from .metrics import psnr as psnr_fn
+    from .metrics import ssim as ssim_fn
+
+    rng = rng if rng is not None else np.random.default_rng(seed)
+    V = len(views.rgb)
+    table = draw_test_sets(V, sets, references, rng)
+    encoded = renderer.encode(views.rgb, views.camera_to_world, views.intrinsics, views.scene_center,
+                              views.scene_radius)
+    refs = [list(row[:references]) for row in table]
+    tests = table[:, references]
+    res = renderer.render(encoded, views.camera_to_world[tests], (resolution, resolution),
+                          reference_indices=refs, steps=steps, samples=samples, seed=seed)
+
+    def small(i: int) -> np.ndarray:
+        im = views.rgb[i].astype(np.float32) / 255.0
+        if im.shape[:2] != (resolution, resolution):
+            im = cv2.resize(im, (resolution, resolution), interpolation=cv2.INTER_AREA)
+        return im
+
+    center = views.scene_center
+    unc_mean, mse, ause_v, psnr_v, ssim_v, dist, psnr_near = [], [], [], [], [], [], []
+    for s, t in enumerate(tests):
+        gt = small(int(t))
+        err = ((res.rgb[s] - gt) ** 2).mean(-1)
+        unc_mean.append(float(res.uncertainty[s].mean()))
+        mse.append(float(err.mean()))
+        ause_v.append(ause(res.uncertainty[s], err))
+        psnr_v.append(psnr_fn(res.rgb[s], gt))
+        ssim_v.append(ssim_fn(res.rgb[s], gt) if resolution >= 7 else float("nan"))
+        d_t = views.camera_to_world[t][:3, 3] - center
+        d_r = views.camera_to_world[refs[s]][:, :3, 3] - center
+        angles = np.atleast_1d(angular_distance(d_r, d_t))
+        dist.append(float(angles.min()))
+        psnr_near.append(psnr_fn(small(int(refs[s][int(np.argmin(angles))])), gt))
+    unc_mean, mse = np.asarray(unc_mean), np.asarray(mse)
+    return ObjectCalibration(
+        object=views.name, srcc=_spearman(unc_mean, mse), ause=float(np.mean(ause_v)),
+        psnr=float(np.mean(psnr_v)), ssim=float(np.nanmean(ssim_v)) if resolution >= 7 else float("nan"),
+        srcc_distance=_spearman(np.asarray(dist), mse), psnr_nearest=float(np.mean(psnr_near)),
+        mean_uncertainty=float(unc_mean.mean()), views=len(tests),
+    )
+
+
+def _markdown(rows: list[dict]) -> str:
+    keys = list(rows[0].keys())
+    fmt = lambda v: f"{v:.3f}" if isinstance(v, float) else str(v)  # noqa: E731
+    lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+    lines += ["| " + " | ".join(fmt(r[k]) for k in keys) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------------------- CLI
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--data", required=True, help="folder made by `arm-nbv data --objects test` (its test split)")
+    parser.add_argument("--model", default=None, help="checkpoint (default: the shipped arm_nbv/models/default.pt)")
+    parser.add_argument("--objects", type=int, default=20, help="number of held-out objects (default: 20)")
+    parser.add_argument("--sets", type=int, default=100, help="test sets per object (default: 100)")
+    parser.add_argument("--references", type=int, default=3, help="references per test set (default: 3)")
+    parser.add_argument("--resolution", type=int, default=64, help="rendered size [px], square (default: 64)")
+    parser.add_argument("--steps", type=int, default=None, help="LSTM steps (default: the model's)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the test sets and the samples (default: 0)")
+    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
+    parser.add_argument("--out", default=None, help="write calibration.csv / .md / .json here")
+    parser.add_argument("--allow-train", action="store_true", help="also accept train-split objects (debugging)")
+
+
+def main(args: argparse.Namespace) -> int:
+    import torch
+    from tqdm import tqdm
+
+    from ..bench._report import emit
+    from ..data import list_objects, load_object
+    from ..errors import ArmNbvError
+    from ..nn import Renderer, load_model
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    folders = list_objects(args.data, None if args.allow_train else "test")
+    if not folders:
+        raise ArmNbvError(f"{args.data}: no held-out objects; render them with "
+                          f"`arm-nbv data --out {args.data} --objects test`")
+    folders = folders[: args.objects]
+    renderer = Renderer(load_model(args.model))
+    results = []
+    for k, folder in enumerate(tqdm(folders, desc="calibration", unit="obj")):
+        views = load_object(folder)
+        if views.split != "test" and not args.allow_train:
+            raise ArmNbvError(f"{folder} is not a test-split object")
+        rng = np.random.default_rng([args.seed, k])
+        results.append(calibrate_object(renderer, views, args.sets, args.references, args.resolution, rng,
+                                        steps=args.steps, seed=args.seed))
+    rows = [asdict(r) for r in results]
+    mean = {k: (float(np.nanmean([r[k] for r in rows])) if isinstance(rows[0][k], (float, int)) else "mean")
+            for k in rows[0]}
+    mean["views"] = int(sum(r["views"] for r in rows))
+    table_rows = rows + [mean]
+    figures = {
+        "srcc_mean": mean["srcc"], "ause_mean": mean["ause"], "psnr_mean": mean["psnr"], "ssim_mean": mean["ssim"],
+        "srcc_distance_mean": mean["srcc_distance"], "psnr_nearest_mean": mean["psnr_nearest"],
+        "objects": len(rows), "sets": args.sets, "resolution": args.resolution,
+    }
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        with open(out / "calibration.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0].keys()))
+            w.writeheader()
+            w.writerows(table_rows)
+        (out / "calibration.md").write_text(_markdown(table_rows))
+        (out / "calibration.json").write_text(json.dumps(figures, indent=1))
+    emit(table_rows, figures, title=f"uncertainty calibration: {len(rows)} held-out objects × {args.sets} sets, "
+                                    f"{args.references} references, {args.resolution}×{args.resolution} px")
+    return 0 if all(math.isfinite(r["srcc"]) for r in rows) else 1

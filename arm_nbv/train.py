@@ -1,0 +1,382 @@
+"""Training the uncertainty renderer on rendered multi-view data (``arm-nbv train``).
+
+Each step draws ``objects_per_batch`` objects; for each, one target view and 3–5
+reference views (``min_references``–``max_references``; half of the time among the
+target's nearest views by direction, as a planner picks them, else anywhere), and
+``rays_per_object`` random pixels of the target. The loss is the logistic-normal NLL
+(paper Eq. 2) averaged over the rays, plus (``depth_weight``) an auxiliary L1 loss on
+the marcher's final distance against the rendered depth. Adam with a linear warm-up and a cosine decay of
+the learning rate over ``steps`` (see the model card for why not the paper's 1e-5).
+
+The run folder ``--out`` holds ``train_config.json`` (the resolved settings),
+``log.csv`` (step, time, lr, loss, PSNR of the mean colour, depth L1), ``last.pt`` (weights,
+optimizer and generator states: ``--resume`` continues from it exactly) and
+``model.pt`` (weights only, what ``load_model`` reads), both written every
+``checkpoint_minutes`` and at the end. ``--minutes`` stops early (the schedule does not
+change, so a run cut by time is a prefix of the full run); same seed and settings, same
+result for the same number of steps on the same machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import logging
+import math
+import os
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from . import config as config_io
+from .camera import Intrinsics
+from .errors import ArmNbvError, CheckpointError
+from .nn.checkpoint import model_from_checkpoint, read_checkpoint, save_checkpoint
+from .nn.config import ModelConfig
+from .nn.loss import logistic_normal_nll
+from .nn.network import References, UncertaintyNetwork
+from .nn.render import normalise_poses
+
+log = logging.getLogger(__name__)
+
+__all__ = ["TrainConfig", "TrainingData", "Trainer", "train"]
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Settings of one training run (written to ``train_config.json``)."""
+
+    model: ModelConfig = field(default_factory=ModelConfig)
+    """The architecture (stored in every checkpoint)."""
+    steps: int = 10_000
+    """Optimisation steps; the learning-rate schedule spans them."""
+    lr: float = 5e-4
+    """Peak learning rate of Adam."""
+    lr_min: float = 2e-5
+    """Learning rate at the end of the cosine decay."""
+    warmup_steps: int = 200
+    """Linear warm-up from 0 to ``lr``."""
+    weight_decay: float = 0.0
+    """Adam weight decay."""
+    grad_clip: float = 1.0
+    """Gradient norm clip."""
+    objects_per_batch: int = 4
+    """Objects (each with its own target and references) per step."""
+    rays_per_object: int = 256
+    """Random target pixels per object per step."""
+    min_references: int = 3
+    """Fewest references per sample."""
+    max_references: int = 5
+    """Most references per sample (the number is drawn per step)."""
+    depth_weight: float = 1.0
+    """Weight of an auxiliary L1 loss between the marcher's final t and the rendered depth
+    along the ray (normalised units). Not in the paper (its Eq. 2 alone: set 0); with it
+    the LSTM marcher learns where surfaces are within a CPU budget instead of days."""
+    nearest_probability: float = 0.5
+    """Probability to draw the references among the target's ``nearest_pool`` nearest views."""
+    nearest_pool: int = 10
+    """Size of that pool."""
+    seed: int = 0
+    """Seeds the initial weights and every draw."""
+    log_every: int = 25
+    """Steps between CSV rows (averages since the previous row)."""
+    checkpoint_minutes: float = 5.0
+    """Minutes between checkpoints."""
+
+    def __post_init__(self):
+        if not 1 <= self.min_references <= self.max_references:
+            raise ValueError(f"need 1 ≤ min_references ≤ max_references, got {self.min_references}, "
+                             f"{self.max_references}")
+        if self.steps < 1 or self.objects_per_batch < 1 or self.rays_per_object < 1:
+            raise ValueError("steps, objects_per_batch and rays_per_object must be ≥ 1")
+
+
+class TrainingData:
+    """Every object folder of a data directory in memory at the model's input size.
+
+    Attributes:
+        images: per object ``(V, 3, H, W)`` uint8 tensors.
+        poses: per object ``(V, 4, 4)`` float32 camera_to_world in the normalised frame.
+        intrinsics: the (shared) intrinsics at ``(H, W)``.
+        names: object names.
+    """
+
+    def __init__(self, folders: list[Path], height: int, width: int, progress: bool = True):
+        from tqdm import tqdm
+
+        from .data import load_object
+
+        if not folders:
+            raise ArmNbvError("no rendered objects found: run `arm-nbv data --out DIR` first and pass --data DIR")
+        if height != width:
+            raise ArmNbvError(f"training data is square; the model input is {height}×{width}")
+        self.images, self.poses, self.directions, self.names, self.ray_depth = [], [], [], [], []
+        intr = None
+        for folder in tqdm(folders, desc="loading data", unit="obj", disable=not progress):
+            ob = load_object(folder, size=height, depth=True)
+            if intr is None:
+                intr = ob.intrinsics
+            elif not np.allclose([intr.fx, intr.fy, intr.cx, intr.cy],
+                                 [ob.intrinsics.fx, ob.intrinsics.fy, ob.intrinsics.cx, ob.intrinsics.cy]):
+                raise ArmNbvError(f"{folder}: its camera differs from the first object's; "
+                                  "render all training data with one camera")
+            T = normalise_poses(ob.camera_to_world, ob.scene_center, ob.scene_radius)
+            self.images.append(torch.from_numpy(ob.rgb).permute(0, 3, 1, 2).contiguous())
+            self.poses.append(torch.as_tensor(T, dtype=torch.float32))
+            d = T[:, :3, 3] / np.linalg.norm(T[:, :3, 3], axis=1, keepdims=True)
+            self.directions.append(d)
+            self.names.append(ob.name)
+            self.ray_depth.append(ob.depth.reshape(len(ob.depth), -1) / ob.scene_radius)  # z-depth, normalised
+        self.intrinsics: Intrinsics = intr
+        u, v = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
+        d_cam = np.stack([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, np.ones_like(u)], -1).reshape(-1, 3)
+        ray_scale = np.linalg.norm(d_cam, axis=1).astype(np.float32)  # distance along the ray per unit z-depth
+        self.ray_depth = [torch.from_numpy((d * ray_scale).astype(np.float16)) for d in self.ray_depth]
+        self.pixel_directions = torch.as_tensor(d_cam, dtype=torch.float32)  # (H*W, 3) camera frame
+
+    def __len__(self) -> int:
+        return len(self.images)
+
+    @property
+    def views(self) -> int:
+        return sum(len(x) for x in self.images)
+
+
+class Trainer:
+    """One training run: model, optimizer, generator state, the step counter."""
+
+    def __init__(self, cfg: TrainConfig, data: TrainingData, device: torch.device, model: UncertaintyNetwork | None = None):
+        self.cfg = cfg
+        self.data = data
+        self.device = device
+        torch.manual_seed(cfg.seed)
+        self.model = (model or UncertaintyNetwork(cfg.model)).to(device).train()
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        self.rng = np.random.default_rng(cfg.seed)
+        self.step = 0
+        k = data.intrinsics
+        self._k = torch.tensor([k.fx, k.fy, k.cx, k.cy], dtype=torch.float32, device=device)
+
+    def lr_at(self, step: int) -> float:
+        cfg = self.cfg
+        if step < cfg.warmup_steps:
+            return cfg.lr * (step + 1) / cfg.warmup_steps
+        frac = min(1.0, (step - cfg.warmup_steps) / max(1, cfg.steps - cfg.warmup_steps))
+        return cfg.lr_min + 0.5 * (cfg.lr - cfg.lr_min) * (1.0 + math.cos(math.pi * frac))
+
+    def sample_batch(self):
+        """References, rays and target colours of one step (drawn from ``self.rng``)."""
+        cfg, data, rng = self.cfg, self.data, self.rng
+        K = int(rng.integers(cfg.min_references, cfg.max_references + 1))
+        objs = rng.integers(0, len(data), cfg.objects_per_batch)
+        ref_imgs, ref_w2c, origins, dirs, targets, depths = [], [], [], [], [], []
+        H, W = data.images[0].shape[-2:]
+        for o in objs:
+            V = len(data.images[o])
+            tgt = int(rng.integers(V))
+            others = np.delete(np.arange(V), tgt)
+            if rng.random() < cfg.nearest_probability:
+                ang = np.arccos(np.clip(data.directions[o][others] @ data.directions[o][tgt], -1, 1))
+                pool = others[np.argsort(ang, kind="stable")[: max(K, cfg.nearest_pool)]]
+            else:
+                pool = others
+            refs = rng.choice(pool, size=min(K, len(pool)), replace=False)
+            if len(refs) < K:  # objects with very few views: repeat (weights stay normalised)
+                refs = np.resize(refs, K)
+            ref_imgs.append(data.images[o][refs])
+            ref_w2c.append(torch.linalg.inv(data.poses[o][refs]))
+            pix = torch.as_tensor(rng.integers(0, H * W, cfg.rays_per_object))
+            T = data.poses[o][tgt]
+            d = data.pixel_directions[pix] @ T[:3, :3].T
+            dirs.append(d / d.norm(dim=-1, keepdim=True))
+            origins.append(T[:3, 3].expand(len(pix), 3))
+            img = data.images[o][tgt].reshape(3, -1)[:, pix].T
+            targets.append(img)
+            depths.append(data.ray_depth[o][tgt][pix].float())
+        dev = self.device
+        imgs = torch.stack(ref_imgs).to(dev).float().div_(255.0)  # (S, K, 3, H, W)
+        w2c = torch.stack(ref_w2c).to(dev)
+        S = len(objs)
+        return dict(
+            images=imgs.reshape(S * K, 3, H, W), w2c=w2c, K=K,
+            origins=torch.stack(origins).to(dev), dirs=torch.stack(dirs).to(dev),
+            target=torch.stack(targets).to(dev).float().div_(255.0),
+            depth=torch.stack(depths).to(dev).clamp_(self.cfg.model.near, self.cfg.model.far),
+        )
+
+    def forward(self, batch) -> tuple[torch.Tensor, torch.Tensor]:
+        S, K = batch["w2c"].shape[:2]
+        maps = self.model.sampling_map(batch["images"])
+        refs = References(
+            maps=maps, rgb=batch["images"] if self.model.config.use_reference_rgb else None,
+            image_size=tuple(batch["images"].shape[-2:]), rotation=batch["w2c"][..., :3, :3],
+            translation=batch["w2c"][..., :3, 3], intrinsics=self._k.expand(S, K, 4),
+            mask=torch.ones(S, K, dtype=torch.bool, device=self.device),
+        )
+        mu, logvar, t = self.model(batch["origins"], batch["dirs"], refs)
+        loss = logistic_normal_nll(mu, logvar, batch["target"]).mean()
+        depth_l1 = (t - batch["depth"]).abs().mean()
+        if self.cfg.depth_weight > 0:
+            loss = loss + self.cfg.depth_weight * depth_l1
+        mse = ((torch.sigmoid(mu) - batch["target"]) ** 2).mean()
+        self._last_depth_l1 = depth_l1.item()
+        return loss, mse
+
+    def train_step(self) -> tuple[float, float]:
+        lr = self.lr_at(self.step)
+        for g in self.optimizer.param_groups:
+            g["lr"] = lr
+        batch = self.sample_batch()
+        loss, mse = self.forward(batch)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if self.cfg.grad_clip > 0:
+            torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.cfg.grad_clip)
+        self.optimizer.step()
+        self.step += 1
+        return loss.item(), mse.item()
+
+    def state(self) -> dict:
+        return {"optimizer": self.optimizer.state_dict(), "rng": json.dumps(self.rng.bit_generator.state),
+                "torch_rng": torch.get_rng_state()}
+
+    def load_state(self, blob: dict) -> None:
+        self.model.load_state_dict(blob["state_dict"])
+        opt = blob.get("optimizer") or {}
+        if "optimizer" in opt:
+            self.optimizer.load_state_dict(opt["optimizer"])
+            self.rng.bit_generator.state = json.loads(opt["rng"])
+            torch.set_rng_state(opt["torch_rng"])
+        self.step = int(blob.get("step", 0))
+
+
+def _write_checkpoints(trainer: Trainer, out: Path, meta: dict) -> None:
+    save_checkpoint(out / "last.pt", trainer.model, meta, optimizer=trainer.state(), step=trainer.step)
+    save_checkpoint(out / "model.pt", trainer.model, meta, step=trainer.step)
+
+
+def train(cfg: TrainConfig, data_dir: str | os.PathLike, out: str | os.PathLike, minutes: float | None = None,
+          device: str | None = None, resume: bool = False, progress: bool = True, command: str = "",
+          max_objects: int | None = None) -> dict:
+    """Run (or resume) training; returns a summary (steps, wall time, final losses)."""
+    from tqdm import tqdm
+
+    from .data import list_objects
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    dev = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
+    folders = list_objects(data_dir, "train") or [f for f in list_objects(data_dir) if "/test/" not in str(f)]
+    test_folders = [f for f in folders if json.loads((f / "cameras.json").read_text()).get("split") == "test"]
+    if test_folders:
+        raise ArmNbvError(f"{test_folders[0]} belongs to the test split; train only on train objects")
+    if max_objects is not None:
+        folders = folders[:max_objects]
+    data = TrainingData(folders, cfg.model.input_height, cfg.model.input_width, progress=progress)
+    log.info("training on %d objects, %d views, device %s", len(data), data.views, dev)
+    trainer = Trainer(cfg, data, dev)
+    elapsed_before = 0.0
+    if resume and (out / "last.pt").is_file():
+        blob = read_checkpoint(out / "last.pt")
+        saved = blob.get("meta", {}).get("train_config")
+        if saved is not None and saved != config_io.to_dict(cfg):
+            raise CheckpointError(f"{out / 'last.pt'} was trained with other settings; resume with the same "
+                                  "options or choose another --out")
+        trainer.load_state(blob)
+        elapsed_before = float(blob.get("meta", {}).get("wall_s", 0.0))
+        log.info("resumed at step %d", trainer.step)
+    (out / "train_config.json").write_text(json.dumps(config_io.to_dict(cfg), indent=1))
+    log_path = out / "log.csv"
+    new_log = not log_path.is_file() or trainer.step == 0
+    log_file = open(log_path, "w" if new_log else "a", newline="")
+    writer = csv.writer(log_file)
+    if new_log:
+        writer.writerow(["step", "wall_s", "lr", "loss", "psnr", "depth_l1"])
+    meta_base = {"command": command, "data": str(data_dir), "objects": len(data), "views": data.views,
+                 "train_config": config_io.to_dict(cfg), "device": str(dev), "threads": torch.get_num_threads()}
+    start = time.monotonic()
+    last_ckpt = start
+    acc_loss, acc_mse, acc_depth, acc_n = 0.0, 0.0, 0.0, 0
+    bar = tqdm(total=cfg.steps, initial=trainer.step, desc="training", unit="step", disable=not progress)
+    stopped_by_time = False
+    try:
+        while trainer.step < cfg.steps:
+            if minutes is not None and (time.monotonic() - start) / 60.0 >= minutes:
+                stopped_by_time = True
+                break
+            loss, mse = trainer.train_step()
+            if not math.isfinite(loss):
+                raise ArmNbvError(f"the loss became {loss} at step {trainer.step}; lower --lr")
+            acc_loss, acc_mse, acc_n = acc_loss + loss, acc_mse + mse, acc_n + 1
+            acc_depth += trainer._last_depth_l1
+            bar.update(1)
+            if trainer.step % cfg.log_every == 0:
+                psnr = -10.0 * math.log10(max(acc_mse / acc_n, 1e-10))
+                writer.writerow([trainer.step, round(elapsed_before + time.monotonic() - start, 2),
+                                 f"{trainer.lr_at(trainer.step - 1):.3e}", round(acc_loss / acc_n, 5), round(psnr, 3),
+                                 round(acc_depth / acc_n, 4)])
+                log_file.flush()
+                bar.set_postfix(loss=f"{acc_loss / acc_n:.3f}", psnr=f"{psnr:.2f}")
+                acc_loss, acc_mse, acc_depth, acc_n = 0.0, 0.0, 0.0, 0
+            if (time.monotonic() - last_ckpt) / 60.0 >= cfg.checkpoint_minutes:
+                _write_checkpoints(trainer, out, {**meta_base, "wall_s": elapsed_before + time.monotonic() - start,
+                                                  "steps": trainer.step})
+                last_ckpt = time.monotonic()
+    finally:
+        bar.close()
+        wall = elapsed_before + time.monotonic() - start
+        _write_checkpoints(trainer, out, {**meta_base, "wall_s": wall, "steps": trainer.step})
+        log_file.close()
+    return {"steps": trainer.step, "wall_s": wall, "stopped_by_time": stopped_by_time, "objects": len(data),
+            "out": str(out)}
+
+
+# ---------------------------------------------------------------------------- CLI
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    d = TrainConfig()
+    parser.add_argument("--data", required=True, help="folder made by `arm-nbv data` (its train split is used)")
+    parser.add_argument("--out", required=True, help="run folder: checkpoints, log.csv, train_config.json")
+    parser.add_argument("--steps", type=int, default=d.steps, help=f"optimisation steps (default: {d.steps})")
+    parser.add_argument("--minutes", type=float, default=None, help="stop after this wall time [min]")
+    parser.add_argument("--lr", type=float, default=d.lr, help=f"peak learning rate (default: {d.lr})")
+    parser.add_argument("--lr-min", type=float, default=d.lr_min, help=f"final learning rate (default: {d.lr_min})")
+    parser.add_argument("--batch-objects", type=int, default=d.objects_per_batch,
+                        help=f"objects per step (default: {d.objects_per_batch})")
+    parser.add_argument("--rays", type=int, default=d.rays_per_object,
+                        help=f"rays per object per step (default: {d.rays_per_object})")
+    parser.add_argument("--model-config", default=None,
+                        help="YAML file of ModelConfig fields overriding the default architecture")
+    parser.add_argument("--max-objects", type=int, default=None, help="use only the first N training objects")
+    parser.add_argument("--seed", type=int, default=d.seed, help=f"seed (default: {d.seed})")
+    parser.add_argument("--device", default=None, help="torch device (default: cuda if present, else cpu)")
+    parser.add_argument("--threads", type=int, default=1, help="CPU threads for torch (default: 1)")
+    parser.add_argument("--checkpoint-minutes", type=float, default=d.checkpoint_minutes,
+                        help=f"minutes between checkpoints (default: {d.checkpoint_minutes})")
+    parser.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def main(args: argparse.Namespace) -> int:
+    import shlex
+    import sys
+
+    torch.set_num_threads(max(1, args.threads))
+    model_cfg = ModelConfig()
+    if args.model_config:
+        model_cfg = config_io.load(ModelConfig, args.model_config)
+    try:
+        cfg = TrainConfig(model=model_cfg, steps=args.steps, lr=args.lr, lr_min=args.lr_min,
+                          objects_per_batch=args.batch_objects, rays_per_object=args.rays, seed=args.seed,
+                          checkpoint_minutes=args.checkpoint_minutes)
+    except ValueError as exc:
+        raise ArmNbvError(f"invalid training settings: {exc}") from None
+    command = "arm-nbv " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    summary = train(cfg, args.data, args.out, minutes=args.minutes, device=args.device, resume=args.resume,
+                    progress=not args.no_progress, command=command, max_objects=args.max_objects)
+    print(f"trained {summary['steps']} steps in {summary['wall_s'] / 60:.1f} min on {summary['objects']} objects; "
+          f"model: {Path(args.out) / 'model.pt'}")
+    return 0

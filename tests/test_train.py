@@ -1,0 +1,69 @@
+"""Training: the loss goes down on a few rendered views; checkpoints resume exactly."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+import torch
+
+from arm_nbv.config import to_dict
+from arm_nbv.data import DataOptions, list_objects, object_list, render_dataset
+from arm_nbv.nn import ModelConfig, load_model
+from arm_nbv.train import TrainConfig, Trainer, TrainingData, train
+
+TINY = ModelConfig(input_height=16, input_width=16, encoder_channels=(8, 8), feature_dim=8, pe_frequencies=2,
+                   feat_hidden=16, agg_dim=8, lstm_hidden=8, out_hidden=16, steps=4)
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("views")
+    render_dataset(out, object_list("11,12"), seed=0, opts=DataOptions(views=6, size=16), progress=False)
+    return out
+
+
+def _cfg(**kw) -> TrainConfig:
+    base = dict(model=TINY, steps=60, lr=3e-3, lr_min=3e-3, warmup_steps=1, objects_per_batch=2, rays_per_object=64,
+                log_every=10, checkpoint_minutes=100.0)
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def test_loss_goes_down(data_dir):
+    torch.set_num_threads(1)
+    data = TrainingData(list_objects(data_dir), 16, 16, progress=False)
+    trainer = Trainer(_cfg(), data, torch.device("cpu"))
+    losses = [trainer.train_step()[0] for _ in range(60)]
+    assert np.all(np.isfinite(losses))
+    assert np.mean(losses[-10:]) < np.mean(losses[:10]) - 0.5
+
+
+def test_train_writes_log_and_checkpoints_and_resumes_exactly(data_dir, tmp_path):
+    torch.set_num_threads(1)
+    straight = train(_cfg(steps=12), data_dir, tmp_path / "a", progress=False)
+    assert straight["steps"] == 12
+    rows = list(csv.DictReader(open(tmp_path / "a" / "log.csv")))
+    assert [int(r["step"]) for r in rows] == [10]
+    model = load_model(tmp_path / "a" / "model.pt")
+    assert model.config == TINY
+    # a zero time budget stops before the first step
+    first = train(_cfg(steps=12), data_dir, tmp_path / "b", progress=False, minutes=0.0)
+    assert first["steps"] == 0 and first["stopped_by_time"]
+    # 12 steps in one go == 6 steps, a checkpoint, then 6 more resumed from it
+    blob_dir = tmp_path / "c"
+    cfg6 = _cfg(steps=12)
+    from arm_nbv.nn.checkpoint import save_checkpoint
+
+    data = TrainingData(list_objects(data_dir), 16, 16, progress=False)
+    tr = Trainer(cfg6, data, torch.device("cpu"))
+    for _ in range(6):
+        tr.train_step()
+    save_checkpoint(blob_dir / "last.pt", tr.model, {"train_config": to_dict(cfg6)}, optimizer=tr.state(), step=tr.step)
+    resumed = train(cfg6, data_dir, blob_dir, progress=False, resume=True)
+    assert resumed["steps"] == 12
+    a = load_model(tmp_path / "a" / "model.pt").state_dict()
+    b = load_model(blob_dir / "model.pt").state_dict()
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=0, atol=1e-6)
