@@ -30,10 +30,14 @@ The filter
    collision-checked in order of joint-space distance to ``q_now``; the first free one is
    the answer (the closest collision-free solution among those found).
 2. Candidates without a free solution are solved again, in one batch: at the other
-   rolls from ``q_now``; from seeded random configurations (``n_random_seeds`` per
+   rolls from ``q_now``; from the solutions of their nearest reachable neighbours
+   (``n_neighbour_seeds``); from seeded random configurations (``n_random_seeds`` per
    candidate, rolls in turn); and from ``q_now`` with the position limits ignored. A
    candidate that only the last reaches is reachable only outside the limits
    (``JOINT_LIMITS``); one that nothing reaches is ``NO_IK``.
+3. Candidates nearly reached (their solutions collide, or lie only outside the limits)
+   get ``n_extra_seeds`` more random starts, and their limit-violating solution pulled
+   back inside the limits as one more start; out-of-reach (``NO_IK``) ones do not.
 
 A candidate whose solutions all collide gets ``SELF_COLLISION`` or
 ``ENVIRONMENT_COLLISION`` (the kind of the closest colliding solution).
@@ -93,6 +97,12 @@ class ReachOptions:
     the others are tried in the second pass for candidates still without a solution."""
     n_random_seeds: int = 8
     """Random starting configurations per candidate when ``q_now`` gives no free solution."""
+    n_extra_seeds: int = 24
+    """Random starts per candidate in the third pass, for candidates nearly reached (their
+    solutions collide, or lie outside the limits); out-of-reach ones do not get them."""
+    n_neighbour_seeds: int = 4
+    """Starts per unresolved candidate taken from the solutions of its nearest reachable
+    neighbours (second pass)."""
     single_target_seeds: int = 24
     """Random starts of :func:`solve_ik` (one target: more can be afforded) when ``q_init``
     gives no acceptable solution. From random starts DLS converges for ~80 % of UR5 and
@@ -118,7 +128,7 @@ class ReachOptions:
     def __post_init__(self):
         if self.n_rolls < 1:
             raise ValueError(f"n_rolls must be >= 1, got {self.n_rolls}")
-        if self.n_random_seeds < 0 or self.single_target_seeds < 0 or self.max_iterations < 1:
+        if min(self.n_random_seeds, self.single_target_seeds, self.n_neighbour_seeds, self.n_extra_seeds) < 0 or self.max_iterations < 1:
             raise ValueError("n_random_seeds and single_target_seeds must be >= 0, max_iterations >= 1")
         if self.first_pass_iterations < 1:
             raise ValueError("first_pass_iterations must be >= 1")
@@ -604,9 +614,10 @@ def filter(
         seeds = rng.uniform(robot.lower, robot.upper, (len(idx_r), nq))
         idx_l = np.repeat(todo, L)
         roll_l = np.tile(np.arange(L), len(todo))
-        idx_r = np.concatenate([cont_idx, idx_r])
-        roll_r = np.concatenate([cont_roll, roll_r])
-        seeds = np.vstack([cont_q, seeds])
+        nb_idx, nb_roll, nb_q = _neighbour_starts(cands, todo, poses, rolls, options.n_neighbour_seeds)
+        idx_r = np.concatenate([cont_idx, nb_idx, idx_r])
+        roll_r = np.concatenate([cont_roll, nb_roll, roll_r])
+        seeds = np.vstack([cont_q, nb_q, seeds])
         idx = np.concatenate([idx_r, idx_l])
         roll_idx = np.concatenate([roll_r, roll_l])
         starts = np.vstack([seeds, np.tile(q_now, (len(idx_l), 1))])
@@ -631,6 +642,23 @@ def filter(
             if c.best_limits is None or dist[k] < c.best_limits[0]:
                 c.best_limits = (dist[k], qk, rolls[roll_idx[r + k]], e_p[r + k], e_o[r + k])
 
+    # 3. Candidates nearly reached (solutions that collide, or only outside the limits):
+    #    more random starts, and the limit-violating solution pulled inside the limits.
+    near = np.array([i for i, c in enumerate(cands) if c.result is None
+                     and (c.best_collision is not None or c.best_limits is not None)], int)
+    E = options.n_extra_seeds
+    if len(near) and E:
+        idx = np.repeat(near, E)
+        roll_idx = (np.tile(np.arange(E), len(near)) + rng.integers(0, n_r, len(idx))) % n_r
+        starts = rng.uniform(robot.lower, robot.upper, (len(idx), nq))
+        pulled = [i for i in near if cands[i].best_limits is not None]
+        if pulled:
+            idx = np.concatenate([idx, pulled])
+            roll_idx = np.concatenate([roll_idx, [int(np.argmin(np.abs(rolls - cands[i].best_limits[2]))) for i in pulled]])
+            starts = np.vstack([starts, np.clip([cands[i].best_limits[1] for i in pulled], robot.lower, robot.upper)])
+        q, e_p, e_o = solver.solve(R_all[idx, roll_idx], p_all[idx, roll_idx], starts)
+        consider(idx, roll_idx, q, e_p, e_o)
+
     out = []
     for i, c in enumerate(cands):
         if c.result is not None:
@@ -650,6 +678,27 @@ def filter(
         counts = {r: sum(x.reason is r for x in out) for r in Reason}
         log.debug("reach filter: %d candidates, %s", N, {r.value: n for r, n in counts.items() if n})
     return out
+
+
+def _neighbour_starts(cands: list[_Candidate], todo: np.ndarray, poses: np.ndarray, rolls: np.ndarray, k: int):
+    """Starts for the unresolved candidates ``todo`` from the solutions of the ``k`` nearest
+    reachable candidates (nearest camera positions), at the roll each of those used:
+    neighbouring views have neighbouring solutions, often on a branch ``q_now`` missed."""
+    solved = [i for i, c in enumerate(cands) if c.result is not None]
+    nq = len(cands[solved[0]].result.q) if solved else 0
+    if not solved or k <= 0 or not len(todo):
+        return np.zeros(0, int), np.zeros(0, int), np.zeros((0, nq))
+    positions = poses[:, :3, 3]
+    d = np.linalg.norm(positions[todo][:, None] - positions[solved][None], axis=-1)  # (T, S)
+    nearest = np.argsort(d, axis=1)[:, :k]
+    idx, roll_idx, qs = [], [], []
+    for t, row in zip(todo, nearest):
+        for j in row:
+            r = cands[solved[j]].result
+            idx.append(t)
+            roll_idx.append(int(np.argmin(np.abs(rolls - r.roll))))
+            qs.append(r.q)
+    return np.array(idx, int), np.array(roll_idx, int), np.array(qs)
 
 
 def _reachable(robot: Robot, index: int, target: np.ndarray, q: np.ndarray, roll: float, e_p: float, e_o: float) -> ReachResult:
