@@ -614,7 +614,7 @@ def filter(
         seeds = rng.uniform(robot.lower, robot.upper, (len(idx_r), nq))
         idx_l = np.repeat(todo, L)
         roll_l = np.tile(np.arange(L), len(todo))
-        nb_idx, nb_roll, nb_q = _neighbour_starts(cands, todo, poses, rolls, options.n_neighbour_seeds)
+        nb_idx, nb_roll, nb_q = _neighbour_starts(cands, todo, poses, rolls, options.n_neighbour_seeds, nq)
         idx_r = np.concatenate([cont_idx, nb_idx, idx_r])
         roll_r = np.concatenate([cont_roll, nb_roll, roll_r])
         seeds = np.vstack([cont_q, nb_q, seeds])
@@ -680,12 +680,12 @@ def filter(
     return out
 
 
-def _neighbour_starts(cands: list[_Candidate], todo: np.ndarray, poses: np.ndarray, rolls: np.ndarray, k: int):
+def _neighbour_starts(cands: list[_Candidate], todo: np.ndarray, poses: np.ndarray, rolls: np.ndarray, k: int,
+                      nq: int):
     """Starts for the unresolved candidates ``todo`` from the solutions of the ``k`` nearest
     reachable candidates (nearest camera positions), at the roll each of those used:
     neighbouring views have neighbouring solutions, often on a branch ``q_now`` missed."""
     solved = [i for i, c in enumerate(cands) if c.result is not None]
-    nq = len(cands[solved[0]].result.q) if solved else 0
     if not solved or k <= 0 or not len(todo):
         return np.zeros(0, int), np.zeros(0, int), np.zeros((0, nq))
     positions = poses[:, :3, 3]
