@@ -255,3 +255,18 @@ def test_filter_under_other_options_gives_valid_verdicts(ur5, options):
         if r.reachable:
             assert np.min(np.abs(rolls - r.roll)) < 1e-12
             assert r.position_error <= TOL_P and r.orientation_error <= TOL_O
+
+
+def test_extra_starts_only_add_reachable_views(panda, scene):
+    obstacles, hemi = scene
+    start = _start(panda, hemi, obstacles)
+    cands = views.sample_local(hemi, start.camera_to_world, 40, np.random.default_rng(8))
+    full = reach.filter(panda, cands, start.q, obstacles, rng=np.random.default_rng(1))
+    bare = reach.filter(panda, cands, start.q, obstacles, ReachOptions(n_extra_seeds=0, n_neighbour_seeds=0),
+                        rng=np.random.default_rng(1))
+    assert sum(r.reachable for r in full) >= sum(r.reachable for r in bare)
+    checker = panda.collision_checker(obstacles)
+    for r in full:
+        if r.reachable:
+            assert panda.within_limits(r.q) and checker.is_free(r.q)
+            assert r.position_error <= TOL_P and r.orientation_error <= TOL_O
