@@ -463,6 +463,52 @@ class _Solver:
     def converged(self, e_p: np.ndarray, e_o: np.ndarray) -> np.ndarray:
         return (e_p <= self.options.position_tolerance) & (e_o <= self.options.orientation_tolerance)
 
+    def solve_one(self, target: np.ndarray, q0: np.ndarray) -> tuple[np.ndarray, float, float]:
+        """The same iteration as :meth:`solve` (limits kept) for one target ``(4, 4)`` (base
+        frame) from one start, on Pinocchio's own kinematics: cheaper than a batch of one.
+
+        Returns ``q (nq,)``, the position and orientation errors.
+        """
+        import pinocchio as pin
+
+        opt = self.options
+        robot = self.robot
+        model, fid = robot.model, robot.camera_frame_id
+        data = self.__dict__.setdefault("_data", model.createData())
+        Rt, pt = target[:3, :3], target[:3, 3]
+        tol_p, tol_o = opt.position_tolerance * opt.refine, opt.orientation_tolerance * opt.refine
+        q = np.array(q0, float, copy=True)
+        hist = math.inf
+        e_p_n = e_o_n = math.inf
+        for it in range(opt.max_iterations + 1):
+            pin.computeJointJacobians(model, data, q)
+            pin.updateFramePlacements(model, data)
+            M = data.oMf[fid]
+            e_p = pt - M.translation
+            e_o = pin.log3(Rt @ M.rotation.T)
+            e_p_n, e_o_n = float(np.linalg.norm(e_p)), float(np.linalg.norm(e_o))
+            if (e_p_n < tol_p and e_o_n < tol_o) or it == opt.max_iterations:
+                break
+            if it and it % _STALL_WINDOW == 0:
+                err = e_p_n + e_o_n
+                if err > _STALL_RATIO * hist and err > _STALL_ERROR:
+                    break
+                hist = err
+            J = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+            e = np.concatenate([e_p, e_o])
+            lam2 = opt.damping**2 * min(max(float(np.linalg.norm(e)) / _DAMPING_ERROR, 1e-4), 1.0)
+            dq = J.T @ np.linalg.solve(J @ J.T + lam2 * np.eye(6), e)
+            if _CLAMP:
+                sat = ((q <= self.lower + 1e-9) & (dq < 0)) | ((q >= self.upper - 1e-9) & (dq > 0))
+                if sat.any():
+                    Js = J * ~sat
+                    dq = Js.T @ np.linalg.solve(Js @ Js.T + lam2 * np.eye(6), e)
+            big = float(np.max(np.abs(dq)))
+            if big > opt.max_step:
+                dq *= opt.max_step / big
+            q = np.clip(self.wrap_into_limits(q + dq), self.lower, self.upper)
+        return q, e_p_n, e_o_n
+
 
 _KINEMATICS: "weakref.WeakKeyDictionary[Robot, BatchKinematics]" = weakref.WeakKeyDictionary()
 
@@ -754,7 +800,11 @@ def solve_ik(
         if S == 0:
             continue
         n_starts += S
-        q, e_p, e_o = solver.solve(np.broadcast_to(T[:3, :3], (S, 3, 3)), np.broadcast_to(T[:3, 3], (S, 3)), seeds)
+        if S == 1:
+            q1, ep1, eo1 = solver.solve_one(T, seeds[0])
+            q, e_p, e_o = q1[None], np.array([ep1]), np.array([eo1])
+        else:
+            q, e_p, e_o = solver.solve(np.broadcast_to(T[:3, :3], (S, 3, 3)), np.broadcast_to(T[:3, 3], (S, 3)), seeds)
         ok = solver.converged(e_p, e_o)
         dist = np.linalg.norm(q - q_init, axis=-1)
         for k in np.flatnonzero(ok)[np.argsort(dist[ok])]:

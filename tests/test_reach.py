@@ -270,3 +270,21 @@ def test_extra_starts_only_add_reachable_views(panda, scene):
         if r.reachable:
             assert panda.within_limits(r.q) and checker.is_free(r.q)
             assert r.position_error <= TOL_P and r.orientation_error <= TOL_O
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda"])
+def test_single_start_solver_follows_the_batched_one(name, ur5, panda):
+    """Two implementations of one iteration (Pinocchio's kinematics, and the numpy batch)."""
+    robot = {"ur5": ur5, "panda": panda}[name]
+    solver = reach._Solver(robot, reach.BatchKinematics(robot), ReachOptions())
+    rng = np.random.default_rng(9)
+    agree = 0
+    for q in _free_configurations(robot, 20, rng):
+        T = robot.world_to_base @ robot.camera_pose(q)
+        q0 = np.clip(q + rng.uniform(-0.6, 0.6, robot.nq), robot.lower, robot.upper)
+        qa, ea, oa = solver.solve(T[None, :3, :3], T[None, :3, 3], q0[None])
+        qb, eb, ob = solver.solve_one(T, q0)
+        if solver.converged(ea, oa)[0]:
+            assert eb <= TOL_P and ob <= TOL_O
+            agree += np.linalg.norm(qa[0] - qb) < 1e-4
+    assert agree >= 18
