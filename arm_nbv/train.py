@@ -37,6 +37,8 @@ from .camera import Intrinsics
 from .errors import ArmNbvError, CheckpointError
 from .nn.checkpoint import model_from_checkpoint, read_checkpoint, save_checkpoint
 from .nn.config import ModelConfig
+from .nn.methods import METHODS, build_model, check_method, read_method_checkpoint, save_method_checkpoint
+from .nn.methods import training_loss as method_training_loss
 from .nn.loss import logistic_normal_nll
 from .nn.network import References, UncertaintyNetwork
 from .nn.render import normalise_poses
@@ -149,12 +151,14 @@ class TrainingData:
 class Trainer:
     """One training run: model, optimizer, generator state, the step counter."""
 
-    def __init__(self, cfg: TrainConfig, data: TrainingData, device: torch.device, model: UncertaintyNetwork | None = None):
+    def __init__(self, cfg: TrainConfig, data: TrainingData, device: torch.device, model: UncertaintyNetwork | None = None,
+                 method: str = "ours"):
         self.cfg = cfg
         self.data = data
         self.device = device
         torch.manual_seed(cfg.seed)
-        self.model = (model or UncertaintyNetwork(cfg.model)).to(device).train()
+        self.method = check_method(method)  # ours, or a baseline of Table I (arm_nbv.nn.methods)
+        self.model = (model or build_model(method, cfg.model)).to(device).train()
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
         self.rng = np.random.default_rng(cfg.seed)
         self.step = 0
@@ -217,12 +221,16 @@ class Trainer:
             translation=batch["w2c"][..., :3, 3], intrinsics=self._k.expand(S, K, 4),
             mask=torch.ones(S, K, dtype=torch.bool, device=self.device),
         )
-        mu, logvar, t = self.model(batch["origins"], batch["dirs"], refs)
-        loss = logistic_normal_nll(mu, logvar, batch["target"]).mean()
+        if self.method == "ours":
+            mu, logvar, t = self.model(batch["origins"], batch["dirs"], refs)
+            loss = logistic_normal_nll(mu, logvar, batch["target"]).mean()
+            mse = ((torch.sigmoid(mu) - batch["target"]) ** 2).mean()
+        else:  # a baseline: its own network or loss, everything else alike
+            loss, mse, t = method_training_loss(self.method, self.model, batch["origins"], batch["dirs"], refs,
+                                                batch["target"])
         depth_l1 = (t - batch["depth"]).abs().mean()
         if self.cfg.depth_weight > 0:
             loss = loss + self.cfg.depth_weight * depth_l1
-        mse = ((torch.sigmoid(mu) - batch["target"]) ** 2).mean()
         self._last_depth_l1 = depth_l1.item()
         return loss, mse
 
@@ -255,13 +263,14 @@ class Trainer:
 
 
 def _write_checkpoints(trainer: Trainer, out: Path, meta: dict) -> None:
-    save_checkpoint(out / "last.pt", trainer.model, meta, optimizer=trainer.state(), step=trainer.step)
-    save_checkpoint(out / "model.pt", trainer.model, meta, step=trainer.step)
+    m = trainer.method
+    save_method_checkpoint(m, out / "last.pt", trainer.model, meta, optimizer=trainer.state(), step=trainer.step)
+    save_method_checkpoint(m, out / "model.pt", trainer.model, meta, step=trainer.step)
 
 
 def train(cfg: TrainConfig, data_dir: str | os.PathLike, out: str | os.PathLike, minutes: float | None = None,
           device: str | None = None, resume: bool = False, progress: bool = True, command: str = "",
-          max_objects: int | None = None) -> dict:
+          max_objects: int | None = None, method: str = "ours") -> dict:
     """Run (or resume) training; returns a summary (steps, wall time, final losses)."""
     from tqdm import tqdm
 
@@ -278,10 +287,13 @@ def train(cfg: TrainConfig, data_dir: str | os.PathLike, out: str | os.PathLike,
         folders = folders[:max_objects]
     data = TrainingData(folders, cfg.model.input_height, cfg.model.input_width, progress=progress)
     log.info("training on %d objects, %d views, device %s", len(data), data.views, dev)
-    trainer = Trainer(cfg, data, dev)
+    trainer = Trainer(cfg, data, dev, method=method)
     elapsed_before = 0.0
     if resume and (out / "last.pt").is_file():
-        blob = read_checkpoint(out / "last.pt")
+        blob = read_method_checkpoint(out / "last.pt")
+        if blob.get("meta", {}).get("method", "ours") != method:
+            raise CheckpointError(f"{out / 'last.pt'} was trained with --method {blob['meta'].get('method', 'ours')}; "
+                                  f"resume it with that method or choose another --out")
         saved = blob.get("meta", {}).get("train_config")
         if saved is not None and saved != config_io.to_dict(cfg):
             raise CheckpointError(f"{out / 'last.pt'} was trained with other settings; resume with the same "
@@ -296,7 +308,7 @@ def train(cfg: TrainConfig, data_dir: str | os.PathLike, out: str | os.PathLike,
     writer = csv.writer(log_file)
     if new_log:
         writer.writerow(["step", "wall_s", "lr", "loss", "psnr", "depth_l1"])
-    meta_base = {"command": command, "data": str(data_dir), "objects": len(data), "views": data.views,
+    meta_base = {"method": method, "command": command, "data": str(data_dir), "objects": len(data), "views": data.views,
                  "train_config": config_io.to_dict(cfg), "device": str(dev), "threads": torch.get_num_threads()}
     start = time.monotonic()
     last_ckpt = start
@@ -352,6 +364,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="YAML file of ModelConfig fields overriding the default architecture")
     parser.add_argument("--max-objects", type=int, default=None, help="use only the first N training objects")
     parser.add_argument("--seed", type=int, default=d.seed, help=f"seed (default: {d.seed})")
+    parser.add_argument("--method", choices=METHODS, default="ours",
+                        help="uncertainty method: ours (Eq. 2), or the baselines of Table I: entropy (volume "
+                             "rendering, Lee et al.), confidence (Rosu et al.'s loss) (default: ours)")
     parser.add_argument("--device", default=None, help="torch device (default: cuda if present, else cpu)")
     parser.add_argument("--threads", type=int, default=1, help="CPU threads for torch (default: 1)")
     parser.add_argument("--checkpoint-minutes", type=float, default=d.checkpoint_minutes,
@@ -376,7 +391,8 @@ def main(args: argparse.Namespace) -> int:
         raise ArmNbvError(f"invalid training settings: {exc}") from None
     command = "arm-nbv " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     summary = train(cfg, args.data, args.out, minutes=args.minutes, device=args.device, resume=args.resume,
-                    progress=not args.no_progress, command=command, max_objects=args.max_objects)
+                    progress=not args.no_progress, command=command, max_objects=args.max_objects,
+                    method=args.method)
     print(f"trained {summary['steps']} steps in {summary['wall_s'] / 60:.1f} min on {summary['objects']} objects; "
           f"model: {Path(args.out) / 'model.pt'}")
     return 0
