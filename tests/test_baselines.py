@@ -260,3 +260,32 @@ def test_every_method_is_evaluated_on_the_same_test_sets(tmp_path):
     for m in models:
         assert 0.0 <= figures[f"ause_{m}"] <= 1.0 and figures[f"psnr_{m}"] > 0
         assert math.isnan(figures[f"srcc_{m}"]) or -1.0 <= figures[f"srcc_{m}"] <= 1.0
+
+
+@pytest.mark.parametrize("method", ["entropy", "confidence"])
+def test_train_method_runs_the_shared_loop_and_resumes(method, tmp_path):
+    """``arm-nbv train --method``: the baselines train in the same loop as ours (same data,
+    batches, schedule), write loadable checkpoints, resume, and refuse another method."""
+    from arm_nbv.data import DataOptions, object_list, render_dataset
+    from arm_nbv.errors import CheckpointError
+    from arm_nbv.nn.methods import load_method_renderer, method_of_checkpoint
+    from arm_nbv.train import TrainConfig, train
+
+    torch.set_num_threads(1)
+    data = tmp_path / "data"
+    render_dataset(data, object_list("11"), seed=0, opts=DataOptions(views=6, size=16), progress=False)
+    tiny = ModelConfig(input_height=16, input_width=16, encoder_channels=(8, 8), feature_dim=8, pe_frequencies=2,
+                       feat_hidden=16, agg_dim=8, lstm_hidden=8, out_hidden=16, steps=4)
+    cfg = TrainConfig(model=tiny, steps=4, warmup_steps=1, objects_per_batch=1, rays_per_object=16, log_every=2,
+                      checkpoint_minutes=100.0)
+    out = tmp_path / "run"
+    assert train(cfg, data, out, progress=False, method=method)["steps"] == 4
+    assert method_of_checkpoint(out / "model.pt") == method
+    assert load_method_renderer(method, out / "model.pt") is not None
+    longer = TrainConfig(**{**cfg.__dict__, "steps": 6})
+    with pytest.raises(CheckpointError, match="other settings"):  # the settings are checked as for ours
+        train(longer, data, out, progress=False, method=method, resume=True)
+    again = train(cfg, data, out, progress=False, method=method, resume=True)
+    assert again["steps"] == 4  # already finished: resumed at step 4, nothing left
+    with pytest.raises(CheckpointError, match=f"trained with --method {method}"):
+        train(cfg, data, out, progress=False, method="ours", resume=True)
