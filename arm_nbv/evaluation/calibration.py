@@ -173,6 +173,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     parser.add_argument("--out", default=None, help="write calibration.csv / .md / .json here")
     parser.add_argument("--allow-train", action="store_true", help="also accept train-split objects (debugging)")
+    from .calibration_methods import add_method_arguments
+
+    add_method_arguments(parser)  # --methods ours,entropy,confidence: Table I side by side
 
 
 def main(args: argparse.Namespace) -> int:
@@ -191,6 +194,10 @@ def main(args: argparse.Namespace) -> int:
         raise ArmNbvError(f"{args.data}: no held-out objects; render them with "
                           f"`arm-nbv data --out {args.data} --objects test`")
     folders = folders[: args.objects]
+    if getattr(args, "methods", None):
+        from .calibration_methods import main_methods
+
+        return main_methods(args, folders)
     renderer = Renderer(load_model(args.model))
     results = []
     for k, folder in enumerate(tqdm(folders, desc="calibration", unit="obj")):
