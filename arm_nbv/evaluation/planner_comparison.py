@@ -512,8 +512,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ray", metavar="ADDRESS", default=None,
                         help="run the missions on a Ray cluster ('auto', 'ray://host:10001', or 'local')")
     parser.add_argument("--no-retry-failed", action="store_true", help="keep failed missions as failed on a rerun")
-    parser.add_argument("--keep-runs", action=argparse.BooleanOptionalAction, default=None,
-                        help="keep each mission's run directory under OUT/runs (default: yes, unless --ray)")
+    parser.add_argument("--keep-runs", action="store_true",
+                        help="keep each mission's run directory (images, steps.jsonl...) under OUT/runs "
+                             "(about 2 MB per 20-view mission; local executors only)")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -535,8 +536,7 @@ def main(args: argparse.Namespace) -> int:
     specs = mission_specs(objects, robots, planners, range(args.seeds), args.budget, args.test_views,
                           tuple(args.resolution), args.eval_every, args.max_references, args.model, args.candidates)
     out = Path(args.out)
-    keep = args.keep_runs if args.keep_runs is not None else args.ray is None
-    task = PlannerMission(str(out / "runs") if keep else None)
+    task = PlannerMission(str(out / "runs") if args.keep_runs and args.ray is None else None)
     executor = make_executor(args.ray, args.processes)
     done = [0]
 
