@@ -1,0 +1,1 @@
+"""The trained checkpoints shipped with arm-nbv (``default.pt``) and their model card."""
