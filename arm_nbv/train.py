@@ -270,8 +270,12 @@ def _write_checkpoints(trainer: Trainer, out: Path, meta: dict) -> None:
 
 def train(cfg: TrainConfig, data_dir: str | os.PathLike, out: str | os.PathLike, minutes: float | None = None,
           device: str | None = None, resume: bool = False, progress: bool = True, command: str = "",
-          max_objects: int | None = None, method: str = "ours") -> dict:
-    """Run (or resume) training; returns a summary (steps, wall time, final losses)."""
+          max_objects: int | None = None, method: str = "ours", init: str | os.PathLike | None = None) -> dict:
+    """Run (or resume) training; returns a summary (steps, wall time, final losses).
+
+    ``init``: start from the weights of this checkpoint (same architecture) instead of a
+    random initialisation (a second schedule after a first run); the optimizer starts fresh.
+    """
     from tqdm import tqdm
 
     from .data import list_objects
@@ -289,6 +293,17 @@ def train(cfg: TrainConfig, data_dir: str | os.PathLike, out: str | os.PathLike,
     log.info("training on %d objects, %d views, device %s", len(data), data.views, dev)
     trainer = Trainer(cfg, data, dev, method=method)
     elapsed_before = 0.0
+    init_meta = None
+    if init is not None and not (resume and (out / "last.pt").is_file()):
+        blob = read_method_checkpoint(init)
+        start_model = model_from_checkpoint(blob, str(init))
+        if start_model.config != cfg.model:
+            raise CheckpointError(f"{init}: its architecture differs from this run's; pass the same --model-config")
+        trainer.model.load_state_dict(start_model.state_dict())
+        init_meta = {"init": str(init), "init_steps": int(blob.get("step", 0)),
+                     "init_wall_s": float(blob.get("meta", {}).get("wall_s", 0.0)),
+                     "init_command": blob.get("meta", {}).get("command", "")}
+        log.info("initialised from %s (%d steps)", init, init_meta["init_steps"])
     if resume and (out / "last.pt").is_file():
         blob = read_method_checkpoint(out / "last.pt")
         if blob.get("meta", {}).get("method", "ours") != method:
@@ -310,6 +325,8 @@ def train(cfg: TrainConfig, data_dir: str | os.PathLike, out: str | os.PathLike,
         writer.writerow(["step", "wall_s", "lr", "loss", "psnr", "depth_l1"])
     meta_base = {"method": method, "command": command, "data": str(data_dir), "objects": len(data), "views": data.views,
                  "train_config": config_io.to_dict(cfg), "device": str(dev), "threads": torch.get_num_threads()}
+    if init_meta is not None:
+        meta_base.update(init_meta)
     start = time.monotonic()
     last_ckpt = start
     acc_loss, acc_mse, acc_depth, acc_n = 0.0, 0.0, 0.0, 0
@@ -372,6 +389,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--checkpoint-minutes", type=float, default=d.checkpoint_minutes,
                         help=f"minutes between checkpoints (default: {d.checkpoint_minutes})")
     parser.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    parser.add_argument("--init", default=None,
+                        help="start from the weights of this checkpoint (a second schedule after a first run)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -392,7 +411,7 @@ def main(args: argparse.Namespace) -> int:
     command = "arm-nbv " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     summary = train(cfg, args.data, args.out, minutes=args.minutes, device=args.device, resume=args.resume,
                     progress=not args.no_progress, command=command, max_objects=args.max_objects,
-                    method=args.method)
+                    method=args.method, init=args.init)
     print(f"trained {summary['steps']} steps in {summary['wall_s'] / 60:.1f} min on {summary['objects']} objects; "
           f"model: {Path(args.out) / 'model.pt'}")
     return 0
