@@ -30,6 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--repeats", type=int, default=5, help="timed repeats of the fast path (default: 5)")
     parser.add_argument("--threads", type=int, default=2, help="torch CPU threads (default: 2, the CPU's cores)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the views (default: 0)")
+    parser.add_argument("--vs", choices=("volume",), default=None,
+                        help="also time the volume-rendering variant (64 coarse + 32 fine samples, same encoder "
+                             "and inputs) in the same run: speedup_vs_volume")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -87,6 +90,19 @@ def main(args: argparse.Namespace) -> int:
     figures = {"score_s": score_s, "full_res_score_s": full_s, "ranking_spearman": rho,
                "speedup": full_s / score_s, "same_best_view": bool(np.argmax(fast) == np.argmax(full)),
                "candidates": args.candidates, "references": args.references, "threads": args.threads}
+    if args.vs == "volume":
+        from ..nn.volume import compare_with_volume
+
+        vs = compare_with_volume(renderer.model, images, collected, intr, candidates, center, radius,
+                                 repeats=args.repeats, max_references=args.references, rays_per_view=args.rays,
+                                 steps=args.steps)
+        rows.append({"path": "LSTM (vs volume)", "rays_per_view": args.rays, "steps": vs["lstm_steps"],
+                     "seconds": vs["lstm_s"], "best_view": "-"})
+        rows.append({"path": "volume 64+32", "rays_per_view": args.rays,
+                     "steps": vs["volume_coarse_samples"] + vs["volume_fine_samples"], "seconds": vs["volume_s"],
+                     "best_view": "-"})
+        figures.update({"volume_score_s": vs["volume_s"], "lstm_vs_volume_score_s": vs["lstm_s"],
+                        "speedup_vs_volume": vs["speedup_vs_volume"]})
     emit(rows, figures, title=f"scoring {args.candidates} candidates with {args.references} references "
                               f"({args.collected} images collected, {args.threads} threads)")
     return 0
