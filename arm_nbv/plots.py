@@ -59,6 +59,9 @@ def write_summary(run_dir: str | Path, hemisphere_center, hemisphere_radius: flo
     rows = max(1, math.ceil(n / cols))
     fig = _figure(figsize=(2.0 * cols + 7.0, 4.0 * rows + 0.5), dpi=80)
     grid = fig.add_gridspec(2 * rows, cols + 4)
+    maps = {k: np.load(rec.root / s["uncertainty"]) for k, s in enumerate(steps) if s.get("uncertainty")}
+    # one colour scale for the whole run (the maps seldom come near the 0.25 bound)
+    vmax = max([float(np.percentile(m, 99)) for m in maps.values()] + [1e-3])
     for k, s in enumerate(steps):
         r, c = divmod(k, cols)
         ax = fig.add_subplot(grid[2 * r, c])
@@ -67,8 +70,8 @@ def write_summary(run_dir: str | Path, hemisphere_center, hemisphere_radius: flo
                      fontsize=7)
         ax.axis("off")
         ax = fig.add_subplot(grid[2 * r + 1, c])
-        if s.get("uncertainty"):
-            ax.imshow(np.load(rec.root / s["uncertainty"]), cmap="inferno", vmin=0.0, vmax=0.25)
+        if k in maps:
+            ax.imshow(maps[k], cmap="inferno", vmin=0.0, vmax=vmax)
         ax.axis("off")
     ax3 = fig.add_subplot(grid[:, cols:], projection="3d")
     center = np.asarray(hemisphere_center, float)
@@ -99,7 +102,8 @@ def write_summary(run_dir: str | Path, hemisphere_center, hemisphere_radius: flo
     ax3.set_ylim(center[1] - lim, center[1] + lim)
     ax3.set_zlim(center[2] - 0.1 * lim, center[2] + 1.1 * lim)
     ax3.set_title("hemisphere: candidates (blue reachable, grey x not), views (red), camera path (green)", fontsize=8)
-    fig.suptitle(f"{n} views", fontsize=10)
+    fig.suptitle(f"{n} views; below each, the uncertainty predicted there before it was taken "
+                 f"(inferno, 0 to {vmax:.3f})", fontsize=10)
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
     return atomic_write_bytes(path, buf.getvalue())
