@@ -638,6 +638,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gui", action="store_true", help="show the PyBullet window (needs a display)")
     parser.add_argument("--device", default="cpu", help="torch device of the uncertainty network: cpu, cuda, cuda:N "
                                                         "(default: cpu)")
+    parser.add_argument("--threads", type=int, default=None,
+                        help="torch CPU threads of the network (default: torch's, one per core; on a loaded machine "
+                             "1 avoids thread contention)")
     parser.add_argument("--model", metavar="PATH", default=None,
                         help="checkpoint of the uncertainty network (default: the shipped arm_nbv/models/default.pt)")
     parser.add_argument("--execution", choices=("kinematic", "physics"), default="kinematic",
@@ -685,8 +688,21 @@ def _format_summary(summary: MissionSummary) -> str:
     return "\n".join(lines)
 
 
+def set_threads(threads: int | None) -> None:
+    """torch's CPU thread count (None: leave torch's default)."""
+    if threads is None:
+        return
+    if threads < 1:
+        raise ArmNbvError(f"--threads must be at least 1, got {threads}")
+    import torch
+
+    torch.set_num_threads(int(threads))
+
+
 def main(args: argparse.Namespace) -> int:
     from tqdm import tqdm
+
+    set_threads(args.threads)
 
     if args.resume:
         run_dir = Path(args.resume)

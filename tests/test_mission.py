@@ -302,3 +302,16 @@ def test_no_path_to_the_best_view_takes_the_next_ranked_one(tmp_path: Path, plan
     assert second["status"] == "SUCCESS" and second["rank"] == 1
     assert s["choice"]["rank"] == 1 and s["choice"]["candidate"] == s["ranking"][1] and s["reached"]
     np.testing.assert_allclose(refused[0], next(c["q"] for c in s["candidates"] if c["index"] == s["ranking"][0]))
+
+
+def test_bench_mission_prints_a_table_then_its_figures_as_the_last_line(capsys):
+    argv = ["bench", "mission", "--budget", "3", "--candidates", "6", "--threads", "1"]
+    assert cli.main(argv + ([] if MODEL is None else ["--model", MODEL])) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    figures = json.loads(lines[-1])
+    assert {"plan_step_s", "mission_s", "reached_fraction", "sample_s", "reach_s", "score_s", "motion_s"} <= set(figures)
+    assert figures["views"] == 3 and figures["planned_views"] == 1 and figures["reached_fraction"] == 1.0
+    assert 0 < figures["plan_step_s"] < figures["mission_s"]
+    assert figures["plan_step_s"] == pytest.approx(sum(figures[f"{s}_s"] for s in ("sample", "reach", "score", "motion")),
+                                                   rel=1e-3, abs=1e-5)
+    assert any(line.startswith("plan_step") for line in lines[:-1])  # the table came first

@@ -29,6 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="mission seed")
     parser.add_argument("--model", default=None, help="checkpoint (default: the shipped model)")
     parser.add_argument("--device", default="cpu", help="torch device")
+    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's, one per core)")
     parser.add_argument("--out", default=None, help="keep the run directory here (default: a temporary one)")
     parser.add_argument("--fidelity", type=int, default=0, metavar="K",
                         help="also re-score K planned steps with every pixel of the planner's resolution and report "
@@ -36,8 +37,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from ..mission import STAGES, Mission, MissionConfig
+    import torch
+
+    from ..mission import STAGES, Mission, MissionConfig, set_threads
     from ..planners import load_planner_config
+
+    set_threads(args.threads)
 
     planner = load_planner_config(args.planner, budget=args.budget, candidates=args.candidates)
     cfg = MissionConfig(robot=args.robot, object=args.object, planner=planner, seed=args.seed, model=args.model)
@@ -61,6 +66,8 @@ def main(args: argparse.Namespace) -> int:
         "views": summary.views,
         "planned_views": len(planned),
         "candidates": planner.candidates,
+        "rays_per_view": planner.rays_per_view,
+        "torch_threads": torch.get_num_threads(),
         "mean_reachable": sum(s["n_reachable"] for s in summary.steps) / max(1, summary.views),
         "motion_fallbacks": sum(len(s["motion"]["attempts"]) - 1 for s in summary.steps),
         "plan_step_target_s": TARGETS["plan_step_s"],
