@@ -276,14 +276,18 @@ class Mission:
         if not resume and RunRecorder.holds_run(run_dir):
             raise ArmNbvError(f"{run_dir} already holds a run: resume it (arm-nbv run --resume {run_dir}) "
                               "or write elsewhere")
+        self.world = None
+        self.q_now = self.robot.home.copy()
+        if gui:
+            self._world()  # a missing display fails here, before anything is written
         self.recorder = RunRecorder(run_dir)
         self.run_dir = self.recorder.root
-        self.world = None
         self.collection = Collection(self.intrinsics)
-        self.q_now = self.robot.home.copy()
         self.steps: list[dict] = []
         if resume:
             self._load_finished_steps()
+            if self.world is not None:
+                self.world.set_configuration(self.q_now)
             saved = self.recorder.read_config()
             if saved.get("mission") != config_io.to_dict(config):  # e.g. a budget extended with --budget
                 self.recorder.write_config({**self.resolved_config(), "created": saved.get("created")})
