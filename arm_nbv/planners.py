@@ -79,6 +79,13 @@ class PlannerConfig:
     null renders every pixel."""
     steps: int | None = None
     """LSTM marching steps at inference; null keeps the model's (the paper's 16)."""
+    prescreen_rays: int | None = 64
+    """Rays per candidate of a coarse first pass; only the ``refine_top`` best are scored
+    again with ``rays_per_view`` and the winner is chosen among them (measured by
+    ``arm-nbv bench mission --fidelity``: the same winner as one fine pass, half the time).
+    null: one fine pass over every candidate."""
+    refine_top: int = 10
+    """Candidates re-scored with ``rays_per_view`` after the pre-screen."""
     max_samples: int = 250
     """Cap on candidates sampled per step while fewer than ``candidates`` are reachable."""
     motion_attempts: int = 5
@@ -107,6 +114,9 @@ class PlannerConfig:
             raise ValueError(f"resolutions must be positive, got {self.resolution} and {self.map_resolution}")
         if self.rays_per_view is not None and self.rays_per_view < 1:
             raise ValueError(f"rays_per_view must be at least 1 (or null for every pixel), got {self.rays_per_view}")
+        if (self.prescreen_rays is not None and self.prescreen_rays < 1) or self.refine_top < 1:
+            raise ValueError(f"prescreen_rays (or null) and refine_top must be at least 1, got {self.prescreen_rays} "
+                             f"and {self.refine_top}")
         if self.max_samples < self.candidates:
             raise ValueError(f"max_samples ({self.max_samples}) must be at least candidates ({self.candidates})")
         if self.motion_attempts < 1:
@@ -275,7 +285,7 @@ class UncertaintyPlanner:
             _poses_of(candidates), scene_center=np.asarray(self.hemisphere.center, float),
             scene_radius=float(self.hemisphere.radius), max_references=self.config.max_references,
             resolution=self.config.resolution, rays_per_view=self.config.rays_per_view, steps=self.config.steps,
-            return_maps=return_maps,
+            return_maps=return_maps, prescreen_rays=self.config.prescreen_rays, refine_top=self.config.refine_top,
         )
 
 

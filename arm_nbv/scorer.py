@@ -55,7 +55,8 @@ class ScorerInputError(ArmNbvError, ValueError):
 def rank_by_utility(renderer, images: np.ndarray, camera_to_world: np.ndarray, intrinsics: Intrinsics,
                     candidate_poses: np.ndarray, *, scene_center: np.ndarray | None, scene_radius: float | None,
                     max_references: int = 5, resolution: tuple[int, int] = (60, 60), rays_per_view: int | None = 144,
-                    steps: int | None = None, return_maps: bool = False) -> Ranking:
+                    steps: int | None = None, return_maps: bool = False, prescreen_rays: int | None = None,
+                    refine_top: int = 10) -> Ranking:
     """Rank ``candidate_poses (M, 4, 4)`` by utility, highest first.
 
     The references ``images (N, H, W, 3)`` at ``camera_to_world (N, 4, 4)`` are encoded
@@ -65,20 +66,35 @@ def rank_by_utility(renderer, images: np.ndarray, camera_to_world: np.ndarray, i
     image (every pixel when None). With ``return_maps`` the full ``(M, h, w)``
     uncertainty maps are rendered too. ``scene_center``/``scene_radius`` None: estimated
     from the reference cameras (:func:`arm_nbv.nn.estimate_scene`).
+
+    With ``prescreen_rays``, every candidate is first scored with that many rays, and only
+    the ``refine_top`` best of that coarse pass are scored again with ``rays_per_view``;
+    those come first in the ranking (by their fine utility), the others follow by their
+    coarse one. The winner is thus always chosen on the fine estimate.
     """
     t0 = time.perf_counter()
     M = len(candidate_poses)
     if M == 0:
         return Ranking((), np.zeros(0), "utility", None, 0.0)
     encoded = renderer.encode(images, camera_to_world, intrinsics, scene_center=scene_center, scene_radius=scene_radius)
-    utility = np.asarray(renderer.utility(encoded, candidate_poses, max_references=max_references,
-                                          rays_per_view=rays_per_view, resolution=tuple(resolution), steps=steps),
-                         dtype=float)
+    def utilities(poses, rays):
+        return np.asarray(renderer.utility(encoded, poses, max_references=max_references, rays_per_view=rays,
+                                           resolution=tuple(resolution), steps=steps), dtype=float)
+
+    refined = np.ones(M, dtype=bool)
+    if prescreen_rays is not None and M > refine_top:
+        utility = utilities(candidate_poses, prescreen_rays)
+        top = np.lexsort((np.arange(M), -utility))[:refine_top]
+        utility[top] = utilities(candidate_poses[top], rays_per_view)
+        refined[:] = False
+        refined[top] = True
+    else:
+        utility = utilities(candidate_poses, rays_per_view)
     maps = None
     if return_maps:
         maps = renderer.render(encoded, candidate_poses, tuple(resolution), max_references=max_references,
                                steps=steps).uncertainty
-    order = tuple(int(i) for i in np.lexsort((np.arange(M), -utility)))
+    order = tuple(int(i) for i in np.lexsort((np.arange(M), -utility, ~refined)))  # refined first, then by utility
     return Ranking(order, utility, "utility", maps, time.perf_counter() - t0)
 
 
@@ -178,6 +194,9 @@ class ReachableViewScorer:
         resolution: ``(h, w)`` [px] at which uncertainty is rendered.
         rays_per_view: Rays averaged per candidate for its utility (None: every pixel).
         steps: LSTM marching steps (None: the model's).
+        prescreen_rays: Rays of a coarse first pass over every candidate; only the
+            ``refine_top`` best are then scored with ``rays_per_view`` (None: no pre-screen).
+        refine_top: Candidates re-scored finely after the pre-screen.
         reach_options: :class:`arm_nbv.reach.ReachOptions` (None: the defaults).
         device: torch device of the network.
     """
@@ -185,8 +204,8 @@ class ReachableViewScorer:
     def __init__(self, robot, model=None, obstacles: Sequence = (), *, scene_center: Sequence[float] | None = None,
                  scene_radius: float | None = None, intrinsics=None, max_references: int = 5,
                  resolution: tuple[int, int] = (60, 60),
-                 rays_per_view: int | None = 144, steps: int | None = None, reach_options=None, device: str = "cpu",
-                 renderer=None):
+                 rays_per_view: int | None = 144, steps: int | None = None, prescreen_rays: int | None = 64,
+                 refine_top: int = 10, reach_options=None, device: str = "cpu", renderer=None):
         from .robot import Robot
 
         self.robot = robot if isinstance(robot, Robot) else Robot(str(robot))
@@ -211,6 +230,8 @@ class ReachableViewScorer:
         self.resolution = (int(resolution[0]), int(resolution[1]))
         self.rays_per_view = rays_per_view
         self.steps = steps
+        self.prescreen_rays = prescreen_rays
+        self.refine_top = int(refine_top)
         self.reach_options = reach_options
         if renderer is None:
             from .nn import Renderer, load_model
@@ -255,7 +276,8 @@ class ReachableViewScorer:
             self.renderer, images, poses, intrinsics, np.stack([r.camera_to_world for r in reachable])
             if reachable else np.zeros((0, 4, 4)), scene_center=self.scene_center, scene_radius=self.scene_radius,
             max_references=self.max_references, resolution=self.resolution, rays_per_view=self.rays_per_view,
-            steps=self.steps, return_maps=return_uncertainty,
+            steps=self.steps, return_maps=return_uncertainty, prescreen_rays=self.prescreen_rays,
+            refine_top=self.refine_top,
         )
         views = []
         for rank, k in enumerate(ranking.order):

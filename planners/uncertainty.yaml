@@ -10,6 +10,8 @@ max_references: 5         # nearest collected images per candidate (N)
 resolution: [60, 60]      # (height, width) [px] of the uncertainty rendering
 rays_per_view: 144        # rays averaged per candidate for its utility (null: every pixel)
 steps: null               # LSTM steps at inference (null: the model's, 16)
+prescreen_rays: 64        # coarse first pass over every candidate (null: one fine pass) ...
+refine_top: 10            # ... then the 10 best re-scored with rays_per_view; the winner is among them
 max_samples: 250          # cap on candidates sampled per step while too few are reachable
 motion_attempts: 5        # next-ranked candidates tried when OMPL finds no path
 save_uncertainty: true    # render and save the uncertainty map of each chosen view

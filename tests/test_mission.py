@@ -28,6 +28,8 @@ max_angle_deg: 60.0
 max_references: 3
 resolution: [16, 16]
 rays_per_view: 36
+prescreen_rays: 9
+refine_top: 4
 map_resolution: [12, 12]
 max_samples: 40
 motion_attempts: 5
@@ -87,7 +89,8 @@ def test_run_writes_every_artefact(full_run: Path):
         assert s["score_name"] == "utility"
         scores = {c["index"]: c["score"] for c in s["candidates"] if c["reason"] == "REACHABLE" and c["score"] is not None}
         ranked = [scores[i] for i in s["ranking"]]
-        assert ranked == sorted(ranked, reverse=True)
+        fine, coarse = ranked[:4], ranked[4:]  # the pre-screen's 4 best, re-scored finely, come first
+        assert fine == sorted(fine, reverse=True) and coarse == sorted(coarse, reverse=True)
         assert s["choice"]["candidate"] == s["ranking"][s["choice"]["rank"]]
         assert s["choice"]["utility"] == pytest.approx(scores[s["choice"]["candidate"]])
     # transforms.json: every image, OpenGL axes

@@ -207,3 +207,22 @@ def test_camera_at_construction_and_an_estimated_scene(setup):
         ReachableViewScorer(s["robot"], renderer=s["renderer"]).score(s["images"], s["poses"], s["candidates"][:2],
                                                                       s["q_now"])
     assert err.value.argument == "intrinsics"
+
+
+def test_the_prescreen_ranks_the_finely_rescored_candidates_first(setup):
+    s = setup
+    poses = s["candidates"]
+    args = dict(scene_center=np.array(s["hemi"].center), scene_radius=s["hemi"].radius, max_references=3,
+                resolution=RES, rays_per_view=RAYS)
+    one = rank_by_utility(s["renderer"], s["images"], s["poses"], s["intr"], poses, **args)
+    two = rank_by_utility(s["renderer"], s["images"], s["poses"], s["intr"], poses, prescreen_rays=9, refine_top=5, **args)
+    coarse = rank_by_utility(s["renderer"], s["images"], s["poses"], s["intr"], poses, rays_per_view=9,
+                             **{k: v for k, v in args.items() if k != "rays_per_view"})
+    top = set(coarse.order[:5])
+    assert set(two.order[:5]) == top  # the coarse pass's five best come first ...
+    fine_top = two.scores[list(two.order[:5])]
+    assert np.all(np.diff(fine_top) <= 0)  # ... by their fine utility ...
+    np.testing.assert_allclose(np.sort(fine_top), np.sort(one.scores[list(top)]), rtol=0.05)  # ... which is the one-pass one
+    rest = two.order[5:]
+    np.testing.assert_allclose(two.scores[list(rest)], coarse.scores[list(rest)])  # the others keep the coarse one
+    assert sorted(two.order) == list(range(len(poses)))

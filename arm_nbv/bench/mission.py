@@ -109,7 +109,8 @@ def _fidelity(mission, steps: list[dict], k: int) -> dict:
                                scene_center=np.asarray(h.center), scene_radius=h.radius,
                                max_references=cfg.max_references, resolution=cfg.resolution, rays_per_view=None,
                                steps=cfg.steps)
-        same += int(np.argmax(full.scores) == np.argmax(fast))
+        first = s["ranking"][0]  # the planner's winner (candidate index)
+        same += int(cands[int(np.argmax(full.scores))]["index"] == first)
         rhos.append(float(spearmanr(full.scores, fast)[0]))
     return {"fidelity_steps": len(picks), "fidelity_same_choice": same / len(picks),
             "fidelity_spearman_median": float(np.median(rhos))}
