@@ -184,6 +184,7 @@ class Robot:
         self.base_to_world = config.base_pose.matrix
         self.world_to_base = np.linalg.inv(self.base_to_world)
 
+        _use_convex_hulls(geom)
         self.geom_model = geom
         self.camera_geom_id: int | None = None
         if config.camera_box_size is not None:
@@ -397,6 +398,25 @@ class CollisionChecker:
     def is_valid(self, q: np.ndarray) -> bool:
         """Within position limits and collision-free."""
         return self.robot.within_limits(q) and self.is_free(q)
+
+
+def _use_convex_hulls(geom) -> None:
+    """Replace every link mesh of ``geom`` by its convex hull (in place).
+
+    PyBullet collides a moving link's mesh as its convex hull; checking the same hulls
+    here makes the planner's verdict and the simulator's contacts agree (with the raw
+    meshes, coal passed configurations in which PyBullet then saw a few-mm contact).
+    The hull contains the mesh, so this errs on the safe side, and convex-convex checks
+    (GJK) are faster than mesh-mesh ones.
+    """
+    import coal
+
+    for i in range(geom.ngeoms):
+        obj = geom.geometryObjects[i]
+        shape = obj.geometry
+        if isinstance(shape, coal.BVHModelBase) and shape.num_vertices >= 4:
+            shape.buildConvexHull(False, "Qt")
+            obj.geometry = shape.convex
 
 
 _MESH_CACHE: dict[tuple, object] = {}

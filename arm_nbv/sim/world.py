@@ -424,6 +424,11 @@ class World:
             if hasattr(g, "vertices") and hasattr(g, "num_tris") and g.num_tris > 0:
                 verts = np.asarray(g.vertices(), float)
                 tris = np.array([[t[0], t[1], t[2]] for t in (g.tri_indices(k) for k in range(g.num_tris))], int)
+            elif hasattr(g, "points") and getattr(g, "num_points", 0) >= 4:  # a link's convex hull
+                from scipy.spatial import ConvexHull
+
+                verts = np.asarray(g.points(), float)
+                tris = ConvexHull(verts).simplices
             else:
                 if hasattr(g, "halfSide"):
                     half = np.asarray(g.halfSide, float)
