@@ -30,7 +30,6 @@ import logging
 import multiprocessing
 import os
 import re
-import tempfile
 import traceback
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -38,6 +37,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from .errors import ArmNbvError
+from .recorder import atomic_write_text
 
 log = logging.getLogger(__name__)
 
@@ -287,18 +287,7 @@ def result_path(results_dir: str | os.PathLike, spec: MissionSpec) -> Path:
 
 
 def _write_atomically(path: Path, record: Mapping[str, Any]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(record, f, indent=1, sort_keys=True)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write_text(path, json.dumps(record, indent=1, sort_keys=True))
 
 
 def _read_record(path: Path) -> dict[str, Any] | None:
