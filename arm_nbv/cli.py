@@ -103,6 +103,9 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(args, "_missing", False):
         parser.error(f"'{args.command}' is not available in this build")
     _silence_native_exit_noise()
+    from .sim import import_pybullet_quietly
+
+    import_pybullet_quietly()  # pybullet's import banner is not arm-nbv's output
     mod = importlib.import_module(args._module)
     try:
         return int(mod.main(args) or 0)

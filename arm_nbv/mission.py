@@ -44,6 +44,8 @@ from .recorder import RunRecorder, quantize, read_image
 
 log = logging.getLogger(__name__)
 
+from .sim import import_pybullet_quietly  # noqa: E402  (re-exported)
+
 __all__ = ["MissionConfig", "MissionError", "Mission", "MissionSummary", "StepOutcome", "STAGES", "import_pybullet_quietly",
            "add_arguments", "main"]
 
@@ -209,27 +211,6 @@ def _check_device(device: str) -> None:
                               f"use cuda:0..cuda:{torch.cuda.device_count() - 1}")
     elif dev.type == "mps" and not torch.backends.mps.is_available():
         raise ArmNbvError(f"--device {device}: MPS is not available here; use --device cpu")
-
-
-def import_pybullet_quietly() -> None:
-    """Import pybullet without the "pybullet build time: ..." line its C code writes to
-    stderr on import (redirected at the file-descriptor level for the import only)."""
-    if "pybullet" in sys.modules:
-        return
-    try:
-        sys.stderr.flush()
-        saved, devnull = os.dup(2), os.open(os.devnull, os.O_WRONLY)
-    except (OSError, ValueError):  # no real stderr (embedded interpreters): import as is
-        import pybullet  # noqa: F401
-
-        return
-    try:
-        os.dup2(devnull, 2)
-        import pybullet  # noqa: F401
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
-        os.close(devnull)
 
 
 class Mission:
