@@ -222,7 +222,10 @@ def test_the_prescreen_ranks_the_finely_rescored_candidates_first(setup):
     assert set(two.order[:5]) == top  # the coarse pass's five best come first ...
     fine_top = two.scores[list(two.order[:5])]
     assert np.all(np.diff(fine_top) <= 0)  # ... by their fine utility ...
-    np.testing.assert_allclose(np.sort(fine_top), np.sort(one.scores[list(top)]), rtol=0.05)  # ... which is the one-pass one
+    # ... which is the one-pass one, up to Monte-Carlo noise: the two passes draw their own 100
+    # logit-normal samples per pixel; a variance from 100 samples has a relative standard error
+    # of sqrt(2/99) = 14 %, over 36 rays 2.4 %, so the difference of two such means 3.4 %: 3σ = 10 %
+    np.testing.assert_allclose(np.sort(fine_top), np.sort(one.scores[list(top)]), rtol=0.10)
     rest = two.order[5:]
     np.testing.assert_allclose(two.scores[list(rest)], coarse.scores[list(rest)])  # the others keep the coarse one
     assert sorted(two.order) == list(range(len(poses)))
