@@ -48,6 +48,12 @@ def save_checkpoint(path: str | os.PathLike, model: UncertaintyNetwork, meta: di
     }
     if optimizer is not None:
         blob["optimizer"] = optimizer
+    write_atomically(blob, path)
+
+
+def write_atomically(blob: dict[str, Any], path: Path) -> None:
+    """``torch.save`` through a temporary file and ``os.replace``: a checkpoint on disk is
+    always whole, even when training is interrupted while saving."""
     tmp = path.with_suffix(path.suffix + ".tmp")
     torch.save(blob, tmp)
     os.replace(tmp, path)

@@ -197,6 +197,25 @@ class Renderer:
             camera_to_world=poses, source_intrinsics=intrinsics, scene_center=center, scene_radius=radius,
         )
 
+    def _prepare_targets(self, encoded: "EncodedReferences", target_poses, resolution, intrinsics,
+                         reference_indices, max_references):
+        """Checked target poses ``(M, 4, 4)``, the camera scaled to ``resolution`` (and its
+        ``h``, ``w``), each target's references ``(M, K)`` with their mask, and the targets'
+        poses in the normalised scene frame."""
+        targets = np.asarray(target_poses, dtype=float)
+        if targets.ndim == 2:
+            targets = targets[None]
+        if targets.ndim != 3 or targets.shape[1:] != (4, 4):
+            raise ValueError(f"target poses must be (M, 4, 4) camera_to_world, got shape {targets.shape}")
+        cam = _as_intrinsics(intrinsics) if intrinsics is not None else encoded.source_intrinsics
+        h, w = (cam.height, cam.width) if resolution is None else (int(resolution[0]), int(resolution[1]))
+        if h < 1 or w < 1:
+            raise ValueError(f"resolution must be positive (h, w), got {resolution}")
+        cam = cam.scaled(w, h)
+        idx, mask = self._reference_indices(encoded, targets, reference_indices, max_references)
+        norm = normalise_poses(targets, encoded.scene_center, encoded.scene_radius)
+        return targets, cam, h, w, idx, mask, norm
+
     def _reference_indices(self, encoded: EncodedReferences, target_poses: np.ndarray, reference_indices,
                            max_references: int | None) -> tuple[np.ndarray, np.ndarray]:
         M = len(target_poses)
@@ -249,18 +268,8 @@ class Renderer:
             samples: logit-normal draws per channel for colour and uncertainty.
             seed: seeds those draws.
         """
-        targets = np.asarray(target_poses, dtype=float)
-        if targets.ndim == 2:
-            targets = targets[None]
-        if targets.ndim != 3 or targets.shape[1:] != (4, 4):
-            raise ValueError(f"target poses must be (M, 4, 4) camera_to_world, got shape {targets.shape}")
-        cam = _as_intrinsics(intrinsics) if intrinsics is not None else encoded.source_intrinsics
-        h, w = (cam.height, cam.width) if resolution is None else (int(resolution[0]), int(resolution[1]))
-        if h < 1 or w < 1:
-            raise ValueError(f"resolution must be positive (h, w), got {resolution}")
-        cam = cam.scaled(w, h)
-        idx, mask = self._reference_indices(encoded, targets, reference_indices, max_references)
-        norm = normalise_poses(targets, encoded.scene_center, encoded.scene_radius)
+        targets, cam, h, w, idx, mask, norm = self._prepare_targets(encoded, target_poses, resolution, intrinsics,
+                                                                     reference_indices, max_references)
         M, K = idx.shape
         R = h * w
         gen = torch.Generator(device=self.device).manual_seed(int(seed))

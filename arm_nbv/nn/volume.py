@@ -39,9 +39,10 @@ from torch import nn
 
 from .. import config as config_io
 from ..errors import CheckpointError, ConfigError
+from .checkpoint import write_atomically
 from .config import ModelConfig
 from .network import References, UncertaintyNetwork
-from .render import EncodedReferences, Renderer, RenderResult, normalise_poses, _as_intrinsics  # noqa: F401
+from .render import EncodedReferences, Renderer, RenderResult
 
 log = logging.getLogger(__name__)
 
@@ -226,18 +227,8 @@ def _render_views(renderer: Renderer, encoded: EncodedReferences, target_poses: 
     ``evaluate(o, d, refs) -> (rgb (v, r, 3), uncertainty (v, r), t (v, r))`` tensors."""
     from ..camera import rays
 
-    targets = np.asarray(target_poses, dtype=float)
-    if targets.ndim == 2:
-        targets = targets[None]
-    if targets.ndim != 3 or targets.shape[1:] != (4, 4):
-        raise ValueError(f"target poses must be (M, 4, 4) camera_to_world, got shape {targets.shape}")
-    cam = _as_intrinsics(intrinsics) if intrinsics is not None else encoded.source_intrinsics
-    h, w = (cam.height, cam.width) if resolution is None else (int(resolution[0]), int(resolution[1]))
-    if h < 1 or w < 1:
-        raise ValueError(f"resolution must be positive (h, w), got {resolution}")
-    cam = cam.scaled(w, h)
-    idx, mask = renderer._reference_indices(encoded, targets, reference_indices, max_references)
-    norm = normalise_poses(targets, encoded.scene_center, encoded.scene_radius)
+    targets, cam, h, w, idx, mask, norm = renderer._prepare_targets(encoded, target_poses, resolution, intrinsics,
+                                                                 reference_indices, max_references)
     M, R = len(targets), h * w
     rgb_out = np.zeros((M, R, 3), np.float32)
     unc_out = np.zeros((M, R), np.float32)
@@ -304,9 +295,7 @@ def save_volume_checkpoint(path: str | os.PathLike, model: VolumeNetwork, meta: 
             "meta": dict(meta or {}), "step": int(step)}
     if optimizer is not None:
         blob["optimizer"] = optimizer
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save(blob, tmp)
-    os.replace(tmp, path)
+    write_atomically(blob, path)
 
 
 def read_volume_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
