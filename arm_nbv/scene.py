@@ -169,7 +169,7 @@ class SceneConfig:
     """The floor."""
     pedestal: PedestalConfig | None = field(default_factory=PedestalConfig)
     """The robot's pedestal; ``null`` for none."""
-    checker_square: float = 0.05
+    checker_square: float = 0.1
     """Edge length [m] of one checkerboard square on the table top."""
     hemisphere: HemisphereConfig = field(default_factory=HemisphereConfig)
     """The view hemisphere."""
@@ -934,7 +934,7 @@ def _place(raw: tuple[_RawPart, ...], spec: ObjectSpec, obj_name: str, cfg: Scen
 
 
 def checker_texture(n_squares: int = 8, pixels_per_square: int = 16,
-                    colors=((0.9, 0.9, 0.9), (0.25, 0.25, 0.25))) -> np.ndarray:
+                    colors=((0.8, 0.8, 0.8), (0.6, 0.6, 0.6))) -> np.ndarray:
     """A checkerboard image ``(H, W, 3)`` uint8 with ``n_squares`` × ``n_squares`` squares."""
     n = n_squares * pixels_per_square
     ij = (np.arange(n) // pixels_per_square)

@@ -26,7 +26,10 @@ ground:
   square: 0.25                # [m] checkerboard square on the floor
 pedestal:
   size_xy: [0.3, 0.3]         # [m]
-checker_square: 0.05          # [m] checkerboard square on the table top
+# The table top and the floor carry sim/assets/checker.png: light greys 0.8 / 0.6. An earlier
+# 0.9 / 0.25 board of 5 cm squares aliased at the network's 32-64 px and dominated every
+# image's error, so the renderer's uncertainty followed the texture, not the object.
+checker_square: 0.1           # [m] checkerboard square on the table top
 hemisphere:
   radius: 0.4                 # [m]
   min_elevation_deg: 15.0

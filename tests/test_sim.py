@@ -75,7 +75,7 @@ def test_depth_of_a_plane_seen_straight_down_is_the_height(client, camera):
         assert rgb.dtype == np.float32 and rgb.shape == (200, 200, 3) and 0 <= rgb.min() and rgb.max() <= 1
         # every pixel sees the floor at the same depth along the optical axis (to the z-buffer's precision)
         np.testing.assert_allclose(depth, height - 5e-4, atol=2e-3 * height)
-        assert rgb.std() > 0.1  # the checkerboard is there
+        assert rgb.std() > 0.05  # the checkerboard is there (squares of 0.8 and 0.6 grey: std 0.1)
 
 
 def test_table_top_depth_and_checkerboard(client, camera):
@@ -83,17 +83,19 @@ def test_table_top_depth_and_checkerboard(client, camera):
     p.resetSimulation(physicsClientId=client)
     bodies = load_into(client, scene)
     top = scene.config.table.top_z
-    T = look_at(np.array([0.75, 0.3, top + 0.25]), np.array([0.75, 0.3, top]), up=np.array([1.0, 0, 0]))
+    h = 0.4  # the view's footprint stays on the table top, clear of the object
+    T = look_at(np.array([0.72, 0.3, top + h]), np.array([0.72, 0.3, top]), up=np.array([1.0, 0, 0]))
     rgb, depth, seg = render_view(client, T, camera.intrinsics, camera.near, camera.far)
-    np.testing.assert_allclose(depth, 0.25 - 5e-4, atol=1e-3)
+    np.testing.assert_allclose(depth, h - 5e-4, atol=2e-3)
     assert not np.isin(seg, bodies.object_ids).any()
     grey = rgb.mean(-1)
-    assert (grey > 0.8).mean() > 0.3 and (grey < 0.35).mean() > 0.3  # light and dark squares
-    # squares of 5 cm seen from 25 cm: about 0.05 / 0.25 * fy pixels wide
+    assert (grey > 0.72).mean() > 0.3 and (grey < 0.68).mean() > 0.3  # light (0.8) and dark (0.6) squares
+    # squares of checker_square seen from h: about checker_square / h * fy pixels wide
     fy = camera.intrinsics.fy
-    row = grey[100] > 0.55
+    row = grey[100] > 0.7
     edges = np.flatnonzero(np.diff(row.astype(int)))
-    assert np.median(np.diff(edges)) == pytest.approx(0.05 / 0.25 * fy, rel=0.1)
+    assert len(edges) >= 2
+    assert np.median(np.diff(edges)) == pytest.approx(scene.config.checker_square / h * fy, rel=0.1)
 
 
 def test_linearize_depth_inverts_the_projection():
