@@ -174,6 +174,21 @@ def _summarise_execution(result) -> dict:
     return out
 
 
+def _attempt_failure(attempt: dict) -> str:
+    """Why one motion attempt of a step was not executed, in a few words."""
+    head = f"candidate {attempt['candidate']}"
+    if attempt["status"] != "SUCCESS":
+        return f"{head}: planning {attempt['status']}"
+    check = attempt.get("check")
+    if check is not None and not check["ok"]:
+        return f"{head}: trajectory check failed ({check['summary'] or ', '.join(check['failures'][:2])})"
+    execution = attempt.get("execution")
+    if execution is not None and not execution["ok"]:
+        why = execution.get("message") or execution.get("status") or f"{execution['n_contacts']} contacts"
+        return f"{head}: execution failed ({why})"
+    return f"{head}: not executed"
+
+
 def _summarise_check(report) -> dict:
     out = {"ok": bool(report.ok)}
     try:
@@ -483,7 +498,7 @@ class Mission:
             break
         if chosen is None:
             raise MissionError(k, str(self.run_dir), f"no executable path to any of the {len(attempts)} best-ranked "
-                               f"candidates: {[a['status'] for a in attempts]}")
+                               f"candidates: {'; '.join(_attempt_failure(a) for a in attempts)}")
         rank, pos, cand = chosen
 
         # The chosen view's predicted uncertainty, before its image joins the collection.

@@ -318,3 +318,15 @@ def test_bench_mission_prints_a_table_then_its_figures_as_the_last_line(capsys):
     assert figures["plan_step_s"] == pytest.approx(sum(figures[f"{s}_s"] for s in ("sample", "reach", "score", "motion")),
                                                    rel=1e-3, abs=1e-5)
     assert any(line.startswith("plan_step") for line in lines[:-1])  # the table came first
+
+
+def test_a_step_without_executable_path_says_why_each_attempt_failed():
+    from arm_nbv.mission import _attempt_failure
+
+    planned = {"candidate": 3, "status": "SUCCESS"}
+    assert _attempt_failure({"candidate": 1, "status": "NO_PATH"}) == "candidate 1: planning NO_PATH"
+    bad_check = {**planned, "check": {"ok": False, "summary": "jerk of joint 2 exceeds its limit", "failures": []}}
+    assert _attempt_failure(bad_check) == "candidate 3: trajectory check failed (jerk of joint 2 exceeds its limit)"
+    touched = {**planned, "check": {"ok": True, "summary": "", "failures": []},
+               "execution": {"ok": False, "message": "contact: forearm_link touched table_top", "n_contacts": 1}}
+    assert _attempt_failure(touched) == "candidate 3: execution failed (contact: forearm_link touched table_top)"
