@@ -41,10 +41,9 @@ from .errors import ArmNbvError, ConfigError
 from .geometry import angle_between_rotations
 from .planners import Collection, PlannerConfig, RandomPlanner, Ranking, load_planner_config, make_planner
 from .recorder import RunRecorder, quantize, read_image
+from .sim import import_pybullet_quietly  # re-exported
 
 log = logging.getLogger(__name__)
-
-from .sim import import_pybullet_quietly  # noqa: E402  (re-exported)
 
 __all__ = ["MissionConfig", "MissionError", "Mission", "MissionSummary", "StepOutcome", "STAGES", "import_pybullet_quietly",
            "add_arguments", "main"]
@@ -688,19 +687,10 @@ def _format_summary(summary: MissionSummary) -> str:
     return "\n".join(lines)
 
 
-def set_threads(threads: int | None) -> None:
-    """torch's CPU thread count (None: leave torch's default)."""
-    if threads is None:
-        return
-    if threads < 1:
-        raise ArmNbvError(f"--threads must be at least 1, got {threads}")
-    import torch
-
-    torch.set_num_threads(int(threads))
-
-
 def main(args: argparse.Namespace) -> int:
     from tqdm import tqdm
+
+    from .nn.runtime import set_threads
 
     set_threads(args.threads)
 

@@ -41,6 +41,7 @@ from .nn.methods import METHODS, build_model, check_method, read_method_checkpoi
 from .nn.methods import training_loss as method_training_loss
 from .nn.loss import logistic_normal_nll
 from .nn.network import References, UncertaintyNetwork
+from .nn.runtime import set_threads
 from .nn.render import normalise_poses
 
 log = logging.getLogger(__name__)
@@ -398,7 +399,7 @@ def main(args: argparse.Namespace) -> int:
     import shlex
     import sys
 
-    torch.set_num_threads(max(1, args.threads))
+    set_threads(args.threads)
     model_cfg = ModelConfig()
     if args.model_config:
         model_cfg = config_io.load(ModelConfig, args.model_config)

@@ -27,8 +27,9 @@ ground:
 pedestal:
   size_xy: [0.3, 0.3]         # [m]
 # The table top and the floor carry sim/assets/checker.png: light greys 0.8 / 0.6. An earlier
-# 0.9 / 0.25 board of 5 cm squares aliased at the network's 32-64 px and dominated every
-# image's error, so the renderer's uncertainty followed the texture, not the object.
+# 0.9 / 0.25 board of 5 cm squares aliased at the network's 32-64 px: copying the nearest
+# reference scored 8.9 dB on held-out objects (13.6 dB with this board), and the renderer
+# trained on it had its uncertainty follow the texture rather than the object.
 checker_square: 0.1           # [m] checkerboard square on the table top
 hemisphere:
   radius: 0.4                 # [m]

@@ -184,3 +184,19 @@ def test_bad_inputs_are_clear_errors(tiny_setup):
     enc = r.encode(imgs[:2], poses[:2], intr, (0.5, 0, 0.1), 0.4)
     with pytest.raises(ValueError, match="out of range"):
         r.utility(enc, poses[:1], reference_indices=[[0, 5]])
+
+
+def test_threads_below_one_are_a_clear_error_and_valid_counts_reach_torch():
+    from arm_nbv.errors import ArmNbvError
+    from arm_nbv.nn.runtime import set_threads
+
+    before = torch.get_num_threads()
+    with pytest.raises(ArmNbvError, match="--threads must be at least 1, got 0"):
+        set_threads(0)
+    try:
+        set_threads(1)
+        assert torch.get_num_threads() == 1
+        set_threads(None)  # leaves it as it is
+        assert torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(before)

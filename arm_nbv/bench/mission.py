@@ -39,7 +39,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     import torch
 
-    from ..mission import STAGES, Mission, MissionConfig, set_threads
+    from ..mission import STAGES, Mission, MissionConfig
+    from ..nn.runtime import set_threads
     from ..planners import load_planner_config
 
     set_threads(args.threads)

@@ -37,17 +37,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     import pybullet as p
-    import torch
     from scipy.stats import spearmanr
 
     from ..nn import Renderer, load_model
+    from ..nn.runtime import set_threads
     from ..scene import load_camera_config, load_scene
     from ..sim.objects import load_into
     from ..sim.render import render_view
     from ..views import sample_global, sample_local
     from ._report import emit
 
-    torch.set_num_threads(max(1, args.threads))
+    set_threads(args.threads)
     rng = np.random.default_rng(args.seed)
     scene = load_scene(args.object)
     camera = load_camera_config()

@@ -179,16 +179,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    import torch
     from tqdm import tqdm
 
     from ..bench._report import emit
     from ..data import list_objects, load_object
     from ..errors import ArmNbvError
     from ..nn import Renderer, load_model
+    from ..nn.runtime import set_threads
 
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    set_threads(args.threads)
     folders = list_objects(args.data, None if args.allow_train else "test")
     if not folders:
         raise ArmNbvError(f"{args.data}: no held-out objects; render them with "
