@@ -51,6 +51,7 @@ __all__ = [
     "ObjectSpec",
     "TableConfig",
     "GroundConfig",
+    "WallsConfig",
     "PedestalConfig",
     "HemisphereConfig",
     "SceneConfig",
@@ -125,6 +126,32 @@ class GroundConfig:
 
 
 @dataclass(frozen=True)
+class WallsConfig:
+    """A room around the scene: four plain walls, square around ``object_xy``.
+
+    Without them a camera low over the table sees past the floor into the renderer's
+    empty background, pure white: pixels with no depth and a saturated colour, whose
+    logit is unbounded (the renderer's loss clamps it to 0.999, logit 6.9), so a network
+    trained on such images learns a large logit variance there and ranks views by how
+    much sky they show instead of by how well it knows them. The walls are drawn only:
+    at the default 1.5 m from the object they are out of every shipped arm's reach, so
+    they are not obstacles (a wall that is, belongs in the scene as an object or box).
+    """
+
+    half_size: float = 1.5
+    """Distance [m] from ``object_xy`` to each wall; keep every wall point within the
+    camera's ``far`` plane (``sim/camera.yaml``), or the sky shows again."""
+    top_z: float = 1.5
+    """Height [m] of the walls' top edge (they start at the floor)."""
+    color: tuple[float, float, float, float] = (0.62, 0.66, 0.7, 1.0)
+    """RGBA, a light blue-grey that no lit pixel saturates."""
+
+    def __post_init__(self):
+        if self.half_size <= 0:
+            raise ValueError(f"walls.half_size must be positive [m], got {self.half_size}")
+
+
+@dataclass(frozen=True)
 class PedestalConfig:
     """The column the robot stands on, from the floor up to z = 0, centred at the world
     origin (where a robot with the default ``base_pose`` stands)."""
@@ -167,6 +194,8 @@ class SceneConfig:
     """The table the object stands on; ``null`` puts the object on the floor."""
     ground: GroundConfig = field(default_factory=GroundConfig)
     """The floor."""
+    walls: WallsConfig | None = field(default_factory=WallsConfig)
+    """The room's walls (drawn only); ``null`` for none (the sky is then white)."""
     pedestal: PedestalConfig | None = field(default_factory=PedestalConfig)
     """The robot's pedestal; ``null`` for none."""
     checker_square: float = 0.1
@@ -181,6 +210,8 @@ class SceneConfig:
             raise ValueError("a scene needs at least one object under 'objects'")
         if self.object_radius <= 0:
             raise ValueError(f"object_radius must be positive [m], got {self.object_radius}")
+        if self.walls is not None and self.walls.top_z <= self.ground.z:
+            raise ValueError(f"walls.top_z ({self.walls.top_z} m) must be above the floor (ground.z = {self.ground.z} m)")
         h = self.hemisphere
         if h.radius <= 0 or not (-90.0 <= h.min_elevation_deg < h.max_elevation_deg <= 90.0):
             raise ValueError(f"hemisphere needs radius > 0 and -90 <= min_elevation_deg < max_elevation_deg <= 90, got {h}")

@@ -24,6 +24,14 @@ ground:
   z: -0.75                    # [m]
   size: 6.0                   # [m]
   square: 0.25                # [m] checkerboard square on the floor
+# A room of plain walls around the object, drawn only (out of reach). Without it low views
+# see past the floor into the renderer's empty, saturated white sky, where the network's
+# logit-normal uncertainty was ~2.5x its error. Every wall point lies within the camera's
+# 3 m far plane from the hemisphere.
+walls:
+  half_size: 1.5              # [m] from object_xy to each wall
+  top_z: 1.5                  # [m]
+  color: [0.62, 0.66, 0.7, 1.0]
 pedestal:
   size_xy: [0.3, 0.3]         # [m]
 # The table top and the floor carry sim/assets/checker.png: light greys 0.8 / 0.6. An earlier

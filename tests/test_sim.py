@@ -65,7 +65,7 @@ def _view(scene, elevation_deg, azimuth_deg, radius=None):
 
 # ------------------------------------------------------------------------- rendering
 def test_depth_of_a_plane_seen_straight_down_is_the_height(client, camera):
-    scene = load_scene("duck", table=None)  # the object on the floor, nothing else around
+    scene = load_scene("duck", table=None, walls=None)  # the object on the floor, nothing else around
     p.resetSimulation(physicsClientId=client)
     load_into(client, scene)
     ground = scene.config.ground.z
@@ -96,6 +96,28 @@ def test_table_top_depth_and_checkerboard(client, camera):
     edges = np.flatnonzero(np.diff(row.astype(int)))
     assert len(edges) >= 2
     assert np.median(np.diff(edges)) == pytest.approx(scene.config.checker_square / h * fy, rel=0.1)
+
+
+def test_walls_leave_no_empty_sky_and_are_no_obstacle(client, camera):
+    scene = load_scene("car")
+    p.resetSimulation(physicsClientId=client)
+    bodies = load_into(client, scene)
+    assert "walls" in bodies.names.values() and "walls" not in [o.name for o in scene.obstacles]
+    assert all(bodies.names[b] != "walls" for b in bodies.collision_bodies)
+    lowest = scene.config.hemisphere.min_elevation_deg
+    for azimuth in range(0, 360, 45):
+        for roll in (0.0, np.pi / 4):  # a rolled camera shows the most above the horizon in a corner
+            T = _view(scene, lowest, azimuth, radius=1.2 * scene.config.hemisphere.radius)
+            T[:3, :3] = T[:3, :3] @ np.array([[np.cos(roll), -np.sin(roll), 0], [np.sin(roll), np.cos(roll), 0], [0, 0, 1]])
+            rgb, depth, seg = render_view(client, T, camera.intrinsics, camera.near, camera.far)
+            assert depth.max() < camera.far - 0.05, (azimuth, roll)  # every pixel hits a surface
+            assert rgb.max() < 0.98  # and none is saturated
+    # the sky is back without them: the same low view sees past the floor
+    p.resetSimulation(physicsClientId=client)
+    load_into(client, load_scene("car", walls=None))
+    _, depth, _ = render_view(client, _view(scene, lowest, 0.0, radius=1.2 * scene.config.hemisphere.radius),
+                              camera.intrinsics, camera.near, camera.far)
+    assert (depth >= camera.far - 1e-3).mean() > 0.02
 
 
 def test_linearize_depth_inverts_the_projection():

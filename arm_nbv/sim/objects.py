@@ -143,6 +143,29 @@ def _box_sides(cid: int, box: Box) -> int:
     return _mesh_body(cid, verts, idx, normals=normals, rgba=box.color)
 
 
+def _walls_body(cid: int, x0: float, y0: float, x1: float, y1: float, z0: float, z1: float, rgba, tile: float) -> int:
+    """The four walls of the room ``[x0, x1] × [y0, y1]`` from ``z0`` to ``z1`` [m], facing
+    inwards, cut into tiles of at most ``tile`` [m] (see :func:`_checker_rects`)."""
+    verts, idx, normals = [], [], []
+    corners = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
+    nz = max(1, int(np.ceil((z1 - z0) / tile - 1e-9)))
+    zs = np.linspace(z0, z1, nz + 1)
+    for i in range(4):
+        (ax, ay), (bx, by) = corners[i], corners[(i + 1) % 4]
+        length = float(np.hypot(bx - ax, by - ay))
+        n = (-(by - ay) / length, (bx - ax) / length, 0.0)  # the corners run anticlockwise: left is inwards
+        ns = max(1, int(np.ceil(length / tile - 1e-9)))
+        ss = np.linspace(0.0, 1.0, ns + 1)
+        for a in range(ns):
+            for b in range(nz):
+                k = len(verts)
+                for s_, z in ((ss[a], zs[b]), (ss[a + 1], zs[b]), (ss[a + 1], zs[b + 1]), (ss[a], zs[b + 1])):
+                    verts.append((ax + s_ * (bx - ax), ay + s_ * (by - ay), z))
+                    normals.append(n)
+                idx += [k, k + 2, k + 1, k, k + 3, k + 2]
+    return _mesh_body(cid, verts, idx, normals=normals, rgba=rgba)
+
+
 def _part_body(cid: int, part: ObjectPart) -> int:
     pos, quat = _pos_quat(part.pose)
     if part.kind == "box":
@@ -194,7 +217,17 @@ def load_into(client_id: int, scene: Scene, furniture: bool = True) -> SceneBodi
             out.names[body] = box.name
         g = scene.config.ground
         h = g.size / 2
-        floor = [(-h, -h, h, h)]
+        fx0, fy0, fx1, fy1 = -h, -h, h, h
+        walls = scene.config.walls
+        if walls is not None:
+            ox, oy = scene.config.object_xy
+            wx0, wy0, wx1, wy1 = ox - walls.half_size, oy - walls.half_size, ox + walls.half_size, oy + walls.half_size
+            body = _walls_body(cid, wx0, wy0, wx1, wy1, g.z, walls.top_z, walls.color, tile=0.5)
+            out.decorations.append(body)
+            out.names[body] = "walls"
+            # the floor outside the room is never seen
+            fx0, fy0, fx1, fy1 = max(fx0, wx0), max(fy0, wy0), min(fx1, wx1), min(fy1, wy1)
+        floor = [(fx0, fy0, fx1, fy1)]
         if scene.table is not None:
             t = scene.table
             c = t.pose[:3, 3]
@@ -208,7 +241,7 @@ def load_into(client_id: int, scene: Scene, furniture: bool = True) -> SceneBodi
             out.decorations.append(body)
             out.names[body] = "table_sides"
             # the floor under the table top is never seen from above it
-            floor = [(-h, -h, h, y0), (-h, y1, h, h), (-h, y0, x0, y1), (x1, y0, h, y1)]
+            floor = [(fx0, fy0, fx1, y0), (fx0, y1, fx1, fy1), (fx0, y0, x0, y1), (x1, y0, fx1, y1)]
         body = _checker_rects(cid, floor, g.z + _QUAD_LIFT, g.square, texture, tile=0.5)
         out.decorations.append(body)
         out.names[body] = "ground_checkerboard"
