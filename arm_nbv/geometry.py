@@ -50,22 +50,30 @@ def _as_pose_tuple(T) -> tuple[float, ...]:
     return tuple(float(v) for v in T.ravel())
 
 
+def _check_clearance(obstacle) -> None:
+    if not 0.0 <= obstacle.clearance < 1.0:
+        raise ValueError(f"obstacle '{obstacle.name}' clearance must be in [0, 1) m, got {obstacle.clearance}")
+
+
 @dataclass(frozen=True)
 class Box:
     """An axis-aligned (in its own frame) box obstacle.
 
-    ``object_to_world`` is the pose of the box centre in the world frame.
+    ``object_to_world`` is the pose of the box centre in the world frame; ``clearance``
+    [m] is how far the arm must stay from it (closer counts as a collision).
     """
 
     name: str
     size: tuple[float, float, float]  # [m] full edge lengths
     object_to_world: tuple[float, ...] = field(default_factory=lambda: _as_pose_tuple(np.eye(4)))
     color: tuple[float, float, float, float] = (0.6, 0.45, 0.3, 1.0)
+    clearance: float = 0.0
 
     def __post_init__(self):
         object.__setattr__(self, "object_to_world", _as_pose_tuple(np.reshape(self.object_to_world, (4, 4))))
         if any(s <= 0 for s in self.size):
             raise ValueError(f"box '{self.name}' must have positive size, got {self.size}")
+        _check_clearance(self)
 
     @property
     def pose(self) -> np.ndarray:
@@ -77,16 +85,18 @@ class Mesh:
     """A triangle-mesh obstacle loaded from a file (``.obj``, ``.stl``, ``.dae``).
 
     The vertices are multiplied by ``scale`` in the mesh frame, then placed by
-    ``object_to_world``.
+    ``object_to_world``; ``clearance`` [m] is how far the arm must stay from it.
     """
 
     name: str
     path: str
     scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
     object_to_world: tuple[float, ...] = field(default_factory=lambda: _as_pose_tuple(np.eye(4)))
+    clearance: float = 0.0
 
     def __post_init__(self):
         object.__setattr__(self, "object_to_world", _as_pose_tuple(np.reshape(self.object_to_world, (4, 4))))
+        _check_clearance(self)
 
     @property
     def pose(self) -> np.ndarray:

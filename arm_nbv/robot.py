@@ -358,6 +358,12 @@ class CollisionChecker:
             geom.addCollisionPair(pin.CollisionPair(i, j))
         self.geom_model = geom
         self.geom_data = pin.GeometryData(geom)
+        # each obstacle's clearance is coal's security margin on its pairs: closer is a contact
+        n_self = len(robot.self_pairs)
+        self._margins = [(n_self + k, obstacles[(gid_j - n_robot)].clearance)
+                         for k, (_, gid_j) in enumerate(env_pairs) if obstacles[gid_j - n_robot].clearance > 0]
+        for k, margin in self._margins:
+            self.geom_data.collisionRequests[k].security_margin = margin
         self.model_data = robot.model.createData()
         self.n_self_pairs = len(robot.self_pairs)
         self._pin = pin
@@ -366,6 +372,8 @@ class CollisionChecker:
         # pair among a scene's obstacles; the narrow phase over all pairs then names the
         # contact when there is one.
         self._broad_data = pin.GeometryData(geom)
+        for k, margin in self._margins:
+            self._broad_data.collisionRequests[k].security_margin = margin
         self._broad_model_data = robot.model.createData()
         self._broad = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(robot.model, geom, self._broad_data)
 

@@ -188,6 +188,11 @@ class SceneConfig:
     """Default bounding-sphere radius [m] every object is normalised to."""
     object_xy: tuple[float, float] = (0.45, 0.0)
     """Where [m] the object (group) stands on its support, in the world."""
+    object_clearance: float = 0.01
+    """How far [m] the arm keeps from the object(s): planning, the reach filter and the
+    trajectory check count anything closer as a collision. With 0 the planner passed
+    paths that grazed the object in the simulator (a contact at 0.0 mm that coal, with
+    its own tolerances, did not see), and the arm then stood in contact."""
     default_color: tuple[float, float, float, float] = (0.75, 0.75, 0.75, 1.0)
     """RGBA of meshes whose file gives no colour."""
     table: TableConfig | None = field(default_factory=TableConfig)
@@ -210,6 +215,8 @@ class SceneConfig:
             raise ValueError("a scene needs at least one object under 'objects'")
         if self.object_radius <= 0:
             raise ValueError(f"object_radius must be positive [m], got {self.object_radius}")
+        if not 0.0 <= self.object_clearance < 0.5:
+            raise ValueError(f"object_clearance must be in [0, 0.5) m, got {self.object_clearance}")
         if self.walls is not None and self.walls.top_z <= self.ground.z:
             raise ValueError(f"walls.top_z ({self.walls.top_z} m) must be above the floor (ground.z = {self.ground.z} m)")
         h = self.hemisphere
@@ -360,7 +367,7 @@ class Scene:
         furniture boxes, then one obstacle per object part (mesh parts as :class:`Mesh`
         with the same file and scale, boxes as :class:`Box`, cylinders and spheres as the
         shipped unit meshes scaled to size)."""
-        return self.static_boxes + tuple(part_obstacle(p) for p in self.parts)
+        return self.static_boxes + tuple(part_obstacle(p, self.config.object_clearance) for p in self.parts)
 
     def with_overrides(self, color: Rgba | None = None, scale: float = 1.0) -> "Scene":
         """The same scene with every object part recoloured to ``color`` and/or the
@@ -388,14 +395,15 @@ class Scene:
         return replace(self, parts=tuple(parts), object_center=center, object_radius=self.object_radius * scale)
 
 
-def part_obstacle(part: ObjectPart) -> Obstacle:
-    """The planner's obstacle for one object part (same geometry PyBullet gets)."""
+def part_obstacle(part: ObjectPart, clearance: float = 0.0) -> Obstacle:
+    """The planner's obstacle for one object part (same geometry PyBullet gets), to be
+    kept ``clearance`` [m] away from."""
     name = f"object:{part.name}"
     if part.kind == "mesh":
-        return Mesh(name, part.path, part.scale, part.part_to_world)
+        return Mesh(name, part.path, part.scale, part.part_to_world, clearance)
     if part.kind == "box":
-        return Box(name, part.size, part.part_to_world, part.rgba)
-    return Mesh(name, str(primitive_mesh_path(part.kind)), part.size, part.part_to_world)
+        return Box(name, part.size, part.part_to_world, part.rgba, clearance)
+    return Mesh(name, str(primitive_mesh_path(part.kind)), part.size, part.part_to_world, clearance)
 
 
 def primitive_mesh_path(kind: str) -> Path:

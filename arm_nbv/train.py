@@ -79,6 +79,9 @@ class TrainConfig:
     """Weight of an auxiliary L1 loss between the marcher's final t and the rendered depth
     along the ray (normalised units). Not in the paper (its Eq. 2 alone: set 0); with it
     the LSTM marcher learns where surfaces are within a CPU budget instead of days."""
+    nll_beta: float = 0.0
+    """β of the β-NLL weighting of Eq. 2 (:func:`arm_nbv.nn.loss.logistic_normal_nll`); 0 is
+    the paper's loss."""
     nearest_probability: float = 0.5
     """Probability to draw the references among the target's ``nearest_pool`` nearest views."""
     nearest_pool: int = 10
@@ -96,6 +99,8 @@ class TrainConfig:
                              f"{self.max_references}")
         if self.steps < 1 or self.objects_per_batch < 1 or self.rays_per_object < 1:
             raise ValueError("steps, objects_per_batch and rays_per_object must be ≥ 1")
+        if self.depth_weight < 0 or not 0.0 <= self.nll_beta <= 1.0:
+            raise ValueError(f"need depth_weight ≥ 0 and 0 ≤ nll_beta ≤ 1, got {self.depth_weight}, {self.nll_beta}")
 
 
 class TrainingData:
@@ -224,7 +229,7 @@ class Trainer:
         )
         if self.method == "ours":
             mu, logvar, t = self.model(batch["origins"], batch["dirs"], refs)
-            loss = logistic_normal_nll(mu, logvar, batch["target"]).mean()
+            loss = logistic_normal_nll(mu, logvar, batch["target"], beta=self.cfg.nll_beta).mean()
             mse = ((torch.sigmoid(mu) - batch["target"]) ** 2).mean()
         else:  # a baseline: its own network or loss, everything else alike
             loss, mse, t = method_training_loss(self.method, self.model, batch["origins"], batch["dirs"], refs,
@@ -378,6 +383,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"objects per step (default: {d.objects_per_batch})")
     parser.add_argument("--rays", type=int, default=d.rays_per_object,
                         help=f"rays per object per step (default: {d.rays_per_object})")
+    parser.add_argument("--depth-weight", type=float, default=d.depth_weight,
+                        help=f"weight of the auxiliary depth L1 loss (default: {d.depth_weight}; 0: colour only)")
+    parser.add_argument("--nll-beta", type=float, default=d.nll_beta,
+                        help=f"β-NLL exponent on Eq. 2 (default: {d.nll_beta}, the paper's loss)")
     parser.add_argument("--model-config", default=None,
                         help="YAML file of ModelConfig fields overriding the default architecture")
     parser.add_argument("--max-objects", type=int, default=None, help="use only the first N training objects")
@@ -406,7 +415,8 @@ def main(args: argparse.Namespace) -> int:
     try:
         cfg = TrainConfig(model=model_cfg, steps=args.steps, lr=args.lr, lr_min=args.lr_min,
                           objects_per_batch=args.batch_objects, rays_per_object=args.rays, seed=args.seed,
-                          checkpoint_minutes=args.checkpoint_minutes)
+                          checkpoint_minutes=args.checkpoint_minutes, depth_weight=args.depth_weight,
+                          nll_beta=args.nll_beta)
     except ValueError as exc:
         raise ArmNbvError(f"invalid training settings: {exc}") from None
     command = "arm-nbv " + " ".join(shlex.quote(a) for a in sys.argv[1:])

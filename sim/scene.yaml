@@ -13,6 +13,7 @@
 # The unreachable ones are the far side at low elevation.
 object_radius: 0.12           # [m]
 object_xy: [0.45, 0.0]        # [m]
+object_clearance: 0.01        # [m] the arm keeps this far from the object (planning, reach, checks)
 default_color: [0.75, 0.75, 0.75, 1.0]   # meshes whose file gives no colour
 table:
   size: [0.8, 1.0, 0.04]      # [m] x (depth), y (width), thickness

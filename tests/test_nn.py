@@ -40,6 +40,24 @@ def test_loss_equals_hand_computed_logistic_normal_nll():
     assert got.item() == pytest.approx(expected, rel=1e-5)
 
 
+def test_beta_nll_weights_each_channel_by_its_variance_without_its_gradient():
+    mu = torch.tensor([[0.3, -1.2, 2.0]], requires_grad=True)
+    logvar = torch.tensor([[-0.5, 0.7, -2.0]], requires_grad=True)
+    y = torch.tensor([[0.6, 0.2, 0.9]])
+    plain = [0.5 * lv + math.log(yi * (1 - yi)) + (math.log(yi / (1 - yi)) - m) ** 2 / (2 * math.exp(lv))
+             for m, lv, yi in zip(mu[0].tolist(), logvar[0].tolist(), y[0].tolist())]
+    got = logistic_normal_nll(mu, logvar, y, beta=0.5)
+    assert got.item() == pytest.approx(sum(p * math.exp(0.5 * lv) for p, lv in zip(plain, logvar[0].tolist())), rel=1e-5)
+    got.backward()
+    # d/dμ of the weighted term: the plain gradient (μ − logit y)/σ² times σ (the weight is a constant)
+    for k in range(3):
+        m, lv, yi = mu[0, k].item(), logvar[0, k].item(), y[0, k].item()
+        expected = (m - math.log(yi / (1 - yi))) / math.exp(lv) * math.exp(0.5 * lv)
+        assert mu.grad[0, k].item() == pytest.approx(expected, rel=1e-5)
+    # β = 0 is Eq. 2 itself
+    assert logistic_normal_nll(mu, logvar, y, beta=0.0).item() == pytest.approx(sum(plain), rel=1e-5)
+
+
 def test_loss_is_minimal_at_the_true_logit_mean():
     y = torch.full((1, 3), 0.7)
     logit = math.log(0.7 / 0.3)

@@ -101,6 +101,10 @@ def test_obstacles_are_the_parts_own_geometry_and_coal_reads_them():
     assert table.pose[2, 3] + table.size[2] / 2 == pytest.approx(s.config.table.top_z)
     part_obstacles = obstacles[len(s.static_boxes):]
     assert len(part_obstacles) == len(s.parts)
+    # the arm keeps the configured clearance from the object only
+    assert s.config.object_clearance == 0.01
+    assert all(ob.clearance == 0.01 for ob in part_obstacles) and all(b.clearance == 0.0 for b in s.static_boxes)
+    assert all(ob.clearance == 0.0 for ob in sc.load_scene("car", object_clearance=0.0).obstacles)
     for part, ob in zip(s.parts, part_obstacles):
         np.testing.assert_array_equal(ob.pose, part.pose)
         if part.kind == "mesh":

@@ -10,6 +10,8 @@ collides.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pybullet as p
 import pytest
@@ -382,7 +384,8 @@ def _colliding_path(robot, obstacles, accept, seed=0):
 @pytest.mark.parametrize("what", ["object", "housing"])
 def test_contacts_with_the_object_and_of_the_camera_housing_are_reported(ur5_world, ur5, what):
     w = ur5_world
-    obstacles = w.scene.obstacles
+    # real contacts only: without the planner's clearance around the object
+    obstacles = tuple(dataclasses.replace(ob, clearance=0.0) for ob in w.scene.obstacles)
     if what == "object":
         accept = lambda pair: pair[1].startswith("obstacle:object:")  # noqa: E731
     else:

@@ -67,3 +67,10 @@ def test_train_writes_log_and_checkpoints_and_resumes_exactly(data_dir, tmp_path
     b = load_model(blob_dir / "model.pt").state_dict()
     for k in a:
         torch.testing.assert_close(a[k], b[k], rtol=0, atol=1e-6)
+
+
+def test_loss_settings_are_checked():
+    assert _cfg(nll_beta=0.5, depth_weight=0.0).nll_beta == 0.5
+    for bad in (dict(nll_beta=-0.1), dict(nll_beta=1.5), dict(depth_weight=-1.0)):
+        with pytest.raises(ValueError, match="nll_beta"):
+            _cfg(**bad)

@@ -16,15 +16,21 @@ CLAMP = (0.001, 0.999)
 """Ground-truth channel values are clamped to this range before the logit."""
 
 
-def logistic_normal_nll(mu: torch.Tensor, logvar: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+def logistic_normal_nll(mu: torch.Tensor, logvar: torch.Tensor, target: torch.Tensor, beta: float = 0.0) -> torch.Tensor:
     """Per-pixel loss of Eq. 2, summed over the 3 channels.
 
     ``L = Σ_i ½ log σ_i² + log(y_i (1 − y_i)) + (logit(y_i) − μ_i)² / (2 σ_i²)``
+
+    With ``beta`` > 0 each channel's term is weighted by ``sg(σ_i²)^beta`` (β-NLL,
+    Seitzer et al., ICLR 2022; ``sg``: no gradient): the plain NLL lets a network give up
+    on the mean where it predicts a large variance (the gradient on μ is divided by σ²);
+    β = 0.5 divides it by σ only. The optimum of σ² for a given μ is unchanged.
 
     Args:
         mu: logit means μ ``(..., 3)``.
         logvar: logit log-variances log σ² ``(..., 3)``.
         target: ground-truth colour y ``(..., 3)`` in [0, 1].
+        beta: the β-NLL exponent (0: Eq. 2 as it is).
 
     Returns:
         the loss of every pixel ``(...)``; average it for a batch.
@@ -32,6 +38,8 @@ def logistic_normal_nll(mu: torch.Tensor, logvar: torch.Tensor, target: torch.Te
     y = target.clamp(*CLAMP)
     logit_y = torch.log(y) - torch.log1p(-y)
     per_channel = 0.5 * logvar + torch.log(y * (1.0 - y)) + (logit_y - mu) ** 2 / (2.0 * torch.exp(logvar))
+    if beta:
+        per_channel = per_channel * torch.exp(beta * logvar.detach())
     return per_channel.sum(-1)
 
 
