@@ -73,7 +73,10 @@ def test_every_candidate_comes_back_ranked_with_its_reach_verdict(setup):
     assert all(v.rank == -1 and np.isnan(v.utility) for v in res.views if not v.reachable)
     assert res.views[: len(reachable)] == tuple(reachable)  # reachable first
     u = np.array([v.utility for v in reachable])
-    assert np.all(np.diff(u) <= 0) and np.all((u >= 0) & (u <= 0.25))
+    # the pre-screen's best `refine_top` come first, by their fine utility; the others follow by their coarse one
+    k = min(s["scorer"].refine_top, len(u))
+    assert len(u) > k  # both passes are exercised
+    assert np.all(np.diff(u[:k]) <= 0) and np.all(np.diff(u[k:]) <= 0) and np.all((u >= 0) & (u <= 0.25))
     assert res.best is reachable[0] and res.ranking == tuple(v.index for v in reachable)
     # a reachable verdict's q puts the camera at its pose, which is the candidate turned about its optical axis
     for v in reachable:
@@ -96,7 +99,7 @@ def test_the_uncertainty_planner_makes_the_scorers_choice(setup):
     ranking = UncertaintyPlanner(s["renderer"], s["hemi"], cfg).select(reachable, collection, np.random.default_rng(5))
     assert [reachable[i].index for i in ranking.order] == list(res.ranking)
     assert reachable[ranking.best].index == res.best.index
-    np.testing.assert_allclose(sorted(ranking.scores, reverse=True), [v.utility for v in res.views if v.reachable])
+    np.testing.assert_allclose([ranking.scores[i] for i in ranking.order], [v.utility for v in res.views if v.reachable])
 
 
 def test_utility_is_the_mean_of_the_uncertainty_map_when_every_pixel_counts(setup):
