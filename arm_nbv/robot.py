@@ -353,19 +353,17 @@ class CollisionChecker:
             gid = geom.addGeometryObject(pin.GeometryObject(f"obstacle:{ob.name}", 0, 0, placement, shape))
             for i in range(n_robot):
                 if i not in base_joint_geoms:
-                    env_pairs.append((i, gid))
-        for i, j in env_pairs:
+                    env_pairs.append((i, gid, ob.clearance))
+        for i, j, _ in env_pairs:
             geom.addCollisionPair(pin.CollisionPair(i, j))
         self.geom_model = geom
         self.geom_data = pin.GeometryData(geom)
+        self.n_self_pairs = len(robot.self_pairs)
         # each obstacle's clearance is coal's security margin on its pairs: closer is a contact
-        n_self = len(robot.self_pairs)
-        self._margins = [(n_self + k, obstacles[(gid_j - n_robot)].clearance)
-                         for k, (_, gid_j) in enumerate(env_pairs) if obstacles[gid_j - n_robot].clearance > 0]
+        self._margins = [(self.n_self_pairs + k, c) for k, (_, _, c) in enumerate(env_pairs) if c > 0]
         for k, margin in self._margins:
             self.geom_data.collisionRequests[k].security_margin = margin
         self.model_data = robot.model.createData()
-        self.n_self_pairs = len(robot.self_pairs)
         self._pin = pin
         # Broad phase (coal's dynamic AABB tree over the same geometries and active pairs):
         # it skips the pairs whose bounding boxes are apart, ~3× faster than testing every
