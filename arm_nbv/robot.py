@@ -360,8 +360,8 @@ class CollisionChecker:
         self.geom_data = pin.GeometryData(geom)
         self.n_self_pairs = len(robot.self_pairs)
         # each obstacle's clearance is coal's security margin on its pairs: closer is a contact
-        self._margins = [(self.n_self_pairs + k, c) for k, (_, _, c) in enumerate(env_pairs) if c > 0]
-        for k, margin in self._margins:
+        margins = [(self.n_self_pairs + k, c) for k, (_, _, c) in enumerate(env_pairs) if c > 0]
+        for k, margin in margins:
             self.geom_data.collisionRequests[k].security_margin = margin
         self.model_data = robot.model.createData()
         self._pin = pin
@@ -370,7 +370,7 @@ class CollisionChecker:
         # pair among a scene's obstacles; the narrow phase over all pairs then names the
         # contact when there is one.
         self._broad_data = pin.GeometryData(geom)
-        for k, margin in self._margins:
+        for k, margin in margins:
             self._broad_data.collisionRequests[k].security_margin = margin
         self._broad_model_data = robot.model.createData()
         self._broad = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(robot.model, geom, self._broad_data)

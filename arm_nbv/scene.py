@@ -133,9 +133,12 @@ class WallsConfig:
     empty background, pure white: pixels with no depth and a saturated colour, whose
     logit is unbounded (the renderer's loss clamps it to 0.999, logit 6.9), so a network
     trained on such images learns a large logit variance there and ranks views by how
-    much sky they show instead of by how well it knows them. The walls are drawn only:
-    at the default 1.5 m from the object they are out of every shipped arm's reach, so
-    they are not obstacles (a wall that is, belongs in the scene as an object or box).
+    much sky they show instead of by how well it knows them. The walls are drawn only,
+    not collided with: at the default 1.5 m from the object the nearest, behind the
+    robot, is 1.05 m from its base, beyond the UR5's, Panda's and xArm7's reach (their
+    link boxes get at most 0.96, 0.97 and 0.81 m behind the base over 3,000 random
+    configurations); a UR10 (1.35 m) could reach it, and nothing would report that (a wall the arm can touch
+    belongs in the scene as a box).
     """
 
     half_size: float = 1.5

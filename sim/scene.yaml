@@ -25,7 +25,8 @@ ground:
   z: -0.75                    # [m]
   size: 6.0                   # [m]
   square: 0.25                # [m] checkerboard square on the floor
-# A room of plain walls around the object, drawn only (out of reach). Without it low views
+# A room of plain walls around the object, drawn only (not collided with; beyond the reach of
+# all shipped arms but the UR10, see scene.WallsConfig). Without it low views
 # see past the floor into the renderer's empty, saturated white sky, where the network's
 # logit-normal uncertainty was ~2.5x its error. Every wall point lies within the camera's
 # 3 m far plane from the hemisphere.

@@ -36,7 +36,7 @@ def test_uncertainty_ranks_the_error_on_held_out_objects(held_out):
     results = [calibrate_object(renderer, views, sets=40, references=3, resolution=24,
                                 rng=np.random.default_rng(k)) for k, views in enumerate(held_out)]
     assert all(v.split == "test" for v in held_out)
-    # Measured with the shipped model: 0.57 here (0.64 and 0.51), 0.65 on average over 20
+    # Measured with the shipped model: 0.51 here (0.47 and 0.54), 0.72 on average over 20
     # held-out objects (32 px, 100 sets); a model whose uncertainty says nothing scores
     # 0 ± 0.16 here.
     srcc = np.mean([r.srcc for r in results])

@@ -58,11 +58,11 @@ def ur5_world(ur5):
         yield w
 
 
-def _view(scene, elevation_deg, azimuth_deg, radius=None):
+def _view(scene, elevation_deg, azimuth_deg, radius=None, roll=0.0):
     c = np.asarray(scene.object_center)
     r = scene.config.hemisphere.radius if radius is None else radius
     e, a = np.radians(elevation_deg), np.radians(azimuth_deg)
-    return look_at(c + r * np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)]), c)
+    return look_at(c + r * np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)]), c, roll=roll)
 
 
 # ------------------------------------------------------------------------- rendering
@@ -109,8 +109,7 @@ def test_walls_leave_no_empty_sky_and_are_no_obstacle(client, camera):
     lowest = scene.config.hemisphere.min_elevation_deg
     for azimuth in range(0, 360, 45):
         for roll in (0.0, np.pi / 4):  # a rolled camera shows the most above the horizon in a corner
-            T = _view(scene, lowest, azimuth, radius=1.2 * scene.config.hemisphere.radius)
-            T[:3, :3] = T[:3, :3] @ np.array([[np.cos(roll), -np.sin(roll), 0], [np.sin(roll), np.cos(roll), 0], [0, 0, 1]])
+            T = _view(scene, lowest, azimuth, radius=1.2 * scene.config.hemisphere.radius, roll=roll)
             rgb, depth, seg = render_view(client, T, camera.intrinsics, camera.near, camera.far)
             assert depth.max() < camera.far - 0.05, (azimuth, roll)  # every pixel hits a surface
             assert rgb.max() < 0.98  # and none is saturated

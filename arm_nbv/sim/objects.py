@@ -103,25 +103,33 @@ def _mesh_body(cid: int, verts, indices, uvs=None, normals=None, rgba=(1.0, 1.0,
     return body
 
 
+def _quad_grid(p0, u, v, tile: float, verts: list, idx: list, inward: bool = False) -> None:
+    """Append the parallelogram ``p0 + a·u + b·v`` (a, b ∈ [0, 1]) cut into tiles of at
+    most ``tile`` [m] a side: TinyRenderer drops triangles that reach behind the camera,
+    and small tiles keep what it drops out of the view. The triangles face ``u × v``, or
+    the other way with ``inward``."""
+    p0, u, v = (np.asarray(x, float) for x in (p0, u, v))
+    nu = max(1, int(np.ceil(np.linalg.norm(u) / tile - 1e-9)))
+    nv = max(1, int(np.ceil(np.linalg.norm(v) / tile - 1e-9)))
+    us, vs = np.linspace(0.0, 1.0, nu + 1), np.linspace(0.0, 1.0, nv + 1)
+    order = (0, 2, 1, 0, 3, 2) if inward else (0, 1, 2, 0, 2, 3)
+    for i in range(nu):
+        for j in range(nv):
+            k = len(verts)
+            for a, b in ((us[i], vs[j]), (us[i + 1], vs[j]), (us[i + 1], vs[j + 1]), (us[i], vs[j + 1])):
+                verts.append(tuple(p0 + a * u + b * v))
+            idx += [k + o for o in order]
+
+
 def _checker_rects(cid: int, rects, z: float, square: float, texture: int, tile: float) -> int:
     """Horizontal rectangles ``(x0, y0, x1, y1)`` at height ``z`` [m], checker-textured with
-    squares of ``square`` [m] aligned to the world axes (continuous across rectangles).
-
-    Each rectangle is cut into tiles of at most ``tile`` [m]: TinyRenderer drops triangles
-    that reach behind the camera, and small tiles keep what it drops out of the view."""
-    verts, uvs, idx = [], [], []
-    period = square * _TEXTURE_SQUARES
+    squares of ``square`` [m] aligned to the world axes (continuous across rectangles),
+    cut into tiles of at most ``tile`` [m] (:func:`_quad_grid`)."""
+    verts, idx = [], []
     for x0, y0, x1, y1 in rects:
-        nx = max(1, int(np.ceil((x1 - x0) / tile - 1e-9)))
-        ny = max(1, int(np.ceil((y1 - y0) / tile - 1e-9)))
-        xs, ys = np.linspace(x0, x1, nx + 1), np.linspace(y0, y1, ny + 1)
-        for i in range(nx):
-            for j in range(ny):
-                k = len(verts)
-                for x, y in ((xs[i], ys[j]), (xs[i + 1], ys[j]), (xs[i + 1], ys[j + 1]), (xs[i], ys[j + 1])):
-                    verts.append((x, y, z))
-                    uvs.append((x / period, y / period))
-                idx += [k, k + 1, k + 2, k, k + 2, k + 3]
+        _quad_grid((x0, y0, z), (x1 - x0, 0, 0), (0, y1 - y0, 0), tile, verts, idx)
+    period = square * _TEXTURE_SQUARES
+    uvs = [(x / period, y / period) for x, y, _ in verts]
     return _mesh_body(cid, verts, idx, uvs=uvs, normals=[(0, 0, 1)] * len(verts), texture=texture)
 
 
@@ -145,24 +153,16 @@ def _box_sides(cid: int, box: Box) -> int:
 
 def _walls_body(cid: int, x0: float, y0: float, x1: float, y1: float, z0: float, z1: float, rgba, tile: float) -> int:
     """The four walls of the room ``[x0, x1] × [y0, y1]`` from ``z0`` to ``z1`` [m], facing
-    inwards, cut into tiles of at most ``tile`` [m] (see :func:`_checker_rects`)."""
+    inwards, cut into tiles of at most ``tile`` [m] (:func:`_quad_grid`)."""
     verts, idx, normals = [], [], []
     corners = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
-    nz = max(1, int(np.ceil((z1 - z0) / tile - 1e-9)))
-    zs = np.linspace(z0, z1, nz + 1)
     for i in range(4):
         (ax, ay), (bx, by) = corners[i], corners[(i + 1) % 4]
+        n = len(verts)
+        # the corners run anticlockwise, so the room is on each wall's left, against u × v
+        _quad_grid((ax, ay, z0), (bx - ax, by - ay, 0), (0, 0, z1 - z0), tile, verts, idx, inward=True)
         length = float(np.hypot(bx - ax, by - ay))
-        n = (-(by - ay) / length, (bx - ax) / length, 0.0)  # the corners run anticlockwise: left is inwards
-        ns = max(1, int(np.ceil(length / tile - 1e-9)))
-        ss = np.linspace(0.0, 1.0, ns + 1)
-        for a in range(ns):
-            for b in range(nz):
-                k = len(verts)
-                for s_, z in ((ss[a], zs[b]), (ss[a + 1], zs[b]), (ss[a + 1], zs[b + 1]), (ss[a], zs[b + 1])):
-                    verts.append((ax + s_ * (bx - ax), ay + s_ * (by - ay), z))
-                    normals.append(n)
-                idx += [k, k + 2, k + 1, k, k + 3, k + 2]
+        normals += [(-(by - ay) / length, (bx - ax) / length, 0.0)] * (len(verts) - n)
     return _mesh_body(cid, verts, idx, normals=normals, rgba=rgba)
 
 
