@@ -128,29 +128,6 @@ def test_sampled_feature_is_the_pixel_the_point_projects_to():
     assert valid.all()
 
 
-def test_a_ray_marched_past_far_still_learns_to_come_back():
-    """The marcher's bounds clamp the depth but not the gradient: with every jump too
-    long, all rays end at ``far``, and the depth loss still tells the step head to
-    shorten its jumps (a plain clamp would give it no gradient at all)."""
-    torch.manual_seed(0)
-    model = UncertaintyNetwork(TINY)
-    with torch.no_grad():
-        model.step_head.weight.zero_()
-        model.step_head.bias.fill_(3.0)  # each of the 4 jumps is 3 × (far − near) / 4
-    intr = Intrinsics.from_fov(16, 16, 60.0)
-    pose = look_at([0.0, 0.0, 1.0], [0.0, 0.0, 0.0])
-    img = np.random.default_rng(0).random((1, 16, 16, 3)).astype(np.float32)
-    r = Renderer(model)
-    enc = r.encode(img, pose[None], intr, scene_center=(0, 0, 0), scene_radius=1.0)
-    refs = r._gather(enc, np.zeros((1, 1), int), np.ones((1, 1), bool))
-    origins = torch.tensor([[[0.0, 0.0, 1.0], [0.1, 0.0, 1.0]]])
-    directions = torch.nn.functional.normalize(-origins, dim=-1)
-    _, _, t = model(origins, directions, refs)
-    assert torch.allclose(t, torch.full_like(t, TINY.far))
-    (t - 1.0).abs().mean().backward()
-    assert model.step_head.bias.grad.item() > 0.0  # gradient descent lowers the jumps
-
-
 @pytest.fixture(scope="module")
 def tiny_setup():
     torch.manual_seed(0)

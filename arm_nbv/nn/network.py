@@ -165,16 +165,6 @@ def project_points(points_camera: torch.Tensor, intrinsics: torch.Tensor, image_
     return uv, grid, valid
 
 
-def _clamp_straight_through(t: torch.Tensor, low: float, high: float) -> torch.Tensor:
-    """``t`` clamped to [low, high], with the gradient of the identity.
-
-    A plain clamp gives a ray that jumped past a bound no gradient at all, through its
-    depth or its colour, so the marcher cannot learn to pull it back; after one large
-    update a whole batch of rays could sit at ``far`` and stay there.
-    """
-    return t + (t.clamp(low, high) - t).detach()
-
-
 def _mlp(sizes: list[int]) -> nn.Sequential:
     layers: list[nn.Module] = []
     for i in range(len(sizes) - 1):
@@ -277,7 +267,7 @@ class UncertaintyNetwork(nn.Module):
             agg = self.aggregate_at(t, frames, refs)
             h, c = self.lstm(agg.reshape(V * R, -1), (h, c))
             dt = self.step_head(h).reshape(V, R, 1) * self.step_scale
-            t = _clamp_straight_through(t + dt, cfg.near, cfg.far)
+            t = (t + dt).clamp(cfg.near, cfg.far)
         agg = self.aggregate_at(t, frames, refs)
         out = self.mlp_out(agg)
         mu = out[..., :3]
