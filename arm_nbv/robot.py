@@ -357,21 +357,24 @@ class CollisionChecker:
         for i, j, _ in env_pairs:
             geom.addCollisionPair(pin.CollisionPair(i, j))
         self.geom_model = geom
-        self.geom_data = pin.GeometryData(geom)
         self.n_self_pairs = len(robot.self_pairs)
         # each obstacle's clearance is coal's security margin on its pairs: closer is a contact
         margins = [(self.n_self_pairs + k, c) for k, (_, _, c) in enumerate(env_pairs) if c > 0]
-        for k, margin in margins:
-            self.geom_data.collisionRequests[k].security_margin = margin
+
+        def geometry_data():
+            data = pin.GeometryData(geom)
+            for k, margin in margins:
+                data.collisionRequests[k].security_margin = margin
+            return data
+
+        self.geom_data = geometry_data()
         self.model_data = robot.model.createData()
         self._pin = pin
         # Broad phase (coal's dynamic AABB tree over the same geometries and active pairs):
         # it skips the pairs whose bounding boxes are apart, ~3× faster than testing every
         # pair among a scene's obstacles; the narrow phase over all pairs then names the
         # contact when there is one.
-        self._broad_data = pin.GeometryData(geom)
-        for k, margin in margins:
-            self._broad_data.collisionRequests[k].security_margin = margin
+        self._broad_data = geometry_data()
         self._broad_model_data = robot.model.createData()
         self._broad = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(robot.model, geom, self._broad_data)
 

@@ -174,20 +174,19 @@ def test_an_obstacles_clearance_counts_as_contact(robots):
     up = np.array([0.0, 0.0, 1.0])
     T = robot.camera_pose(q)
 
-    def plate_below(gap: float, clearance: float) -> Box:
-        # a large horizontal plate whose top lies `gap` [m] below the first contact height
-        return Box("plate", (2.0, 2.0, 0.1), pose_matrix(T[:3, 3] - (contact + gap + 0.05) * up), clearance=clearance)
+    def plate(depth: float, clearance: float = 0.0) -> Box:
+        # a large horizontal plate whose top lies `depth` [m] below the camera
+        return Box("plate", (2.0, 2.0, 0.1), pose_matrix(T[:3, 3] - (depth + 0.05) * up), clearance=clearance)
 
     lo, hi = 0.0, 1.0  # depth below the camera of the robot's lowest point near it, by bisection
     for _ in range(30):
         mid = (lo + hi) / 2
-        free = robot.collision_checker((Box("plate", (2.0, 2.0, 0.1), pose_matrix(T[:3, 3] - (mid + 0.05) * up)),)).is_free(q)
-        lo, hi = (lo, mid) if free else (mid, hi)
+        lo, hi = (lo, mid) if robot.collision_checker((plate(mid),)).is_free(q) else (mid, hi)
     contact = hi
-    assert robot.collision_checker((plate_below(0.005, 0.0),)).is_free(q)
-    near = robot.collision_checker((plate_below(0.005, 0.01),))
+    assert robot.collision_checker((plate(contact + 0.005),)).is_free(q)
+    near = robot.collision_checker((plate(contact + 0.005, clearance=0.01),))
     assert near.check(q).kind == "environment" and not near.is_free(q) and not near.is_free_pairwise(q)
-    assert robot.collision_checker((plate_below(0.015, 0.01),)).is_free(q)
+    assert robot.collision_checker((plate(contact + 0.015, clearance=0.01),)).is_free(q)
     with pytest.raises(ValueError, match="clearance"):
         Box("plate", (1.0, 1.0, 1.0), clearance=-0.01)
 
