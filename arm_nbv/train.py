@@ -82,6 +82,11 @@ class TrainConfig:
     nll_beta: float = 0.0
     """β of the β-NLL weighting of Eq. 2 (:func:`arm_nbv.nn.loss.logistic_normal_nll`); 0 is
     the paper's loss."""
+    object_rays: float = 0.0
+    """Fraction of each object's rays drawn among the pixels where the target view sees the
+    object (its mask), the rest uniformly over the image; 0 draws all uniformly. The object
+    is a small part of most views; this gives it more of the gradient without changing the
+    per-pixel optimum of Eq. 2."""
     nearest_probability: float = 0.5
     """Probability to draw the references among the target's ``nearest_pool`` nearest views."""
     nearest_pool: int = 10
@@ -99,6 +104,8 @@ class TrainConfig:
                              f"{self.max_references}")
         if self.steps < 1 or self.objects_per_batch < 1 or self.rays_per_object < 1:
             raise ValueError("steps, objects_per_batch and rays_per_object must be ≥ 1")
+        if not 0.0 <= self.object_rays <= 1.0:
+            raise ValueError(f"object_rays is a fraction in [0, 1], got {self.object_rays}")
         if self.depth_weight < 0 or not 0.0 <= self.nll_beta <= 1.0:
             raise ValueError(f"need depth_weight ≥ 0 and 0 ≤ nll_beta ≤ 1, got {self.depth_weight}, {self.nll_beta}")
 
@@ -109,11 +116,13 @@ class TrainingData:
     Attributes:
         images: per object ``(V, 3, H, W)`` uint8 tensors.
         poses: per object ``(V, 4, 4)`` float32 camera_to_world in the normalised frame.
+        object_pixels: per object, per view, the flat indices of the pixels that see the
+            object (None unless loaded with ``masks``).
         intrinsics: the (shared) intrinsics at ``(H, W)``.
         names: object names.
     """
 
-    def __init__(self, folders: list[Path], height: int, width: int, progress: bool = True):
+    def __init__(self, folders: list[Path], height: int, width: int, progress: bool = True, masks: bool = False):
         from tqdm import tqdm
 
         from .data import load_object
@@ -123,9 +132,10 @@ class TrainingData:
         if height != width:
             raise ArmNbvError(f"training data is square; the model input is {height}×{width}")
         self.images, self.poses, self.directions, self.names, self.ray_depth = [], [], [], [], []
+        self.object_pixels: list[list[torch.Tensor]] | None = [] if masks else None
         intr = None
         for folder in tqdm(folders, desc="loading data", unit="obj", disable=not progress):
-            ob = load_object(folder, size=height, depth=True)
+            ob = load_object(folder, size=height, depth=True, mask=masks)
             if intr is None:
                 intr = ob.intrinsics
             elif not np.allclose([intr.fx, intr.fy, intr.cx, intr.cy],
@@ -138,6 +148,8 @@ class TrainingData:
             d = T[:, :3, 3] / np.linalg.norm(T[:, :3, 3], axis=1, keepdims=True)
             self.directions.append(d)
             self.names.append(ob.name)
+            if masks:
+                self.object_pixels.append([torch.from_numpy(np.flatnonzero(m).astype(np.int32)) for m in ob.mask])
             self.ray_depth.append(ob.depth.reshape(len(ob.depth), -1) / ob.scene_radius)  # z-depth, normalised
         self.intrinsics: Intrinsics = intr
         u, v = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
@@ -183,7 +195,7 @@ class Trainer:
         cfg, data, rng = self.cfg, self.data, self.rng
         K = int(rng.integers(cfg.min_references, cfg.max_references + 1))
         objs = rng.integers(0, len(data), cfg.objects_per_batch)
-        ref_imgs, ref_w2c, origins, dirs, targets, depths = [], [], [], [], [], []
+        ref_imgs, ref_w2c, origins, dirs, targets, depths, drawn = [], [], [], [], [], [], []
         H, W = data.images[0].shape[-2:]
         for o in objs:
             V = len(data.images[o])
@@ -200,6 +212,11 @@ class Trainer:
             ref_imgs.append(data.images[o][refs])
             ref_w2c.append(torch.linalg.inv(data.poses[o][refs]))
             pix = torch.as_tensor(rng.integers(0, H * W, cfg.rays_per_object))
+            if cfg.object_rays > 0:
+                on = data.object_pixels[o][tgt]
+                n_on = int(round(cfg.object_rays * cfg.rays_per_object)) if len(on) else 0
+                if n_on:
+                    pix[:n_on] = on[torch.as_tensor(rng.integers(0, len(on), n_on))].long()
             T = data.poses[o][tgt]
             d = data.pixel_directions[pix] @ T[:3, :3].T
             dirs.append(d / d.norm(dim=-1, keepdim=True))
@@ -207,6 +224,7 @@ class Trainer:
             img = data.images[o][tgt].reshape(3, -1)[:, pix].T
             targets.append(img)
             depths.append(data.ray_depth[o][tgt][pix].float())
+            drawn.append((int(o), tgt, pix))
         dev = self.device
         imgs = torch.stack(ref_imgs).to(dev).float().div_(255.0)  # (S, K, 3, H, W)
         w2c = torch.stack(ref_w2c).to(dev)
@@ -216,6 +234,7 @@ class Trainer:
             origins=torch.stack(origins).to(dev), dirs=torch.stack(dirs).to(dev),
             target=torch.stack(targets).to(dev).float().div_(255.0),
             depth=torch.stack(depths).to(dev).clamp_(self.cfg.model.near, self.cfg.model.far),
+            drawn=drawn,  # per object: (object, target view, pixel indices)
         )
 
     def forward(self, batch) -> tuple[torch.Tensor, torch.Tensor]:
@@ -295,7 +314,8 @@ def train(cfg: TrainConfig, data_dir: str | os.PathLike, out: str | os.PathLike,
         raise ArmNbvError(f"{test_folders[0]} belongs to the test split; train only on train objects")
     if max_objects is not None:
         folders = folders[:max_objects]
-    data = TrainingData(folders, cfg.model.input_height, cfg.model.input_width, progress=progress)
+    data = TrainingData(folders, cfg.model.input_height, cfg.model.input_width, progress=progress,
+                        masks=cfg.object_rays > 0)
     log.info("training on %d objects, %d views, device %s", len(data), data.views, dev)
     trainer = Trainer(cfg, data, dev, method=method)
     elapsed_before = 0.0
@@ -387,6 +407,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"weight of the auxiliary depth L1 loss (default: {d.depth_weight}; 0: colour only)")
     parser.add_argument("--nll-beta", type=float, default=d.nll_beta,
                         help=f"β-NLL exponent on Eq. 2 (default: {d.nll_beta}, the paper's loss)")
+    parser.add_argument("--object-rays", type=float, default=d.object_rays,
+                        help=f"fraction of the rays drawn on the object's pixels (default: {d.object_rays}: all uniform)")
     parser.add_argument("--model-config", default=None,
                         help="YAML file of ModelConfig fields overriding the default architecture")
     parser.add_argument("--max-objects", type=int, default=None, help="use only the first N training objects")
@@ -416,7 +438,7 @@ def main(args: argparse.Namespace) -> int:
         cfg = TrainConfig(model=model_cfg, steps=args.steps, lr=args.lr, lr_min=args.lr_min,
                           objects_per_batch=args.batch_objects, rays_per_object=args.rays, seed=args.seed,
                           checkpoint_minutes=args.checkpoint_minutes, depth_weight=args.depth_weight,
-                          nll_beta=args.nll_beta)
+                          nll_beta=args.nll_beta, object_rays=args.object_rays)
     except ValueError as exc:
         raise ArmNbvError(f"invalid training settings: {exc}") from None
     command = "arm-nbv " + " ".join(shlex.quote(a) for a in sys.argv[1:])

@@ -128,6 +128,43 @@ def test_sampled_feature_is_the_pixel_the_point_projects_to():
     assert valid.all()
 
 
+@torch.no_grad()
+def test_photo_consistency_pools_the_raw_colours_and_the_share_of_references_that_see_the_point():
+    """With ``photo_consistency`` the pooled feature ends with the weighted mean and
+    variance of the sampled raw colours and the fraction of references that see the point."""
+    from dataclasses import replace
+
+    torch.manual_seed(0)
+    model = UncertaintyNetwork(replace(TINY, photo_consistency=True)).eval()
+    assert model.pooled_dim == 2 * TINY.agg_dim + 7
+    intr = Intrinsics.from_fov(16, 16, 60.0)
+    poses = np.stack([look_at([0.0, 0.0, 1.0], [0.0, 0.0, 0.0]), look_at([1.0, 0.0, 0.3], [0.0, 0.0, 0.0]),
+                      look_at([0.0, 0.0, -1.0], [0.0, 0.3, -2.0])])  # the third looks away from the origin
+    colours = np.array([[0.2, 0.4, 0.6], [0.8, 0.4, 0.0], [0.5, 0.5, 0.5]], np.float32)
+    imgs = np.broadcast_to(colours[:, None, None, :], (3, 16, 16, 3)).copy()
+    r = Renderer(model)
+    enc = r.encode(imgs, poses, intr, scene_center=(0, 0, 0), scene_radius=1.0)
+    point, direction = torch.zeros(1, 1, 3), torch.tensor([[[0.0, 0.0, -1.0]]])
+    pooled = {}
+    for order in ([0, 1, 2], [2, 0, 1]):
+        refs = r._gather(enc, np.array([order]), np.ones((1, 3), bool))
+        pooled[tuple(order)] = model.aggregate(point, direction, refs)[0, 0]
+    a = pooled[(0, 1, 2)]
+    torch.testing.assert_close(a, pooled[(2, 0, 1)], rtol=0, atol=1e-6)
+    c_mean, c_var, seen = a[-7:-4], a[-4:-1], a[-1]
+    assert float(seen) == pytest.approx(2 / 3)  # two of the three references see the origin
+    # the mean lies on the segment between the two colours that are seen; the variance is its spread
+    lam = float((c_mean[0] - colours[1, 0]) / (colours[0, 0] - colours[1, 0]))
+    assert 0.0 < lam < 1.0
+    np.testing.assert_allclose(c_mean.numpy(), lam * colours[0] + (1 - lam) * colours[1], atol=1e-5)
+    np.testing.assert_allclose(c_var.numpy(), lam * (1 - lam) * (colours[0] - colours[1]) ** 2, atol=1e-5)
+    # one colour everywhere: the references agree, the variance is zero
+    same = r.encode(np.full((3, 16, 16, 3), 0.3, np.float32), poses, intr, scene_center=(0, 0, 0), scene_radius=1.0)
+    b = model.aggregate(point, direction, r._gather(same, np.array([[0, 1, 2]]), np.ones((1, 3), bool)))[0, 0]
+    np.testing.assert_allclose(b[-7:-4].numpy(), 0.3, atol=1e-5)
+    np.testing.assert_allclose(b[-4:-1].numpy(), 0.0, atol=1e-6)
+
+
 @pytest.fixture(scope="module")
 def tiny_setup():
     torch.manual_seed(0)

@@ -69,6 +69,26 @@ def test_train_writes_log_and_checkpoints_and_resumes_exactly(data_dir, tmp_path
         torch.testing.assert_close(a[k], b[k], rtol=0, atol=1e-6)
 
 
+def test_object_rays_draw_that_share_of_the_rays_on_the_object(data_dir):
+    data = TrainingData(list_objects(data_dir), 16, 16, progress=False, masks=True)
+    shares = {}
+    for frac in (0.0, 0.75):
+        trainer = Trainer(_cfg(object_rays=frac, objects_per_batch=2, rays_per_object=64), data, torch.device("cpu"))
+        on = []
+        for _ in range(20):
+            for o, tgt, pix in trainer.sample_batch()["drawn"]:
+                mask = np.zeros(16 * 16, bool)
+                mask[data.object_pixels[o][tgt].numpy()] = True
+                assert mask.any()  # every view of the test objects sees the object
+                on.append(mask[pix.numpy()])
+        on = np.stack(on)  # (draws, rays)
+        shares[frac] = (on[:, :48].mean(), on.mean())
+    assert shares[0.75][0] == 1.0  # the first 75 % of the rays are all on the object
+    assert shares[0.0][1] < 0.6 < shares[0.75][1]
+    with pytest.raises(ValueError, match="object_rays"):
+        _cfg(object_rays=1.5)
+
+
 def test_loss_settings_are_checked():
     assert _cfg(nll_beta=0.5, depth_weight=0.0).nll_beta == 0.5
     for bad in (dict(nll_beta=-0.1), dict(nll_beta=1.5), dict(depth_weight=-1.0)):

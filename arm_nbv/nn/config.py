@@ -27,6 +27,10 @@ class ModelConfig:
     """L: channels of the encoder's feature volume (at half the input resolution)."""
     use_reference_rgb: bool = True
     """Feed the bilinear-sampled raw reference colour to MLP_feat beside the CNN feature."""
+    photo_consistency: bool = False
+    """Append to the pooled feature the weighted mean and variance of the raw reference
+    colours at the point and the fraction of the references that see it (needs
+    ``use_reference_rgb``): the LSTM and MLP_out read whether the references agree."""
     pe_frequencies: int = 6
     """Octaves of the positional encoding γ of the point in each reference's frame."""
     feat_hidden: int = 64
@@ -59,5 +63,7 @@ class ModelConfig:
             raise ValueError(f"steps must be ≥ 1, got {self.steps}")
         if not 0.0 < self.near < self.far:
             raise ValueError(f"need 0 < near < far, got near={self.near}, far={self.far}")
+        if self.photo_consistency and not self.use_reference_rgb:
+            raise ValueError("photo_consistency needs use_reference_rgb")
         if self.logvar_min >= self.logvar_max:
             raise ValueError("logvar_min must be below logvar_max")

@@ -193,15 +193,20 @@ class UncertaintyNetwork(nn.Module):
         self.feat_in_image = nn.Conv2d(config.feature_dim, h, 1)
         self.feat_in_point = nn.Linear(pe_dim + 3 + (3 if config.use_reference_rgb else 0), h, bias=False)
         self.mlp_feat = _mlp([h] * config.feat_layers + [config.agg_dim + 1])
-        self.lstm = nn.LSTMCell(2 * config.agg_dim, config.lstm_hidden)
+        self.lstm = nn.LSTMCell(self.pooled_dim, config.lstm_hidden)
         self.step_head = nn.Linear(config.lstm_hidden, 1)
-        self.mlp_out = _mlp([2 * config.agg_dim, config.out_hidden, config.out_hidden, 6])
+        self.mlp_out = _mlp([self.pooled_dim, config.out_hidden, config.out_hidden, 6])
         # Δt = step_head(h) · step_scale; initialised so that `steps` equal jumps end at the
         # hemisphere centre (distance 1), the prior guess for where the object is.
         self.step_scale = (config.far - config.near) / config.steps
         with torch.no_grad():
             self.step_head.weight.mul_(0.1)
             self.step_head.bias.fill_((1.0 - config.near) / config.steps / self.step_scale)
+
+    @property
+    def pooled_dim(self) -> int:
+        """Size of the pooled feature :meth:`aggregate_at` returns."""
+        return 2 * self.config.agg_dim + (7 if self.config.photo_consistency else 0)
 
     def sampling_map(self, images: torch.Tensor) -> torch.Tensor:
         """MLP_feat's first layer on the encoder features ``(B, feat_hidden, H/2, W/2)`` of
@@ -220,8 +225,10 @@ class UncertaintyNetwork(nn.Module):
         return o_ref, d_ref, d_term
 
     def aggregate_at(self, t: torch.Tensor, frames, refs: References) -> torch.Tensor:
-        """Pooled feature ``(V, R, 2·agg_dim)`` (weighted mean ‖ variance) at distance
-        ``t (V, R, 1)`` along rays given by :meth:`ray_frames`."""
+        """Pooled feature ``(V, R, pooled_dim)`` (weighted mean ‖ variance of f'_n, then with
+        ``photo_consistency`` the weighted mean ‖ variance of the raw colours and the
+        fraction of references that see the point) at distance ``t (V, R, 1)`` along rays
+        given by :meth:`ray_frames`."""
         cfg = self.config
         o_ref, d_ref, d_term = frames
         V, K, R, _ = o_ref.shape
@@ -235,17 +242,23 @@ class UncertaintyNetwork(nn.Module):
         pre = sampled[..., :C].reshape(V, K, R, C) + d_term
         pre = pre + F.linear(positional_encoding(x_ref, cfg.pe_frequencies), weight[:, :pe_dim])
         if cfg.use_reference_rgb:
-            pre = pre + F.linear(sampled[..., C:].reshape(V, K, R, 3), weight[:, pe_dim + 3 :])
+            colour = sampled[..., C:].reshape(V, K, R, 3)
+            pre = pre + F.linear(colour, weight[:, pe_dim + 3 :])
         h = self.mlp_feat(torch.relu(pre))
         feat = h[..., : cfg.agg_dim]
         w = torch.sigmoid(h[..., cfg.agg_dim]) * valid.to(h.dtype)  # (V, K, R)
         w = w / (w.sum(1, keepdim=True) + 1e-6)
         mean = (w[..., None] * feat).sum(1)
         var = (w[..., None] * (feat - mean[:, None]) ** 2).sum(1)
-        return torch.cat([mean, var], -1)
+        if not cfg.photo_consistency:
+            return torch.cat([mean, var], -1)
+        c_mean = (w[..., None] * colour).sum(1)
+        c_var = (w[..., None] * (colour - c_mean[:, None]) ** 2).sum(1)
+        seen = valid.to(h.dtype).sum(1) / refs.mask.to(h.dtype).sum(1, keepdim=True).clamp(min=1.0)
+        return torch.cat([mean, var, c_mean, c_var, seen[..., None]], -1)
 
     def aggregate(self, points: torch.Tensor, directions: torch.Tensor, refs: References) -> torch.Tensor:
-        """Pooled feature ``(V, R, 2·agg_dim)`` at ``points (V, R, 3)`` seen along ``directions``."""
+        """Pooled feature ``(V, R, pooled_dim)`` at ``points (V, R, 3)`` seen along ``directions``."""
         t = torch.zeros(points.shape[:-1] + (1,), dtype=points.dtype, device=points.device)
         return self.aggregate_at(t, self.ray_frames(points, directions, refs), refs)
 

@@ -164,7 +164,7 @@ class VolumeNetwork(UncertaintyNetwork):
         del self.lstm, self.step_head, self.mlp_out  # the marcher is what this variant replaces
         self.volume = volume or VolumeConfig()
         h = self.volume.head_hidden
-        self.head = nn.Sequential(nn.Linear(2 * self.config.agg_dim, h), nn.ReLU(inplace=True),
+        self.head = nn.Sequential(nn.Linear(self.pooled_dim, h), nn.ReLU(inplace=True),
                                   nn.Linear(h, h), nn.ReLU(inplace=True), nn.Linear(h, 4))
 
     def _field(self, t: torch.Tensor, origins: torch.Tensor, directions: torch.Tensor,
