@@ -104,6 +104,8 @@ class TrainConfig:
                              f"{self.max_references}")
         if self.steps < 1 or self.objects_per_batch < 1 or self.rays_per_object < 1:
             raise ValueError("steps, objects_per_batch and rays_per_object must be ≥ 1")
+        if not 0.0 <= self.nearest_probability <= 1.0:
+            raise ValueError(f"nearest_probability is a probability in [0, 1], got {self.nearest_probability}")
         if not 0.0 <= self.object_rays <= 1.0:
             raise ValueError(f"object_rays is a fraction in [0, 1], got {self.object_rays}")
         if self.depth_weight < 0 or not 0.0 <= self.nll_beta <= 1.0:
@@ -224,7 +226,7 @@ class Trainer:
             img = data.images[o][tgt].reshape(3, -1)[:, pix].T
             targets.append(img)
             depths.append(data.ray_depth[o][tgt][pix].float())
-            drawn.append((int(o), tgt, pix))
+            drawn.append((int(o), tgt, pix, refs))
         dev = self.device
         imgs = torch.stack(ref_imgs).to(dev).float().div_(255.0)  # (S, K, 3, H, W)
         w2c = torch.stack(ref_w2c).to(dev)
@@ -234,7 +236,7 @@ class Trainer:
             origins=torch.stack(origins).to(dev), dirs=torch.stack(dirs).to(dev),
             target=torch.stack(targets).to(dev).float().div_(255.0),
             depth=torch.stack(depths).to(dev).clamp_(self.cfg.model.near, self.cfg.model.far),
-            drawn=drawn,  # per object: (object, target view, pixel indices)
+            drawn=drawn,  # per object: (object, target view, pixel indices, reference views)
         )
 
     def forward(self, batch) -> tuple[torch.Tensor, torch.Tensor]:
@@ -409,6 +411,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"β-NLL exponent on Eq. 2 (default: {d.nll_beta}, the paper's loss)")
     parser.add_argument("--object-rays", type=float, default=d.object_rays,
                         help=f"fraction of the rays drawn on the object's pixels (default: {d.object_rays}: all uniform)")
+    parser.add_argument("--nearest-probability", type=float, default=d.nearest_probability,
+                        help=f"probability to draw the references among the target's {d.nearest_pool} nearest views, "
+                             f"else anywhere (default: {d.nearest_probability})")
     parser.add_argument("--model-config", default=None,
                         help="YAML file of ModelConfig fields overriding the default architecture")
     parser.add_argument("--max-objects", type=int, default=None, help="use only the first N training objects")
@@ -438,7 +443,8 @@ def main(args: argparse.Namespace) -> int:
         cfg = TrainConfig(model=model_cfg, steps=args.steps, lr=args.lr, lr_min=args.lr_min,
                           objects_per_batch=args.batch_objects, rays_per_object=args.rays, seed=args.seed,
                           checkpoint_minutes=args.checkpoint_minutes, depth_weight=args.depth_weight,
-                          nll_beta=args.nll_beta, object_rays=args.object_rays)
+                          nll_beta=args.nll_beta, object_rays=args.object_rays,
+                          nearest_probability=args.nearest_probability)
     except ValueError as exc:
         raise ArmNbvError(f"invalid training settings: {exc}") from None
     command = "arm-nbv " + " ".join(shlex.quote(a) for a in sys.argv[1:])

@@ -76,7 +76,7 @@ def test_object_rays_draw_that_share_of_the_rays_on_the_object(data_dir):
         trainer = Trainer(_cfg(object_rays=frac, objects_per_batch=2, rays_per_object=64), data, torch.device("cpu"))
         on = []
         for _ in range(20):
-            for o, tgt, pix in trainer.sample_batch()["drawn"]:
+            for o, tgt, pix, _ in trainer.sample_batch()["drawn"]:
                 mask = np.zeros(16 * 16, bool)
                 mask[data.object_pixels[o][tgt].numpy()] = True
                 assert mask.any()  # every view of the test objects sees the object
@@ -94,3 +94,23 @@ def test_loss_settings_are_checked():
     for bad in (dict(nll_beta=-0.1), dict(nll_beta=1.5), dict(depth_weight=-1.0)):
         with pytest.raises(ValueError, match="nll_beta"):
             _cfg(**bad)
+    with pytest.raises(ValueError, match="nearest_probability"):
+        _cfg(nearest_probability=1.2)
+
+
+def test_references_come_from_the_nearest_pool_with_that_probability(data_dir):
+    data = TrainingData(list_objects(data_dir), 16, 16, progress=False)
+    for p, expect in ((1.0, 1.0), (0.0, None)):
+        trainer = Trainer(_cfg(nearest_probability=p, nearest_pool=3, min_references=2, max_references=2,
+                               objects_per_batch=1), data, torch.device("cpu"))
+        inside = []
+        for _ in range(40):
+            o, tgt, _, refs = trainer.sample_batch()["drawn"][0]
+            d = data.directions[o]
+            others = np.delete(np.arange(len(d)), tgt)
+            pool = set(others[np.argsort(np.arccos(np.clip(d[others] @ d[tgt], -1, 1)), kind="stable")[:3]].tolist())
+            inside.append(all(r in pool for r in refs))
+        if expect is not None:
+            assert np.mean(inside) == expect
+        else:  # 2 of 5 other views anywhere: both in the pool of 3 with probability 3/10
+            assert np.mean(inside) < 0.6
