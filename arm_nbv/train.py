@@ -199,6 +199,7 @@ class Trainer:
         objs = rng.integers(0, len(data), cfg.objects_per_batch)
         ref_imgs, ref_w2c, origins, dirs, targets, depths, drawn = [], [], [], [], [], [], []
         H, W = data.images[0].shape[-2:]
+        n_on = round(cfg.object_rays * cfg.rays_per_object)  # rays per object drawn on its mask
         for o in objs:
             V = len(data.images[o])
             tgt = int(rng.integers(V))
@@ -214,11 +215,9 @@ class Trainer:
             ref_imgs.append(data.images[o][refs])
             ref_w2c.append(torch.linalg.inv(data.poses[o][refs]))
             pix = torch.as_tensor(rng.integers(0, H * W, cfg.rays_per_object))
-            if cfg.object_rays > 0:
-                on = data.object_pixels[o][tgt]
-                n_on = int(round(cfg.object_rays * cfg.rays_per_object)) if len(on) else 0
-                if n_on:
-                    pix[:n_on] = on[torch.as_tensor(rng.integers(0, len(on), n_on))].long()
+            on = data.object_pixels[o][tgt] if n_on else ()
+            if len(on):  # a view that misses the object keeps its uniform draw
+                pix[:n_on] = on[torch.as_tensor(rng.integers(0, len(on), n_on))].long()
             T = data.poses[o][tgt]
             d = data.pixel_directions[pix] @ T[:3, :3].T
             dirs.append(d / d.norm(dim=-1, keepdim=True))

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from arm_nbv.config import to_dict
-from arm_nbv.data import DataOptions, list_objects, object_list, render_dataset
+from arm_nbv.data import DataOptions, list_objects, load_object, object_list, render_dataset
 from arm_nbv.nn import ModelConfig, load_model
 from arm_nbv.train import TrainConfig, Trainer, TrainingData, train
 
@@ -70,17 +70,17 @@ def test_train_writes_log_and_checkpoints_and_resumes_exactly(data_dir, tmp_path
 
 
 def test_object_rays_draw_that_share_of_the_rays_on_the_object(data_dir):
-    data = TrainingData(list_objects(data_dir), 16, 16, progress=False, masks=True)
+    folders = list_objects(data_dir)
+    data = TrainingData(folders, 16, 16, progress=False, masks=True)
+    masks = [load_object(f, size=16, mask=True).mask.reshape(-1, 16 * 16) for f in folders]  # as stored on disk
     shares = {}
     for frac in (0.0, 0.75):
         trainer = Trainer(_cfg(object_rays=frac, objects_per_batch=2, rays_per_object=64), data, torch.device("cpu"))
         on = []
         for _ in range(20):
             for o, tgt, pix, _ in trainer.sample_batch()["drawn"]:
-                mask = np.zeros(16 * 16, bool)
-                mask[data.object_pixels[o][tgt].numpy()] = True
-                assert mask.any()  # every view of the test objects sees the object
-                on.append(mask[pix.numpy()])
+                assert masks[o][tgt].any()  # every view of the test objects sees the object
+                on.append(masks[o][tgt][pix.numpy()])
         on = np.stack(on)  # (draws, rays)
         shares[frac] = (on[:, :48].mean(), on.mean())
     assert shares[0.75][0] == 1.0  # the first 75 % of the rays are all on the object
@@ -106,10 +106,10 @@ def test_references_come_from_the_nearest_pool_with_that_probability(data_dir):
         inside = []
         for _ in range(40):
             o, tgt, _, refs = trainer.sample_batch()["drawn"][0]
-            d = data.directions[o]
-            others = np.delete(np.arange(len(d)), tgt)
-            pool = set(others[np.argsort(np.arccos(np.clip(d[others] @ d[tgt], -1, 1)), kind="stable")[:3]].tolist())
-            inside.append(all(r in pool for r in refs))
+            # in the pool: no more than two other views are nearer to the target by direction
+            cos = data.directions[o] @ data.directions[o][tgt]
+            cos[tgt] = -np.inf
+            inside.append(all((cos > cos[r]).sum() < 3 for r in refs))
         if expect is not None:
             assert np.mean(inside) == expect
         else:  # 2 of 5 other views anywhere: both in the pool of 3 with probability 3/10
