@@ -1,0 +1,125 @@
+"""Where a model's view ranking is lost: the calibration protocol split into image parts.
+
+Runs the test sets of ``arm-nbv eval calibration`` (same draws for the same ``--seed``) and
+splits every test view's pixels into three parts: the object (its mask), the walls of the
+room (points, from the simulator's depth, at least ``--wall-distance`` from the object's
+vertical axis along x or y) and the rest (table and floor). Per object it prints
+
+- ``err_<part>`` / ``unc_<part>``: the part's share of the views' summed squared error and
+  of their summed uncertainty;
+- ``srcc_<part>``: Spearman over the views between the part's uncertainty and its error
+  (how well the part alone is ranked);
+- ``if_<part>``: the SRCC the whole view would get had that part's uncertainty followed
+  its error exactly (its contribution replaced by the error's, scaled to the same total):
+  the gain on offer from that part;
+
+then the means as one JSON line. The objects need masks and depth: render them with a
+current ``arm-nbv data`` (``--objects 900-905`` and the calibration's ``--seed``).
+
+    python benchmarks/calibration_parts.py --data data/test_parts --objects 6 --resolution 32
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import cv2
+import numpy as np
+
+PARTS = ("object", "table", "walls")
+
+
+def view_parts(views, t: int, resolution: int, wall_distance: float) -> dict[str, np.ndarray]:
+    """Boolean ``(resolution, resolution)`` masks of the parts of test view ``t``."""
+    size = (resolution, resolution)
+    obj = cv2.resize(views.mask[t].astype(np.float32), size, interpolation=cv2.INTER_AREA) > 0.5
+    z = cv2.resize(views.depth[t], size, interpolation=cv2.INTER_NEAREST)
+    K = views.intrinsics.scaled(resolution, resolution)
+    u, v = np.meshgrid(np.arange(resolution) + 0.5, np.arange(resolution) + 0.5)
+    p_cam = np.stack([(u - K.cx) / K.fx * z, (v - K.cy) / K.fy * z, z], -1)
+    T = views.camera_to_world[t]
+    p_world = p_cam @ T[:3, :3].T + T[:3, 3]
+    off_axis = np.abs(p_world[..., :2] - np.asarray(views.scene_center)[:2]).max(-1)
+    walls = ~obj & (off_axis >= wall_distance)
+    return {"object": obj, "table": ~obj & ~walls, "walls": walls}
+
+
+def object_parts(renderer, views, sets: int, resolution: int, rng: np.random.Generator,
+                 wall_distance: float, seed: int = 0) -> dict[str, float]:
+    """The figures of one object (see the module docstring)."""
+    from arm_nbv.evaluation.calibration import _spearman, draw_test_sets
+
+    table = draw_test_sets(len(views.rgb), sets, 3, rng)
+    encoded = renderer.encode(views.rgb, views.camera_to_world, views.intrinsics, views.scene_center,
+                              views.scene_radius)
+    tests = table[:, 3]
+    res = renderer.render(encoded, views.camera_to_world[tests], (resolution, resolution),
+                          reference_indices=[list(row[:3]) for row in table], seed=seed)
+    err_part = {p: [] for p in PARTS}
+    unc_part = {p: [] for p in PARTS}
+    mse, unc = [], []
+    for s, t in enumerate(tests):
+        gt = cv2.resize(views.rgb[t].astype(np.float32) / 255.0, (resolution, resolution),
+                        interpolation=cv2.INTER_AREA)
+        err = ((res.rgb[s] - gt) ** 2).mean(-1)
+        u = res.uncertainty[s]
+        mse.append(err.mean())
+        unc.append(u.mean())
+        for part, m in view_parts(views, int(t), resolution, wall_distance).items():
+            err_part[part].append((err * m).sum() / err.size)  # the part's term of the view's mean
+            unc_part[part].append((u * m).sum() / u.size)
+    mse, unc = np.asarray(mse), np.asarray(unc)
+    row = {"object": views.name, "srcc": _spearman(unc, mse)}
+    for part in PARTS:
+        e, c = np.asarray(err_part[part]), np.asarray(unc_part[part])
+        row[f"err_{part}"] = float(e.sum() / mse.sum())
+        row[f"unc_{part}"] = float(c.sum() / unc.sum())
+        row[f"srcc_{part}"] = _spearman(c, e)
+        scale = c.sum() / e.sum() if e.sum() > 0 else 0.0
+        row[f"if_{part}"] = _spearman(unc - c + e * scale, mse)
+    return row
+
+
+def main(argv: list[str] | None = None) -> int:
+    from arm_nbv.bench._report import emit
+    from arm_nbv.data import list_objects, load_object
+    from arm_nbv.nn import Renderer, load_model
+    from arm_nbv.nn.runtime import set_threads
+    from arm_nbv.scene import WallsConfig
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--data", required=True, help="folder made by `arm-nbv data` with test-split objects")
+    ap.add_argument("--model", default=None, help="checkpoint (default: the shipped model)")
+    ap.add_argument("--objects", type=int, default=6, help="number of held-out objects (default: 6)")
+    ap.add_argument("--sets", type=int, default=100, help="test sets per object (default: 100)")
+    ap.add_argument("--resolution", type=int, default=32, help="rendered size [px] (default: 32)")
+    ap.add_argument("--wall-distance", type=float, default=WallsConfig().half_size - 0.1,
+                    help="a point this far from the object's axis along x or y is wall [m] "
+                         "(default: the room's half size less 0.1)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the test sets (default: 0, as eval calibration)")
+    ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
+    args = ap.parse_args(argv)
+
+    set_threads(args.threads)
+    folders = list_objects(args.data, "test")[: args.objects]
+    if not folders:
+        sys.exit(f"{args.data}: no test-split objects; render some with "
+                 f"`arm-nbv data --out {args.data} --objects 900-905 --views 50 --size 200 --seed 1`")
+    renderer = Renderer(load_model(args.model))
+    rows = []
+    for k, folder in enumerate(folders):
+        views = load_object(folder, depth=True, mask=True)
+        if views.mask is None or views.depth is None:
+            sys.exit(f"{folder}: no masks or depth on disk; render it again with the current `arm-nbv data`")
+        rows.append(object_parts(renderer, views, args.sets, args.resolution, np.random.default_rng([args.seed, k]),
+                                 args.wall_distance, seed=args.seed))
+    means = {key: float(np.nanmean([r[key] for r in rows])) for key in rows[0] if key != "object"}
+    emit(rows + [{"object": "mean", **means}], {**means, "objects": len(rows)},
+         title=f"calibration by image part: {len(rows)} held-out objects × {args.sets} sets, "
+               f"{args.resolution}×{args.resolution} px")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,43 @@
+"""The image-part split of benchmarks/calibration_parts.py, on views whose geometry is known."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+
+from arm_nbv.camera import Intrinsics, look_at
+from arm_nbv.data import ObjectViews
+
+_SPEC = importlib.util.spec_from_file_location(
+    "calibration_parts", Path(__file__).resolve().parents[1] / "benchmarks" / "calibration_parts.py")
+parts = importlib.util.module_from_spec(_SPEC)
+_SPEC.loader.exec_module(parts)
+
+
+def _views(camera_to_world: np.ndarray, depth: float, mask: np.ndarray) -> ObjectViews:
+    size = 16
+    return ObjectViews(name="probe", split="test", rgb=np.zeros((1, size, size, 3), np.uint8),
+                       camera_to_world=camera_to_world[None], intrinsics=Intrinsics.from_fov(size, size, 50.0),
+                       scene_center=np.array([0.45, 0.0, 0.1]), scene_radius=0.4,
+                       depth=np.full((1, size, size), depth, np.float32), mask=mask[None])
+
+
+def test_a_view_straight_down_is_table_except_the_masked_object():
+    mask = np.zeros((16, 16), bool)
+    mask[6:10, 6:10] = True
+    T = look_at(np.array([0.45, 0.0, 0.6]), np.array([0.45, 0.0, 0.1]), up=np.array([1.0, 0.0, 0.0]))
+    split = parts.view_parts(_views(T, 0.5, mask), 0, 16, wall_distance=1.4)
+    assert split["object"].sum() == 16 and not (split["object"] & split["table"]).any()
+    assert split["table"].sum() == 256 - 16 and not split["walls"].any()
+
+
+def test_a_level_view_of_a_wall_two_metres_away_is_all_wall():
+    # the camera 0.5 m behind the object looks along +x at a wall 1.5 m beyond it: a 2 m z-depth
+    T = look_at(np.array([-0.05, 0.0, 0.1]), np.array([1.0, 0.0, 0.1]))
+    split = parts.view_parts(_views(T, 2.0, np.zeros((16, 16), bool)), 0, 16, wall_distance=1.4)
+    assert split["walls"].all()
+    # nearer than the wall distance (1.2 m beyond the object) it is not wall
+    split = parts.view_parts(_views(T, 1.7, np.zeros((16, 16), bool)), 0, 16, wall_distance=1.4)
+    assert not split["walls"].any()
