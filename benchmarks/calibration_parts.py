@@ -48,20 +48,14 @@ def view_parts(views, t: int, resolution: int, wall_distance: float) -> dict[str
 def object_parts(renderer, views, sets: int, resolution: int, rng: np.random.Generator,
                  wall_distance: float, seed: int = 0) -> dict[str, float]:
     """The figures of one object (see the module docstring)."""
-    from arm_nbv.evaluation.calibration import _spearman, draw_test_sets
+    from arm_nbv.evaluation.calibration import downsized, render_test_sets, spearman
 
-    table = draw_test_sets(len(views.rgb), sets, 3, rng)
-    encoded = renderer.encode(views.rgb, views.camera_to_world, views.intrinsics, views.scene_center,
-                              views.scene_radius)
-    tests = table[:, 3]
-    res = renderer.render(encoded, views.camera_to_world[tests], (resolution, resolution),
-                          reference_indices=[list(row[:3]) for row in table], seed=seed)
+    table, res = render_test_sets(renderer, views, sets, 3, resolution, rng, seed=seed)
     err_part = {p: [] for p in PARTS}
     unc_part = {p: [] for p in PARTS}
     mse, unc = [], []
-    for s, t in enumerate(tests):
-        gt = cv2.resize(views.rgb[t].astype(np.float32) / 255.0, (resolution, resolution),
-                        interpolation=cv2.INTER_AREA)
+    for s, t in enumerate(table[:, 3]):
+        gt = downsized(views, int(t), resolution)
         err = ((res.rgb[s] - gt) ** 2).mean(-1)
         u = res.uncertainty[s]
         mse.append(err.mean())
@@ -70,14 +64,14 @@ def object_parts(renderer, views, sets: int, resolution: int, rng: np.random.Gen
             err_part[part].append((err * m).sum() / err.size)  # the part's term of the view's mean
             unc_part[part].append((u * m).sum() / u.size)
     mse, unc = np.asarray(mse), np.asarray(unc)
-    row = {"object": views.name, "srcc": _spearman(unc, mse)}
+    row = {"object": views.name, "srcc": spearman(unc, mse)}
     for part in PARTS:
         e, c = np.asarray(err_part[part]), np.asarray(unc_part[part])
         row[f"err_{part}"] = float(e.sum() / mse.sum())
         row[f"unc_{part}"] = float(c.sum() / unc.sum())
-        row[f"srcc_{part}"] = _spearman(c, e)
+        row[f"srcc_{part}"] = spearman(c, e)
         scale = c.sum() / e.sum() if e.sum() > 0 else 0.0
-        row[f"if_{part}"] = _spearman(unc - c + e * scale, mse)
+        row[f"if_{part}"] = spearman(unc - c + e * scale, mse)
     return row
 
 

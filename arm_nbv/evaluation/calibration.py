@@ -34,7 +34,8 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
-__all__ = ["sparsification_curve", "ause", "ObjectCalibration", "calibrate_object", "draw_test_sets"]
+__all__ = ["sparsification_curve", "ause", "ObjectCalibration", "calibrate_object", "draw_test_sets",
+           "render_test_sets", "downsized", "spearman"]
 
 FRACTIONS = np.linspace(0.0, 1.0, 101)
 """Removed fractions of the pixels: 0 to 1 in 1 % steps."""
@@ -96,12 +97,39 @@ class ObjectCalibration:
     views: int
 
 
-def _spearman(a: np.ndarray, b: np.ndarray) -> float:
+def spearman(a: np.ndarray, b: np.ndarray) -> float:
+    """Spearman's rank correlation of two samples; NaN when either one is constant."""
     from scipy.stats import spearmanr
 
     if np.ptp(a) == 0 or np.ptp(b) == 0:
         return float("nan")
     return float(spearmanr(a, b).statistic)
+
+
+def downsized(views, i: int, resolution: int) -> np.ndarray:
+    """View ``i`` of ``views`` as float RGB in [0, 1], area-resized to ``resolution`` square."""
+    im = views.rgb[i].astype(np.float32) / 255.0
+    if im.shape[:2] != (resolution, resolution):
+        im = cv2.resize(im, (resolution, resolution), interpolation=cv2.INTER_AREA)
+    return im
+
+
+def render_test_sets(renderer, views, sets: int = 100, references: int = 3, resolution: int = 64,
+                     rng: np.random.Generator | None = None, steps: int | None = None,
+                     samples: int = 100, seed: int = 0):
+    """Draw one object's test sets and render every test view from its references.
+
+    Returns ``(table, result)``: the ``(sets, references + 1)`` view indices (the last one is
+    the test view) and the renderer's result, one image per set.
+    """
+    rng = rng if rng is not None else np.random.default_rng(seed)
+    table = draw_test_sets(len(views.rgb), sets, references, rng)
+    encoded = renderer.encode(views.rgb, views.camera_to_world, views.intrinsics, views.scene_center,
+                              views.scene_radius)
+    res = renderer.render(encoded, views.camera_to_world[table[:, references]], (resolution, resolution),
+                          reference_indices=[list(row[:references]) for row in table], steps=steps,
+                          samples=samples, seed=seed)
+    return table, res
 
 
 def calibrate_object(renderer, views, sets: int = 100, references: int = 3, resolution: int = 64,
@@ -112,26 +140,13 @@ def calibrate_object(renderer, views, sets: int = 100, references: int = 3, reso
     from .metrics import psnr as psnr_fn
     from .metrics import ssim as ssim_fn
 
-    rng = rng if rng is not None else np.random.default_rng(seed)
-    V = len(views.rgb)
-    table = draw_test_sets(V, sets, references, rng)
-    encoded = renderer.encode(views.rgb, views.camera_to_world, views.intrinsics, views.scene_center,
-                              views.scene_radius)
+    table, res = render_test_sets(renderer, views, sets, references, resolution, rng, steps, samples, seed)
     refs = [list(row[:references]) for row in table]
     tests = table[:, references]
-    res = renderer.render(encoded, views.camera_to_world[tests], (resolution, resolution),
-                          reference_indices=refs, steps=steps, samples=samples, seed=seed)
-
-    def small(i: int) -> np.ndarray:
-        im = views.rgb[i].astype(np.float32) / 255.0
-        if im.shape[:2] != (resolution, resolution):
-            im = cv2.resize(im, (resolution, resolution), interpolation=cv2.INTER_AREA)
-        return im
-
     center = views.scene_center
     unc_mean, mse, ause_v, psnr_v, ssim_v, dist, psnr_near = [], [], [], [], [], [], []
     for s, t in enumerate(tests):
-        gt = small(int(t))
+        gt = downsized(views, int(t), resolution)
         err = ((res.rgb[s] - gt) ** 2).mean(-1)
         unc_mean.append(float(res.uncertainty[s].mean()))
         mse.append(float(err.mean()))
@@ -142,12 +157,12 @@ def calibrate_object(renderer, views, sets: int = 100, references: int = 3, reso
         d_r = views.camera_to_world[refs[s]][:, :3, 3] - center
         angles = np.atleast_1d(angular_distance(d_r, d_t))
         dist.append(float(angles.min()))
-        psnr_near.append(psnr_fn(small(int(refs[s][int(np.argmin(angles))])), gt))
+        psnr_near.append(psnr_fn(downsized(views, int(refs[s][int(np.argmin(angles))]), resolution), gt))
     unc_mean, mse = np.asarray(unc_mean), np.asarray(mse)
     return ObjectCalibration(
-        object=views.name, srcc=_spearman(unc_mean, mse), ause=float(np.mean(ause_v)),
+        object=views.name, srcc=spearman(unc_mean, mse), ause=float(np.mean(ause_v)),
         psnr=float(np.mean(psnr_v)), ssim=float(np.nanmean(ssim_v)) if resolution >= 7 else float("nan"),
-        srcc_distance=_spearman(np.asarray(dist), mse), psnr_nearest=float(np.mean(psnr_near)),
+        srcc_distance=spearman(np.asarray(dist), mse), psnr_nearest=float(np.mean(psnr_near)),
         mean_uncertainty=float(unc_mean.mean()), views=len(tests),
     )
 
