@@ -32,14 +32,14 @@ PARTS = ("object", "table", "walls")
 
 def view_parts(views, t: int, resolution: int, wall_distance: float) -> dict[str, np.ndarray]:
     """Boolean ``(resolution, resolution)`` masks of the parts of test view ``t``."""
+    from arm_nbv.camera import rays
+
     size = (resolution, resolution)
     obj = cv2.resize(views.mask[t].astype(np.float32), size, interpolation=cv2.INTER_AREA) > 0.5
     z = cv2.resize(views.depth[t], size, interpolation=cv2.INTER_NEAREST)
-    K = views.intrinsics.scaled(resolution, resolution)
-    u, v = np.meshgrid(np.arange(resolution) + 0.5, np.arange(resolution) + 0.5)
-    p_cam = np.stack([(u - K.cx) / K.fx * z, (v - K.cy) / K.fy * z, z], -1)
     T = views.camera_to_world[t]
-    p_world = p_cam @ T[:3, :3].T + T[:3, 3]
+    origins, dirs = rays(T, views.intrinsics.scaled(resolution, resolution))
+    p_world = origins + dirs * (z / (dirs @ T[:3, 2]))[..., None]  # z-depth along the optical axis
     off_axis = np.abs(p_world[..., :2] - np.asarray(views.scene_center)[:2]).max(-1)
     walls = ~obj & (off_axis >= wall_distance)
     return {"object": obj, "table": ~obj & ~walls, "walls": walls}
