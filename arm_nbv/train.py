@@ -40,7 +40,7 @@ from .nn.config import ModelConfig
 from .nn.methods import METHODS, build_model, check_method, read_method_checkpoint, save_method_checkpoint
 from .nn.methods import training_loss as method_training_loss
 from .nn.loss import logistic_normal_nll
-from .nn.network import References, UncertaintyNetwork
+from .nn.network import References, UncertaintyNetwork, initialise_from
 from .nn.runtime import set_threads
 from .nn.render import normalise_poses
 
@@ -324,9 +324,11 @@ def train(cfg: TrainConfig, data_dir: str | os.PathLike, out: str | os.PathLike,
     if init is not None and not (resume and (out / "last.pt").is_file()):
         blob = read_method_checkpoint(init)
         start_model = model_from_checkpoint(blob, str(init))
-        if start_model.config != cfg.model:
-            raise CheckpointError(f"{init}: its architecture differs from this run's; pass the same --model-config")
-        trainer.model.load_state_dict(start_model.state_dict())
+        try:
+            initialise_from(trainer.model, start_model)
+        except ValueError:
+            raise CheckpointError(f"{init}: its architecture differs from this run's; pass the same --model-config "
+                                  "(or one that only adds out_reads_marcher: true)") from None
         init_meta = {"init": str(init), "init_steps": int(blob.get("step", 0)),
                      "init_wall_s": float(blob.get("meta", {}).get("wall_s", 0.0)),
                      "init_command": blob.get("meta", {}).get("command", "")}

@@ -165,6 +165,35 @@ def test_photo_consistency_pools_the_raw_colours_and_the_share_of_references_tha
     np.testing.assert_allclose(b[-4:-1].numpy(), 0.0, atol=1e-6)
 
 
+@torch.no_grad()
+def test_a_model_grown_to_read_the_marcher_state_starts_as_the_model_it_grew_from():
+    """``initialise_from`` gives MLP_out zero weight on the marcher state it gains, so the
+    grown model renders exactly what its start did; once that weight moves, the state counts."""
+    from dataclasses import replace
+
+    from arm_nbv.nn.network import initialise_from
+
+    torch.manual_seed(0)
+    start = UncertaintyNetwork(TINY).eval()
+    grown = UncertaintyNetwork(replace(TINY, out_reads_marcher=True)).eval()
+    assert grown.mlp_out[0].in_features == start.mlp_out[0].in_features + TINY.lstm_hidden
+    initialise_from(grown, start)
+    intr = Intrinsics.from_fov(16, 16, 60.0)
+    poses = _poses(4, center=(0, 0, 0), radius=1.0)
+    imgs = np.random.default_rng(2).random((4, 16, 16, 3)).astype(np.float32)
+    a = render(imgs[:3], poses[:3], intr, poses[3:], (8, 8), start, scene_center=(0, 0, 0), scene_radius=1.0)
+    b = render(imgs[:3], poses[:3], intr, poses[3:], (8, 8), grown, scene_center=(0, 0, 0), scene_radius=1.0)
+    np.testing.assert_allclose(b.rgb, a.rgb, atol=1e-6)
+    np.testing.assert_allclose(b.uncertainty, a.uncertainty, atol=1e-7)
+    np.testing.assert_allclose(b.depth, a.depth, atol=1e-6)
+    grown.mlp_out[0].weight[:, -TINY.lstm_hidden:] = 0.5
+    c = render(imgs[:3], poses[:3], intr, poses[3:], (8, 8), grown, scene_center=(0, 0, 0), scene_radius=1.0)
+    assert np.abs(c.uncertainty - a.uncertainty).max() > 1e-4
+    np.testing.assert_allclose(c.depth, a.depth, atol=1e-6)  # the march itself is untouched
+    with pytest.raises(ValueError, match="out_reads_marcher"):
+        initialise_from(UncertaintyNetwork(replace(TINY, lstm_hidden=12)), start)
+
+
 @pytest.fixture(scope="module")
 def tiny_setup():
     torch.manual_seed(0)

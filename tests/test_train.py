@@ -69,6 +69,34 @@ def test_train_writes_log_and_checkpoints_and_resumes_exactly(data_dir, tmp_path
         torch.testing.assert_close(a[k], b[k], rtol=0, atol=1e-6)
 
 
+def test_init_starts_from_a_checkpoint_and_may_only_grow_mlp_out(data_dir, tmp_path):
+    """``init`` copies the weights of a first run (same architecture, or the same one with
+    ``out_reads_marcher`` switched on); any other architecture is refused by name."""
+    from dataclasses import replace
+
+    from arm_nbv.errors import CheckpointError
+
+    torch.set_num_threads(1)
+    train(_cfg(steps=6), data_dir, tmp_path / "first", progress=False)
+    start = load_model(tmp_path / "first" / "model.pt").state_dict()
+    zero = train(_cfg(steps=6), data_dir, tmp_path / "same", progress=False, minutes=0.0,
+                 init=tmp_path / "first" / "model.pt")
+    assert zero["steps"] == 0
+    same = load_model(tmp_path / "same" / "model.pt").state_dict()
+    for k in start:
+        torch.testing.assert_close(same[k], start[k], rtol=0, atol=0)
+    grown_cfg = _cfg(steps=1, model=replace(TINY, out_reads_marcher=True))
+    train(grown_cfg, data_dir, tmp_path / "grown", progress=False, init=tmp_path / "first" / "model.pt")
+    grown = load_model(tmp_path / "grown" / "model.pt")
+    assert grown.config.out_reads_marcher
+    w = grown.mlp_out[0].weight
+    assert w.shape[1] == start["mlp_out.0.weight"].shape[1] + TINY.lstm_hidden
+    assert float(w[:, -TINY.lstm_hidden:].abs().max()) > 0  # one step has moved the new weights off zero
+    with pytest.raises(CheckpointError, match="architecture differs"):
+        train(_cfg(steps=1, model=replace(TINY, agg_dim=12)), data_dir, tmp_path / "other", progress=False,
+              init=tmp_path / "first" / "model.pt")
+
+
 def test_object_rays_draw_that_share_of_the_rays_on_the_object(data_dir):
     folders = list_objects(data_dir)
     data = TrainingData(folders, 16, 16, progress=False, masks=True)

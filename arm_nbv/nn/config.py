@@ -31,6 +31,11 @@ class ModelConfig:
     """Append to the pooled feature the weighted mean and variance of the raw reference
     colours at the point and the fraction of the references that see it (needs
     ``use_reference_rgb``): the LSTM and MLP_out read whether the references agree."""
+    out_reads_marcher: bool = False
+    """Feed MLP_out the LSTM marcher's final hidden state beside the pooled feature at the
+    final point: the state has seen the whole march (how the references agreed along the
+    ray, whether the jumps had settled), which bears on how far off the final depth, and so
+    the colour, may be."""
     pe_frequencies: int = 6
     """Octaves of the positional encoding γ of the point in each reference's frame."""
     feat_hidden: int = 64

@@ -25,7 +25,7 @@ from torch import nn
 
 from .config import ModelConfig
 
-__all__ = ["Encoder", "References", "UncertaintyNetwork", "positional_encoding", "project_points"]
+__all__ = ["Encoder", "References", "UncertaintyNetwork", "initialise_from", "positional_encoding", "project_points"]
 
 
 class Encoder(nn.Module):
@@ -174,6 +174,30 @@ def _mlp(sizes: list[int]) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+def initialise_from(model: "UncertaintyNetwork", start: "UncertaintyNetwork") -> None:
+    """Copy the weights of ``start`` into ``model``.
+
+    The two architectures must be equal, or differ only in ``model`` having
+    ``out_reads_marcher`` switched on: MLP_out's weights on the marcher state it gains are
+    then zero, so ``model`` computes exactly what ``start`` did and training learns how much
+    to read the state.
+    """
+    from dataclasses import replace
+
+    a, b = start.config, model.config
+    if a == b:
+        model.load_state_dict(start.state_dict())
+        return
+    if not (b.out_reads_marcher and not a.out_reads_marcher and replace(a, out_reads_marcher=True) == b):
+        raise ValueError("the architectures differ by more than switching out_reads_marcher on")
+    state = dict(start.state_dict())
+    w = state["mlp_out.0.weight"]
+    grown = torch.zeros_like(model.mlp_out[0].weight)
+    grown[:, : w.shape[1]] = w
+    state["mlp_out.0.weight"] = grown
+    model.load_state_dict(state)
+
+
 class UncertaintyNetwork(nn.Module):
     """Encoder + MLP_feat + pooling + LSTM marcher + MLP_out (see the module docstring).
 
@@ -195,7 +219,8 @@ class UncertaintyNetwork(nn.Module):
         self.mlp_feat = _mlp([h] * config.feat_layers + [config.agg_dim + 1])
         self.lstm = nn.LSTMCell(self.pooled_dim, config.lstm_hidden)
         self.step_head = nn.Linear(config.lstm_hidden, 1)
-        self.mlp_out = _mlp([self.pooled_dim, config.out_hidden, config.out_hidden, 6])
+        out_in = self.pooled_dim + (config.lstm_hidden if config.out_reads_marcher else 0)
+        self.mlp_out = _mlp([out_in, config.out_hidden, config.out_hidden, 6])
         # Δt = step_head(h) · step_scale; initialised so that `steps` equal jumps end at the
         # hemisphere centre (distance 1), the prior guess for where the object is.
         self.step_scale = (config.far - config.near) / config.steps
@@ -282,6 +307,8 @@ class UncertaintyNetwork(nn.Module):
             dt = self.step_head(h).reshape(V, R, 1) * self.step_scale
             t = (t + dt).clamp(cfg.near, cfg.far)
         agg = self.aggregate_at(t, frames, refs)
+        if cfg.out_reads_marcher:
+            agg = torch.cat([agg, h.reshape(V, R, -1)], -1)
         out = self.mlp_out(agg)
         mu = out[..., :3]
         raw = out[..., 3:]
