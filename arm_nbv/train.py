@@ -91,6 +91,11 @@ class TrainConfig:
     """Probability to draw the references among the target's ``nearest_pool`` nearest views."""
     nearest_pool: int = 10
     """Size of that pool."""
+    train_only: tuple[str, ...] = ()
+    """Train only these modules of the network (names as in ``UncertaintyNetwork``, e.g.
+    ``("mlp_out",)``), the rest frozen; empty trains everything. With ``mlp_out`` alone
+    the march, and so the depth, stays as it was: a stage that retunes the colour and the
+    uncertainty read at the final point, and costs a forward pass of the march per step."""
     seed: int = 0
     """Seeds the initial weights and every draw."""
     log_every: int = 25
@@ -108,6 +113,8 @@ class TrainConfig:
             raise ValueError(f"nearest_probability is a probability in [0, 1], got {self.nearest_probability}")
         if not 0.0 <= self.object_rays <= 1.0:
             raise ValueError(f"object_rays is a fraction in [0, 1], got {self.object_rays}")
+        if any(not isinstance(m, str) or not m for m in self.train_only):
+            raise ValueError(f"train_only names modules of the network, got {self.train_only!r}")
         if self.depth_weight < 0 or not 0.0 <= self.nll_beta <= 1.0:
             raise ValueError(f"need depth_weight ≥ 0 and 0 ≤ nll_beta ≤ 1, got {self.depth_weight}, {self.nll_beta}")
 
@@ -179,7 +186,16 @@ class Trainer:
         torch.manual_seed(cfg.seed)
         self.method = check_method(method)  # ours, or a baseline of Table I (arm_nbv.nn.methods)
         self.model = (model or build_model(method, cfg.model)).to(device).train()
-        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        if cfg.train_only:
+            modules = dict(self.model.named_children())
+            unknown = [m for m in cfg.train_only if m not in modules]
+            if unknown:
+                raise ArmNbvError(f"--train-only: the network has no module {', '.join(unknown)}; "
+                                  f"its modules are {', '.join(modules)}")
+            for name, p in self.model.named_parameters():
+                p.requires_grad_(name.split(".")[0] in cfg.train_only)
+        trainable = [p for p in self.model.parameters() if p.requires_grad]
+        self.optimizer = torch.optim.Adam(trainable, lr=cfg.lr, weight_decay=cfg.weight_decay)
         self.rng = np.random.default_rng(cfg.seed)
         self.step = 0
         k = data.intrinsics
@@ -269,7 +285,7 @@ class Trainer:
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         if self.cfg.grad_clip > 0:
-            torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.cfg.grad_clip)
+            torch.nn.utils.clip_grad_norm_([p for p in self.model.parameters() if p.requires_grad], self.cfg.grad_clip)
         self.optimizer.step()
         self.step += 1
         return loss.item(), mse.item()
@@ -415,6 +431,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--nearest-probability", type=float, default=d.nearest_probability,
                         help=f"probability to draw the references among the target's {d.nearest_pool} nearest views, "
                              f"else anywhere (default: {d.nearest_probability})")
+    parser.add_argument("--train-only", default="",
+                        help="comma-separated modules of the network to train, the rest frozen "
+                             "(e.g. mlp_out: a stage that keeps the march and its depth; default: all)")
     parser.add_argument("--model-config", default=None,
                         help="YAML file of ModelConfig fields overriding the default architecture")
     parser.add_argument("--max-objects", type=int, default=None, help="use only the first N training objects")
@@ -445,7 +464,8 @@ def main(args: argparse.Namespace) -> int:
                           objects_per_batch=args.batch_objects, rays_per_object=args.rays, seed=args.seed,
                           checkpoint_minutes=args.checkpoint_minutes, depth_weight=args.depth_weight,
                           nll_beta=args.nll_beta, object_rays=args.object_rays,
-                          nearest_probability=args.nearest_probability)
+                          nearest_probability=args.nearest_probability,
+                          train_only=tuple(m.strip() for m in args.train_only.split(",") if m.strip()))
     except ValueError as exc:
         raise ArmNbvError(f"invalid training settings: {exc}") from None
     command = "arm-nbv " + " ".join(shlex.quote(a) for a in sys.argv[1:])

@@ -97,6 +97,22 @@ def test_init_starts_from_a_checkpoint_and_may_only_grow_mlp_out(data_dir, tmp_p
               init=tmp_path / "first" / "model.pt")
 
 
+def test_train_only_moves_those_modules_and_keeps_the_rest(data_dir):
+    from arm_nbv.errors import ArmNbvError
+
+    torch.set_num_threads(1)
+    data = TrainingData(list_objects(data_dir), 16, 16, progress=False)
+    tr = Trainer(_cfg(train_only=("mlp_out",)), data, torch.device("cpu"))
+    before = {k: v.clone() for k, v in tr.model.state_dict().items()}
+    for _ in range(3):
+        tr.train_step()
+    after = tr.model.state_dict()
+    moved = {k.split(".")[0] for k in before if not torch.equal(before[k], after[k])}
+    assert moved == {"mlp_out"}
+    with pytest.raises(ArmNbvError, match="no module marcher; its modules are encoder, "):
+        Trainer(_cfg(train_only=("marcher",)), data, torch.device("cpu"))
+
+
 def test_object_rays_draw_that_share_of_the_rays_on_the_object(data_dir):
     folders = list_objects(data_dir)
     data = TrainingData(folders, 16, 16, progress=False, masks=True)
