@@ -355,6 +355,9 @@ def train(cfg: TrainConfig, data_dir: str | os.PathLike, out: str | os.PathLike,
             raise CheckpointError(f"{out / 'last.pt'} was trained with --method {blob['meta'].get('method', 'ours')}; "
                                   f"resume it with that method or choose another --out")
         saved = blob.get("meta", {}).get("train_config")
+        if saved is not None:  # settings added since that run was started count at their defaults
+            defaults = config_io.to_dict(TrainConfig(model=cfg.model))
+            saved = {**{k: v for k, v in defaults.items() if k not in saved}, **saved}
         if saved is not None and saved != config_io.to_dict(cfg):
             raise CheckpointError(f"{out / 'last.pt'} was trained with other settings; resume with the same "
                                   "options or choose another --out")

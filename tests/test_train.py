@@ -67,6 +67,16 @@ def test_train_writes_log_and_checkpoints_and_resumes_exactly(data_dir, tmp_path
     b = load_model(blob_dir / "model.pt").state_dict()
     for k in a:
         torch.testing.assert_close(a[k], b[k], rtol=0, atol=1e-6)
+    # a run saved before a setting existed resumes when that setting is at its default ...
+    old = to_dict(cfg6)
+    del old["train_only"]
+    save_checkpoint(tmp_path / "d" / "last.pt", tr.model, {"train_config": old}, optimizer=tr.state(), step=tr.step)
+    assert train(cfg6, data_dir, tmp_path / "d", progress=False, resume=True)["steps"] == 12
+    # ... and not with other settings
+    from arm_nbv.errors import CheckpointError
+
+    with pytest.raises(CheckpointError, match="other settings"):
+        train(_cfg(steps=14), data_dir, tmp_path / "d", progress=False, resume=True)
 
 
 def test_init_starts_from_a_checkpoint_and_may_only_grow_mlp_out(data_dir, tmp_path):
