@@ -363,6 +363,7 @@ def train(cfg: TrainConfig, data_dir: str | os.PathLike, out: str | os.PathLike,
                                   "options or choose another --out")
         trainer.load_state(blob)
         elapsed_before = float(blob.get("meta", {}).get("wall_s", 0.0))
+        init_meta = {k: v for k, v in blob.get("meta", {}).items() if k.startswith("init")} or None  # provenance
         log.info("resumed at step %d", trainer.step)
     (out / "train_config.json").write_text(json.dumps(config_io.to_dict(cfg), indent=1))
     log_path = out / "log.csv"

@@ -12,6 +12,9 @@ vertical axis along x or y) and the rest (table and floor). Per object it prints
 - ``if_<part>``: the SRCC the whole view would get had that part's uncertainty followed
   its error exactly (its contribution replaced by the error's, scaled to the same total):
   the gain on offer from that part;
+- ``ause``: the model's AUSE on these views, and ``ause_blurred_error``: the AUSE an
+  uncertainty would get that knew each pixel's error up to a Gaussian blur of ``--blur``
+  px: how much of the AUSE target asks for pixel-exact placing of the errors;
 
 then the means as one JSON line. The objects need masks and depth: render them with a
 current ``arm-nbv data`` (``--objects 900-905`` and the calibration's ``--seed``).
@@ -45,26 +48,36 @@ def view_parts(views, t: int, resolution: int, wall_distance: float) -> dict[str
     return {"object": obj, "table": ~obj & ~walls, "walls": walls}
 
 
+def blurred_error_ause(error: np.ndarray, sigma: float) -> float:
+    """AUSE of ``error (h, w)`` ranked by itself blurred by a Gaussian of ``sigma`` px."""
+    from arm_nbv.evaluation.calibration import ause
+
+    return ause(cv2.GaussianBlur(error.astype(np.float32), (0, 0), sigma), error)
+
+
 def object_parts(renderer, views, sets: int, resolution: int, rng: np.random.Generator,
-                 wall_distance: float, seed: int = 0) -> dict[str, float]:
+                 wall_distance: float, seed: int = 0, blur: float = 1.5) -> dict[str, float]:
     """The figures of one object (see the module docstring)."""
-    from arm_nbv.evaluation.calibration import downsized, render_test_sets, spearman
+    from arm_nbv.evaluation.calibration import ause, downsized, render_test_sets, spearman
 
     table, res = render_test_sets(renderer, views, sets, 3, resolution, rng, seed=seed)
     err_part = {p: [] for p in PARTS}
     unc_part = {p: [] for p in PARTS}
-    mse, unc = [], []
+    mse, unc, ause_model, ause_blur = [], [], [], []
     for s, t in enumerate(table[:, 3]):
         gt = downsized(views, int(t), resolution)
         err = ((res.rgb[s] - gt) ** 2).mean(-1)
         u = res.uncertainty[s]
+        ause_model.append(ause(u, err))
+        ause_blur.append(blurred_error_ause(err, blur))
         mse.append(err.mean())
         unc.append(u.mean())
         for part, m in view_parts(views, int(t), resolution, wall_distance).items():
             err_part[part].append((err * m).sum() / err.size)  # the part's term of the view's mean
             unc_part[part].append((u * m).sum() / u.size)
     mse, unc = np.asarray(mse), np.asarray(unc)
-    row = {"object": views.name, "srcc": spearman(unc, mse)}
+    row = {"object": views.name, "srcc": spearman(unc, mse), "ause": float(np.mean(ause_model)),
+           "ause_blurred_error": float(np.mean(ause_blur))}
     for part in PARTS:
         e, c = np.asarray(err_part[part]), np.asarray(unc_part[part])
         row[f"err_{part}"] = float(e.sum() / mse.sum())
@@ -91,6 +104,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--wall-distance", type=float, default=WallsConfig().half_size - 0.1,
                     help="a point this far from the object's axis along x or y is wall [m] "
                          "(default: the room's half size less 0.1)")
+    ap.add_argument("--blur", type=float, default=1.5,
+                    help="σ [px] of the Gaussian blur of the error map for ause_blurred_error (default: 1.5)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the test sets (default: 0, as eval calibration)")
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
     args = ap.parse_args(argv)
@@ -107,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
         if views.mask is None or views.depth is None:
             sys.exit(f"{folder}: no masks or depth on disk; render it again with the current `arm-nbv data`")
         rows.append(object_parts(renderer, views, args.sets, args.resolution, np.random.default_rng([args.seed, k]),
-                                 args.wall_distance, seed=args.seed))
+                                 args.wall_distance, seed=args.seed, blur=args.blur))
     means = {key: float(np.nanmean([r[key] for r in rows])) for key in rows[0] if key != "object"}
     emit(rows + [{"object": "mean", **means}], {**means, "objects": len(rows)},
          title=f"calibration by image part: {len(rows)} held-out objects × {args.sets} sets, "

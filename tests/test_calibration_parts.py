@@ -41,3 +41,12 @@ def test_a_level_view_of_a_wall_two_metres_away_is_all_wall():
     # nearer than the wall distance (1.2 m beyond the object) it is not wall
     split = parts.view_parts(_views(T, 1.7, np.zeros((16, 16), bool)), 0, 16, wall_distance=1.4)
     assert not split["walls"].any()
+
+
+def test_blurring_a_smooth_error_keeps_its_order_and_blurring_speckle_loses_it():
+    yy, xx = np.mgrid[0:32, 0:32]
+    smooth = np.exp(-((xx - 20.0) ** 2 + (yy - 12.0) ** 2) / (2 * 6.0 ** 2))
+    assert parts.blurred_error_ause(smooth, 1.5) < 0.01
+    speckle = np.random.default_rng(0).exponential(size=(32, 32))
+    assert parts.blurred_error_ause(speckle, 1.5) > 0.3
+    assert parts.blurred_error_ause(speckle, 1e-3) < 1e-6  # no blur: the error ranks itself

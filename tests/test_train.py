@@ -102,6 +102,13 @@ def test_init_starts_from_a_checkpoint_and_may_only_grow_mlp_out(data_dir, tmp_p
     w = grown.mlp_out[0].weight
     assert w.shape[1] == start["mlp_out.0.weight"].shape[1] + TINY.lstm_hidden
     assert float(w[:, -TINY.lstm_hidden:].abs().max()) > 0  # one step has moved the new weights off zero
+    # a resumed run keeps where its weights came from
+    train(_cfg(steps=4), data_dir, tmp_path / "more", progress=False, minutes=0.0, init=tmp_path / "first" / "model.pt")
+    train(_cfg(steps=4), data_dir, tmp_path / "more", progress=False, resume=True, init=tmp_path / "first" / "model.pt")
+    from arm_nbv.nn.checkpoint import read_checkpoint
+
+    meta = read_checkpoint(tmp_path / "more" / "model.pt")["meta"]
+    assert meta["steps"] == 4 and meta["init"] == str(tmp_path / "first" / "model.pt") and meta["init_steps"] == 6
     with pytest.raises(CheckpointError, match="architecture differs"):
         train(_cfg(steps=1, model=replace(TINY, agg_dim=12)), data_dir, tmp_path / "other", progress=False,
               init=tmp_path / "first" / "model.pt")
