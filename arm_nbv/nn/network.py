@@ -9,7 +9,10 @@ mean and variance over references are the aggregated feature, so the result does
 depend on the order or the number of references. An LSTM reads the aggregated feature and
 predicts the jump Δt to the next point along the ray, ``steps`` times from the near bound;
 MLP_out turns the aggregated feature at the final point into the logit mean μ and
-log-variance log σ² of the colour (the depth is the final t).
+log-variance log σ² of the colour (the depth is the final t). With
+``ModelConfig.out_reads_marcher`` (the shipped model) MLP_out also reads the LSTM's final
+hidden state, which has seen the whole march; :func:`initialise_from` grows a model
+trained without it.
 
 All geometry is in the normalised scene frame (see :mod:`arm_nbv.nn.config`).
 """
