@@ -36,11 +36,12 @@ def test_uncertainty_ranks_the_error_on_held_out_objects(held_out):
     results = [calibrate_object(renderer, views, sets=40, references=3, resolution=24,
                                 rng=np.random.default_rng(k)) for k, views in enumerate(held_out)]
     assert all(v.split == "test" for v in held_out)
-    # Measured with the shipped model: 0.72 here (0.65 and 0.79), 0.77 on average over 20
-    # held-out objects (32 px, 100 sets); the previous model (one schedule) scored 0.50 here,
-    # and a model whose uncertainty says nothing scores 0 ± 0.16.
+    # Measured with the shipped model: 0.81 here (0.78 and 0.83), 0.84 on average over 20
+    # held-out objects (32 px, 100 sets); the model shipped before it (two schedules) scored
+    # 0.72 here, the one before that (one schedule) 0.50, and a model whose uncertainty says
+    # nothing scores 0 ± 0.16.
     srcc = np.mean([r.srcc for r in results])
-    assert srcc > 0.6, [r.srcc for r in results]
+    assert srcc > 0.7, [r.srcc for r in results]
     # the renders beat copying the nearest reference
     assert np.mean([r.psnr for r in results]) > np.mean([r.psnr_nearest for r in results])
     assert all(0.0 <= r.mean_uncertainty <= 0.25 for r in results)
