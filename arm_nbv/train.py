@@ -194,8 +194,8 @@ class Trainer:
                                   f"its modules are {', '.join(modules)}")
             for name, p in self.model.named_parameters():
                 p.requires_grad_(name.split(".")[0] in cfg.train_only)
-        trainable = [p for p in self.model.parameters() if p.requires_grad]
-        self.optimizer = torch.optim.Adam(trainable, lr=cfg.lr, weight_decay=cfg.weight_decay)
+        self._trainable = [p for p in self.model.parameters() if p.requires_grad]
+        self.optimizer = torch.optim.Adam(self._trainable, lr=cfg.lr, weight_decay=cfg.weight_decay)
         self.rng = np.random.default_rng(cfg.seed)
         self.step = 0
         k = data.intrinsics
@@ -285,7 +285,7 @@ class Trainer:
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         if self.cfg.grad_clip > 0:
-            torch.nn.utils.clip_grad_norm_([p for p in self.model.parameters() if p.requires_grad], self.cfg.grad_clip)
+            torch.nn.utils.clip_grad_norm_(self._trainable, self.cfg.grad_clip)
         self.optimizer.step()
         self.step += 1
         return loss.item(), mse.item()
