@@ -344,7 +344,7 @@ def train(cfg: TrainConfig, data_dir: str | os.PathLike, out: str | os.PathLike,
             initialise_from(trainer.model, start_model)
         except ValueError:
             raise CheckpointError(f"{init}: its architecture differs from this run's; pass the same --model-config "
-                                  "(or one that only adds out_reads_marcher: true)") from None
+                                  "(or one that only switches on out_reads_marcher / out_reads_angles)") from None
         init_meta = {"init": str(init), "init_steps": int(blob.get("step", 0)),
                      "init_wall_s": float(blob.get("meta", {}).get("wall_s", 0.0)),
                      "init_command": blob.get("meta", {}).get("command", "")}

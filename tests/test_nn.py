@@ -194,6 +194,71 @@ def test_a_model_grown_to_read_the_marcher_state_starts_as_the_model_it_grew_fro
         initialise_from(UncertaintyNetwork(replace(TINY, lstm_hidden=12)), start)
 
 
+@torch.no_grad()
+def test_a_marcher_reading_model_grown_to_read_the_view_angles_starts_as_it_was():
+    """Growing ``out_reads_angles`` onto a model that already reads the marcher keeps every
+    old column of MLP_out in place; the new ones start at zero weight."""
+    from dataclasses import replace
+
+    from arm_nbv.nn.network import initialise_from
+
+    torch.manual_seed(1)
+    march = replace(TINY, out_reads_marcher=True)
+    start = UncertaintyNetwork(march).eval()
+    grown = UncertaintyNetwork(replace(march, out_reads_angles=True)).eval()
+    assert grown.mlp_out[0].in_features == start.mlp_out[0].in_features + UncertaintyNetwork.ANGLE_FEATURES
+    initialise_from(grown, start)
+    intr = Intrinsics.from_fov(16, 16, 60.0)
+    poses = _poses(5, center=(0, 0, 0), radius=1.0)
+    imgs = np.random.default_rng(3).random((5, 16, 16, 3)).astype(np.float32)
+    a = render(imgs[:3], poses[:3], intr, poses[3:], (8, 8), start, scene_center=(0, 0, 0), scene_radius=1.0)
+    b = render(imgs[:3], poses[:3], intr, poses[3:], (8, 8), grown, scene_center=(0, 0, 0), scene_radius=1.0)
+    np.testing.assert_allclose(b.rgb, a.rgb, atol=1e-6)
+    np.testing.assert_allclose(b.uncertainty, a.uncertainty, atol=1e-7)
+    grown.mlp_out[0].weight[:, -UncertaintyNetwork.ANGLE_FEATURES:] = 0.5
+    c = render(imgs[:3], poses[:3], intr, poses[3:], (8, 8), grown, scene_center=(0, 0, 0), scene_radius=1.0)
+    assert np.abs(c.uncertainty - a.uncertainty).max() > 1e-4
+    # from a model with neither input, both can be switched on at once
+    bare = UncertaintyNetwork(TINY).eval()
+    both = UncertaintyNetwork(replace(march, out_reads_angles=True)).eval()
+    initialise_from(both, bare)
+    d = render(imgs[:3], poses[:3], intr, poses[3:], (8, 8), bare, scene_center=(0, 0, 0), scene_radius=1.0)
+    e = render(imgs[:3], poses[:3], intr, poses[3:], (8, 8), both, scene_center=(0, 0, 0), scene_radius=1.0)
+    np.testing.assert_allclose(e.uncertainty, d.uncertainty, atol=1e-7)
+
+
+@torch.no_grad()
+def test_view_angles_are_the_cosines_between_the_target_ray_and_each_reference_ray():
+    """Three references at known angles around a point at the origin; the target looks
+    at it along one of them rotated by 10°. Expected: best cos 10°, mean of the three
+    cosines, and the fraction of references whose image holds the point."""
+    from dataclasses import replace
+
+
+    model = UncertaintyNetwork(replace(TINY, out_reads_angles=True)).eval()
+    r = Renderer(model)
+    intr = Intrinsics.from_fov(16, 16, 60.0)
+    elevations = np.radians([80.0, 50.0, 20.0])
+    cams = [np.array([np.cos(e), 0.0, np.sin(e)]) * 2.0 for e in elevations]
+    poses = np.stack([look_at(c, (0, 0, 0)) for c in cams]).astype(np.float32)
+    enc = r.encode(np.zeros((3, 16, 16, 3), np.float32), poses, intr, scene_center=(0, 0, 0), scene_radius=1.0)
+    refs = r._gather(enc, np.array([[0, 1, 2]]), np.ones((1, 3), bool))
+    target_elev = np.radians(60.0)
+    origin = torch.tensor([[[np.cos(target_elev) * 2.0, 0.0, np.sin(target_elev) * 2.0]]], dtype=torch.float32)
+    direction = -origin / origin.norm(dim=-1, keepdim=True)
+    frames = model.ray_frames(origin, direction, refs)
+    t = torch.full((1, 1, 1), 2.0)
+    best, mean, frac = model.view_angles(t, frames, refs)[0, 0].tolist()
+    cosines = np.cos(np.radians([20.0, 10.0, 40.0]))
+    assert best == pytest.approx(cosines.max(), abs=1e-5)
+    assert mean == pytest.approx(cosines.mean(), abs=1e-5)
+    assert frac == pytest.approx(1.0)
+    # a point far off to the side projects into none of the images
+    best, mean, frac = model.view_angles(torch.full((1, 1, 1), 2.0), model.ray_frames(
+        origin + torch.tensor([[[0.0, 5.0, 0.0]]]), direction, refs), refs)[0, 0].tolist()
+    assert (best, mean, frac) == (0.0, 0.0, 0.0)
+
+
 @pytest.fixture(scope="module")
 def tiny_setup():
     torch.manual_seed(0)

@@ -36,6 +36,12 @@ class ModelConfig:
     final point: the state has seen the whole march (how the references agreed along the
     ray, whether the jumps had settled), which bears on how far off the final depth, and so
     the colour, may be."""
+    out_reads_angles: bool = False
+    """Feed MLP_out how closely the references saw the final point along the target's
+    own ray: over the references whose image it projects into, the largest and the mean
+    cosine between the target ray and the reference's ray to the point, and the fraction
+    of references it projects into. A depth error moves a point's projection the more,
+    the wider that angle, so the colour error it causes grows with it."""
     pe_frequencies: int = 6
     """Octaves of the positional encoding γ of the point in each reference's frame."""
     feat_hidden: int = 64

@@ -11,8 +11,9 @@ predicts the jump Δt to the next point along the ray, ``steps`` times from the 
 MLP_out turns the aggregated feature at the final point into the logit mean μ and
 log-variance log σ² of the colour (the depth is the final t). With
 ``ModelConfig.out_reads_marcher`` (the shipped model) MLP_out also reads the LSTM's final
-hidden state, which has seen the whole march; :func:`initialise_from` grows a model
-trained without it.
+hidden state, which has seen the whole march; with ``out_reads_angles`` it reads how
+closely the references saw the final point (:meth:`UncertaintyNetwork.view_angles`).
+:func:`initialise_from` grows a model trained without these inputs.
 
 All geometry is in the normalised scene frame (see :mod:`arm_nbv.nn.config`).
 """
@@ -28,7 +29,7 @@ from torch import nn
 
 from .config import ModelConfig
 
-__all__ = ["Encoder", "References", "UncertaintyNetwork", "initialise_from", "positional_encoding", "project_points"]
+__all__ = ["GROWN_INPUTS", "Encoder", "References", "UncertaintyNetwork", "initialise_from", "positional_encoding", "project_points"]
 
 
 class Encoder(nn.Module):
@@ -177,13 +178,30 @@ def _mlp(sizes: list[int]) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+GROWN_INPUTS = ("out_reads_marcher", "out_reads_angles")
+"""Switches that only add inputs to MLP_out: :func:`initialise_from` can turn them on."""
+
+
+def _out_columns(model: "UncertaintyNetwork") -> dict[str, tuple[int, int]]:
+    """Where each group of MLP_out's inputs lies in its first layer: name → (start, stop)."""
+    cfg = model.config
+    spans, at = {}, 0
+    for name, size, on in (("pooled", model.pooled_dim, True),
+                           ("out_reads_marcher", cfg.lstm_hidden, cfg.out_reads_marcher),
+                           ("out_reads_angles", UncertaintyNetwork.ANGLE_FEATURES, cfg.out_reads_angles)):
+        if on:
+            spans[name] = (at, at + size)
+            at += size
+    return spans
+
+
 def initialise_from(model: "UncertaintyNetwork", start: "UncertaintyNetwork") -> None:
     """Copy the weights of ``start`` into ``model``.
 
-    The two architectures must be equal, or differ only in ``model`` having
-    ``out_reads_marcher`` switched on: MLP_out's weights on the marcher state it gains are
-    then zero, so ``model`` computes exactly what ``start`` did and training learns how much
-    to read the state.
+    The two architectures must be equal, or ``model`` may switch on some of
+    :data:`GROWN_INPUTS` that ``start`` has off: MLP_out's weights on the inputs it gains
+    are then zero, so ``model`` computes exactly what ``start`` did and training learns how
+    much to read them.
     """
     from dataclasses import replace
 
@@ -191,12 +209,17 @@ def initialise_from(model: "UncertaintyNetwork", start: "UncertaintyNetwork") ->
     if a == b:
         model.load_state_dict(start.state_dict())
         return
-    if not (b.out_reads_marcher and not a.out_reads_marcher and replace(a, out_reads_marcher=True) == b):
-        raise ValueError("the architectures differ by more than switching out_reads_marcher on")
+    gained = [n for n in GROWN_INPUTS if getattr(b, n) and not getattr(a, n)]
+    if not gained or replace(a, **{n: True for n in gained}) != b:
+        raise ValueError("the architectures differ by more than switching on "
+                         + " / ".join(GROWN_INPUTS))
     state = dict(start.state_dict())
     w = state["mlp_out.0.weight"]
     grown = torch.zeros_like(model.mlp_out[0].weight)
-    grown[:, : w.shape[1]] = w
+    new = _out_columns(model)
+    for name, (i, j) in _out_columns(start).items():
+        k, m = new[name]
+        grown[:, k:m] = w[:, i:j]
     state["mlp_out.0.weight"] = grown
     model.load_state_dict(state)
 
@@ -211,6 +234,9 @@ class UncertaintyNetwork(nn.Module):
     pose feature (γ(x_n), d_n) are applied per point.
     """
 
+    ANGLE_FEATURES = 3
+    """Inputs :meth:`view_angles` adds to MLP_out with ``out_reads_angles``."""
+
     def __init__(self, config: ModelConfig | None = None):
         super().__init__()
         self.config = config = config or ModelConfig()
@@ -222,7 +248,8 @@ class UncertaintyNetwork(nn.Module):
         self.mlp_feat = _mlp([h] * config.feat_layers + [config.agg_dim + 1])
         self.lstm = nn.LSTMCell(self.pooled_dim, config.lstm_hidden)
         self.step_head = nn.Linear(config.lstm_hidden, 1)
-        out_in = self.pooled_dim + (config.lstm_hidden if config.out_reads_marcher else 0)
+        out_in = (self.pooled_dim + (config.lstm_hidden if config.out_reads_marcher else 0)
+                  + (self.ANGLE_FEATURES if config.out_reads_angles else 0))
         self.mlp_out = _mlp([out_in, config.out_hidden, config.out_hidden, 6])
         # Δt = step_head(h) · step_scale; initialised so that `steps` equal jumps end at the
         # hemisphere centre (distance 1), the prior guess for where the object is.
@@ -285,6 +312,24 @@ class UncertaintyNetwork(nn.Module):
         seen = valid.to(h.dtype).sum(1) / refs.mask.to(h.dtype).sum(1, keepdim=True).clamp(min=1.0)
         return torch.cat([mean, var, c_mean, c_var, seen[..., None]], -1)
 
+    def view_angles(self, t: torch.Tensor, frames, refs: References) -> torch.Tensor:
+        """How closely the references saw the points at ``t (V, R, 1)`` along the rays of
+        :meth:`ray_frames` ``(V, R, 3)``: over the references the point projects into, the
+        largest and the mean cosine between the target ray and the reference camera's ray to
+        the point (0 when it projects into none), and the fraction it projects into."""
+        o_ref, d_ref, _ = frames
+        x_ref = o_ref + t[:, None] * d_ref  # (V, K, R, 3); the reference camera is at the origin
+        _, _, valid = project_points(x_ref, refs.intrinsics[:, :, None, :], refs.size())
+        valid = valid & refs.mask[:, :, None]
+        cos = (F.normalize(x_ref, dim=-1) * d_ref).sum(-1)  # (V, K, R)
+        seen = valid.to(cos.dtype)
+        count = seen.sum(1)
+        best = torch.where(valid, cos, torch.full_like(cos, -1.0)).amax(1)
+        best = torch.where(count > 0, best, torch.zeros_like(best))
+        mean = (cos * seen).sum(1) / count.clamp(min=1.0)
+        frac = count / refs.mask.to(cos.dtype).sum(1, keepdim=True).clamp(min=1.0)
+        return torch.stack([best, mean, frac], -1)
+
     def aggregate(self, points: torch.Tensor, directions: torch.Tensor, refs: References) -> torch.Tensor:
         """Pooled feature ``(V, R, pooled_dim)`` at ``points (V, R, 3)`` seen along ``directions``."""
         t = torch.zeros(points.shape[:-1] + (1,), dtype=points.dtype, device=points.device)
@@ -312,6 +357,8 @@ class UncertaintyNetwork(nn.Module):
         agg = self.aggregate_at(t, frames, refs)
         if cfg.out_reads_marcher:
             agg = torch.cat([agg, h.reshape(V, R, -1)], -1)
+        if cfg.out_reads_angles:
+            agg = torch.cat([agg, self.view_angles(t, frames, refs)], -1)
         out = self.mlp_out(agg)
         mu = out[..., :3]
         raw = out[..., 3:]
