@@ -81,7 +81,8 @@ def test_train_writes_log_and_checkpoints_and_resumes_exactly(data_dir, tmp_path
 
 def test_init_starts_from_a_checkpoint_and_may_only_grow_mlp_out(data_dir, tmp_path):
     """``init`` copies the weights of a first run (same architecture, or the same one with
-    ``out_reads_marcher`` switched on); any other architecture is refused by name."""
+    ``out_reads_marcher`` and/or ``out_reads_angles`` switched on); any other architecture
+    is refused by name."""
     from dataclasses import replace
 
     from arm_nbv.errors import CheckpointError
@@ -102,6 +103,10 @@ def test_init_starts_from_a_checkpoint_and_may_only_grow_mlp_out(data_dir, tmp_p
     w = grown.mlp_out[0].weight
     assert w.shape[1] == start["mlp_out.0.weight"].shape[1] + TINY.lstm_hidden
     assert float(w[:, -TINY.lstm_hidden:].abs().max()) > 0  # one step has moved the new weights off zero
+    both_cfg = _cfg(steps=1, model=replace(TINY, out_reads_marcher=True, out_reads_angles=True))
+    train(both_cfg, data_dir, tmp_path / "both", progress=False, init=tmp_path / "grown" / "model.pt")
+    both = load_model(tmp_path / "both" / "model.pt")
+    assert both.config.out_reads_angles and both.mlp_out[0].weight.shape[1] == w.shape[1] + 3
     # a resumed run keeps where its weights came from
     train(_cfg(steps=4), data_dir, tmp_path / "more", progress=False, minutes=0.0, init=tmp_path / "first" / "model.pt")
     train(_cfg(steps=4), data_dir, tmp_path / "more", progress=False, resume=True, init=tmp_path / "first" / "model.pt")
