@@ -7,6 +7,8 @@ vertical axis along x or y) and the rest (table and floor). Per object it prints
 
 - ``err_<part>`` / ``unc_<part>``: the part's share of the views' summed squared error and
   of their summed uncertainty;
+- ``ratio_<part>``: the part's summed squared error over its summed uncertainty (1 where
+  the uncertainty is the expected squared error; the parts' ratios should agree);
 - ``srcc_<part>``: Spearman over the views between the part's uncertainty and its error
   (how well the part alone is ranked);
 - ``if_<part>``: the SRCC the whole view would get had that part's uncertainty followed
@@ -19,7 +21,13 @@ vertical axis along x or y) and the rest (table and floor). Per object it prints
 then the means as one JSON line. The objects need masks and depth: render them with a
 current ``arm-nbv data`` (``--objects 900-905`` and the calibration's ``--seed``).
 
+``--nearest K`` draws each set's references among the test view's K nearest views (by
+viewing direction) as training mostly draws them, instead of anywhere as the protocol
+does; ``--split train`` reads training objects. Together they tell a shift between the
+training's references and the test sets' from a failure to generalise to new objects.
+
     python benchmarks/calibration_parts.py --data data/test_parts --objects 6 --resolution 32
+    python benchmarks/calibration_parts.py --data data/nbv64 --split train --nearest 10
 """
 
 from __future__ import annotations
@@ -55,12 +63,30 @@ def blurred_error_ause(error: np.ndarray, sigma: float) -> float:
     return ause(cv2.GaussianBlur(error.astype(np.float32), (0, 0), sigma), error)
 
 
-def object_parts(renderer, views, sets: int, resolution: int, rng: np.random.Generator,
-                 wall_distance: float, seed: int = 0, blur: float = 1.5) -> dict[str, float]:
-    """The figures of one object (see the module docstring)."""
-    from arm_nbv.evaluation.calibration import ause, downsized, render_test_sets, spearman
+def nearest_references(table: np.ndarray, camera_to_world: np.ndarray, pool: int,
+                       rng: np.random.Generator) -> np.ndarray:
+    """``table`` with each set's references redrawn among its test view's ``pool`` nearest
+    views by viewing direction (the test view itself excluded)."""
+    axes = camera_to_world[:, :3, 2]
+    out = table.copy()
+    refs = table.shape[1] - 1
+    if pool < refs:
+        raise ValueError(f"--nearest must be at least the {refs} references, got {pool}")
+    for row in out:
+        order = [int(i) for i in np.argsort(-(axes @ axes[row[-1]])) if i != row[-1]]
+        row[:-1] = rng.choice(order[:pool], refs, replace=False)
+    return out
 
-    table, res = render_test_sets(renderer, views, sets, 3, resolution, rng, seed=seed)
+
+def object_parts(renderer, views, sets: int, resolution: int, rng: np.random.Generator,
+                 wall_distance: float, seed: int = 0, blur: float = 1.5, nearest: int = 0) -> dict[str, float]:
+    """The figures of one object (see the module docstring)."""
+    from arm_nbv.evaluation.calibration import ause, downsized, draw_test_sets, render_test_sets, spearman
+
+    table = draw_test_sets(len(views.rgb), sets, 3, rng)
+    if nearest:
+        table = nearest_references(table, views.camera_to_world, nearest, rng)
+    table, res = render_test_sets(renderer, views, sets, 3, resolution, seed=seed, table=table)
     err_part = {p: [] for p in PARTS}
     unc_part = {p: [] for p in PARTS}
     mse, unc, ause_model, ause_blur = [], [], [], []
@@ -82,6 +108,7 @@ def object_parts(renderer, views, sets: int, resolution: int, rng: np.random.Gen
         e, c = np.asarray(err_part[part]), np.asarray(unc_part[part])
         row[f"err_{part}"] = float(e.sum() / mse.sum())
         row[f"unc_{part}"] = float(c.sum() / unc.sum())
+        row[f"ratio_{part}"] = float(e.sum() / c.sum()) if c.sum() > 0 else float("nan")
         row[f"srcc_{part}"] = spearman(c, e)
         scale = c.sum() / e.sum() if e.sum() > 0 else 0.0
         row[f"if_{part}"] = spearman(unc - c + e * scale, mse)
@@ -107,14 +134,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--blur", type=float, default=1.5,
                     help="σ [px] of the Gaussian blur of the error map for ause_blurred_error (default: 1.5)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the test sets (default: 0, as eval calibration)")
+    ap.add_argument("--nearest", type=int, default=0,
+                    help="draw the references among the test view's K nearest views (default: 0, anywhere)")
+    ap.add_argument("--split", choices=("test", "train"), default="test",
+                    help="which split's objects to read (default: test, the held-out ones)")
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
     args = ap.parse_args(argv)
 
     set_threads(args.threads)
-    folders = list_objects(args.data, "test")[: args.objects]
+    folders = list_objects(args.data, args.split)[: args.objects]
     if not folders:
-        sys.exit(f"{args.data}: no test-split objects; render some with "
-                 f"`arm-nbv data --out {args.data} --objects 900-905 --views 50 --size 200 --seed 1`")
+        sys.exit(f"{args.data}: no {args.split}-split objects; render some with "
+                 f"`arm-nbv data --out {args.data} --objects {'900-905' if args.split == 'test' else '0-5'} "
+                 "--views 50 --size 200 --seed 1`")
     renderer = Renderer(load_model(args.model))
     rows = []
     for k, folder in enumerate(folders):
@@ -122,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
         if views.mask is None or views.depth is None:
             sys.exit(f"{folder}: no masks or depth on disk; render it again with the current `arm-nbv data`")
         rows.append(object_parts(renderer, views, args.sets, args.resolution, np.random.default_rng([args.seed, k]),
-                                 args.wall_distance, seed=args.seed, blur=args.blur))
+                                 args.wall_distance, seed=args.seed, blur=args.blur, nearest=args.nearest))
     means = {key: float(np.nanmean([r[key] for r in rows])) for key in rows[0] if key != "object"}
     emit(rows + [{"object": "mean", **means}], {**means, "objects": len(rows)},
          title=f"calibration by image part: {len(rows)} held-out objects × {args.sets} sets, "

@@ -6,6 +6,7 @@ import importlib.util
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from arm_nbv.camera import Intrinsics, look_at
 from arm_nbv.data import ObjectViews
@@ -50,3 +51,17 @@ def test_blurring_a_smooth_error_keeps_its_order_and_blurring_speckle_loses_it()
     speckle = np.random.default_rng(0).exponential(size=(32, 32))
     assert parts.blurred_error_ause(speckle, 1.5) > 0.3
     assert parts.blurred_error_ause(speckle, 1e-3) < 1e-6  # no blur: the error ranks itself
+
+
+def test_nearest_references_are_drawn_among_the_test_views_nearest_and_never_the_test_view():
+    # 12 cameras on a ring, 30° apart, all looking at the centre: the 4 nearest of view 0
+    # are views 1, 11 (30°) and 2, 10 (60°)
+    ring = [look_at(np.array([np.cos(a), np.sin(a), 0.5]), np.zeros(3)) for a in np.radians(np.arange(12) * 30.0)]
+    poses = np.stack(ring)
+    table = np.array([[5, 6, 7, 0]] * 40)
+    out = parts.nearest_references(table, poses, 4, np.random.default_rng(0))
+    assert (out[:, 3] == 0).all()
+    assert set(out[:, :3].ravel()) == {1, 2, 10, 11}
+    assert all(len(set(row[:3])) == 3 for row in out)
+    with pytest.raises(ValueError, match="at least the 3 references"):
+        parts.nearest_references(table, poses, 2, np.random.default_rng(0))

@@ -116,14 +116,16 @@ def downsized(views, i: int, resolution: int) -> np.ndarray:
 
 def render_test_sets(renderer, views, sets: int = 100, references: int = 3, resolution: int = 64,
                      rng: np.random.Generator | None = None, steps: int | None = None,
-                     samples: int = 100, seed: int = 0):
+                     samples: int = 100, seed: int = 0, table: np.ndarray | None = None):
     """Draw one object's test sets and render every test view from its references.
 
     Returns ``(table, result)``: the ``(sets, references + 1)`` view indices (the last one is
-    the test view) and the renderer's result, one image per set.
+    the test view) and the renderer's result, one image per set. A ``table`` given is
+    rendered instead of drawing one.
     """
-    rng = rng if rng is not None else np.random.default_rng(seed)
-    table = draw_test_sets(len(views.rgb), sets, references, rng)
+    if table is None:
+        rng = rng if rng is not None else np.random.default_rng(seed)
+        table = draw_test_sets(len(views.rgb), sets, references, rng)
     encoded = renderer.encode(views.rgb, views.camera_to_world, views.intrinsics, views.scene_center,
                               views.scene_radius)
     res = renderer.render(encoded, views.camera_to_world[table[:, references]], (resolution, resolution),
