@@ -29,7 +29,8 @@ from torch import nn
 
 from .config import ModelConfig
 
-__all__ = ["GROWN_INPUTS", "Encoder", "References", "UncertaintyNetwork", "initialise_from", "positional_encoding", "project_points"]
+__all__ = ["GROWN_INPUTS", "Encoder", "References", "UncertaintyNetwork", "initialise_from", "positional_encoding",
+           "project_points"]
 
 
 class Encoder(nn.Module):
