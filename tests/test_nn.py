@@ -165,6 +165,14 @@ def test_photo_consistency_pools_the_raw_colours_and_the_share_of_references_tha
     np.testing.assert_allclose(b[-4:-1].numpy(), 0.0, atol=1e-6)
 
 
+def _three_reference_render(model, seed: int):
+    """Two 8×8 target views rendered by ``model`` from three random 16×16 references."""
+    intr = Intrinsics.from_fov(16, 16, 60.0)
+    poses = _poses(5, center=(0, 0, 0), radius=1.0)
+    imgs = np.random.default_rng(seed).random((5, 16, 16, 3)).astype(np.float32)
+    return render(imgs[:3], poses[:3], intr, poses[3:], (8, 8), model, scene_center=(0, 0, 0), scene_radius=1.0)
+
+
 @torch.no_grad()
 def test_a_model_grown_to_read_the_marcher_state_starts_as_the_model_it_grew_from():
     """``initialise_from`` gives MLP_out zero weight on the marcher state it gains, so the
@@ -178,16 +186,12 @@ def test_a_model_grown_to_read_the_marcher_state_starts_as_the_model_it_grew_fro
     grown = UncertaintyNetwork(replace(TINY, out_reads_marcher=True)).eval()
     assert grown.mlp_out[0].in_features == start.mlp_out[0].in_features + TINY.lstm_hidden
     initialise_from(grown, start)
-    intr = Intrinsics.from_fov(16, 16, 60.0)
-    poses = _poses(4, center=(0, 0, 0), radius=1.0)
-    imgs = np.random.default_rng(2).random((4, 16, 16, 3)).astype(np.float32)
-    a = render(imgs[:3], poses[:3], intr, poses[3:], (8, 8), start, scene_center=(0, 0, 0), scene_radius=1.0)
-    b = render(imgs[:3], poses[:3], intr, poses[3:], (8, 8), grown, scene_center=(0, 0, 0), scene_radius=1.0)
+    a, b = _three_reference_render(start, seed=2), _three_reference_render(grown, seed=2)
     np.testing.assert_allclose(b.rgb, a.rgb, atol=1e-6)
     np.testing.assert_allclose(b.uncertainty, a.uncertainty, atol=1e-7)
     np.testing.assert_allclose(b.depth, a.depth, atol=1e-6)
     grown.mlp_out[0].weight[:, -TINY.lstm_hidden:] = 0.5
-    c = render(imgs[:3], poses[:3], intr, poses[3:], (8, 8), grown, scene_center=(0, 0, 0), scene_radius=1.0)
+    c = _three_reference_render(grown, seed=2)
     assert np.abs(c.uncertainty - a.uncertainty).max() > 1e-4
     np.testing.assert_allclose(c.depth, a.depth, atol=1e-6)  # the march itself is untouched
     with pytest.raises(ValueError, match="out_reads_marcher"):
@@ -208,22 +212,17 @@ def test_a_marcher_reading_model_grown_to_read_the_view_angles_starts_as_it_was(
     grown = UncertaintyNetwork(replace(march, out_reads_angles=True)).eval()
     assert grown.mlp_out[0].in_features == start.mlp_out[0].in_features + UncertaintyNetwork.ANGLE_FEATURES
     initialise_from(grown, start)
-    intr = Intrinsics.from_fov(16, 16, 60.0)
-    poses = _poses(5, center=(0, 0, 0), radius=1.0)
-    imgs = np.random.default_rng(3).random((5, 16, 16, 3)).astype(np.float32)
-    a = render(imgs[:3], poses[:3], intr, poses[3:], (8, 8), start, scene_center=(0, 0, 0), scene_radius=1.0)
-    b = render(imgs[:3], poses[:3], intr, poses[3:], (8, 8), grown, scene_center=(0, 0, 0), scene_radius=1.0)
+    a, b = _three_reference_render(start, seed=3), _three_reference_render(grown, seed=3)
     np.testing.assert_allclose(b.rgb, a.rgb, atol=1e-6)
     np.testing.assert_allclose(b.uncertainty, a.uncertainty, atol=1e-7)
     grown.mlp_out[0].weight[:, -UncertaintyNetwork.ANGLE_FEATURES:] = 0.5
-    c = render(imgs[:3], poses[:3], intr, poses[3:], (8, 8), grown, scene_center=(0, 0, 0), scene_radius=1.0)
+    c = _three_reference_render(grown, seed=3)
     assert np.abs(c.uncertainty - a.uncertainty).max() > 1e-4
     # from a model with neither input, both can be switched on at once
     bare = UncertaintyNetwork(TINY).eval()
     both = UncertaintyNetwork(replace(march, out_reads_angles=True)).eval()
     initialise_from(both, bare)
-    d = render(imgs[:3], poses[:3], intr, poses[3:], (8, 8), bare, scene_center=(0, 0, 0), scene_radius=1.0)
-    e = render(imgs[:3], poses[:3], intr, poses[3:], (8, 8), both, scene_center=(0, 0, 0), scene_radius=1.0)
+    d, e = _three_reference_render(bare, seed=3), _three_reference_render(both, seed=3)
     np.testing.assert_allclose(e.uncertainty, d.uncertainty, atol=1e-7)
 
 
