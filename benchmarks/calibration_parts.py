@@ -63,18 +63,20 @@ def blurred_error_ause(error: np.ndarray, sigma: float) -> float:
     return ause(cv2.GaussianBlur(error.astype(np.float32), (0, 0), sigma), error)
 
 
-def nearest_references(table: np.ndarray, camera_to_world: np.ndarray, pool: int,
+def nearest_references(table: np.ndarray, camera_to_world: np.ndarray, center: np.ndarray, pool: int,
                        rng: np.random.Generator) -> np.ndarray:
     """``table`` with each set's references redrawn among its test view's ``pool`` nearest
-    views by viewing direction (the test view itself excluded)."""
-    axes = camera_to_world[:, :3, 2]
-    out = table.copy()
+    views by direction from ``center`` (the test view itself excluded), as training draws
+    them (:func:`arm_nbv.nn.render.nearest_references`)."""
+    from arm_nbv.nn.render import nearest_references as nearest
+
     refs = table.shape[1] - 1
     if pool < refs:
         raise ValueError(f"--nearest must be at least the {refs} references, got {pool}")
-    for row in out:
-        order = [int(i) for i in np.argsort(-(axes @ axes[row[-1]])) if i != row[-1]]
-        row[:-1] = rng.choice(order[:pool], refs, replace=False)
+    order = nearest(camera_to_world, camera_to_world[table[:, -1]], center, pool + 1)
+    out = table.copy()
+    for row, near in zip(out, order):
+        row[:-1] = rng.choice(near[near != row[-1]][:pool], refs, replace=False)
     return out
 
 
@@ -85,7 +87,7 @@ def object_parts(renderer, views, sets: int, resolution: int, rng: np.random.Gen
 
     table = draw_test_sets(len(views.rgb), sets, 3, rng)
     if nearest:
-        table = nearest_references(table, views.camera_to_world, nearest, rng)
+        table = nearest_references(table, views.camera_to_world, views.scene_center, nearest, rng)
     table, res = render_test_sets(renderer, views, sets, 3, resolution, seed=seed, table=table)
     err_part = {p: [] for p in PARTS}
     unc_part = {p: [] for p in PARTS}
@@ -157,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
                                  args.wall_distance, seed=args.seed, blur=args.blur, nearest=args.nearest))
     means = {key: float(np.nanmean([r[key] for r in rows])) for key in rows[0] if key != "object"}
     emit(rows + [{"object": "mean", **means}], {**means, "objects": len(rows)},
-         title=f"calibration by image part: {len(rows)} held-out objects × {args.sets} sets, "
+         title=f"calibration by image part: {len(rows)} {args.split}-split objects × {args.sets} sets, "
                f"{args.resolution}×{args.resolution} px")
     return 0
 

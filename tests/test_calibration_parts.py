@@ -59,9 +59,9 @@ def test_nearest_references_are_drawn_among_the_test_views_nearest_and_never_the
     ring = [look_at(np.array([np.cos(a), np.sin(a), 0.5]), np.zeros(3)) for a in np.radians(np.arange(12) * 30.0)]
     poses = np.stack(ring)
     table = np.array([[5, 6, 7, 0]] * 40)
-    out = parts.nearest_references(table, poses, 4, np.random.default_rng(0))
+    out = parts.nearest_references(table, poses, np.zeros(3), 4, np.random.default_rng(0))
     assert (out[:, 3] == 0).all()
     assert set(out[:, :3].ravel()) == {1, 2, 10, 11}
     assert all(len(set(row[:3])) == 3 for row in out)
     with pytest.raises(ValueError, match="at least the 3 references"):
-        parts.nearest_references(table, poses, 2, np.random.default_rng(0))
+        parts.nearest_references(table, poses, np.zeros(3), 2, np.random.default_rng(0))
