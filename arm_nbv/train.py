@@ -5,7 +5,8 @@ reference views (``min_references``–``max_references``; half of the time among
 target's nearest views by direction, as a planner picks them, else anywhere), and
 ``rays_per_object`` random pixels of the target. The loss is the logistic-normal NLL
 (paper Eq. 2) averaged over the rays, plus (``depth_weight``) an auxiliary L1 loss on
-the marcher's final distance against the rendered depth. Adam with a linear warm-up and a cosine decay of
+the marcher's final distance against the rendered depth and, if ``view_weight`` > 0, a
+view-level calibration term on each target view's mean uncertainty. Adam with a linear warm-up and a cosine decay of
 the learning rate over ``steps`` (see the model card for why not the paper's 1e-5).
 
 The run folder ``--out`` holds ``train_config.json`` (the resolved settings),
@@ -39,7 +40,7 @@ from .nn.checkpoint import model_from_checkpoint, read_checkpoint, save_checkpoi
 from .nn.config import ModelConfig
 from .nn.methods import METHODS, build_model, check_method, read_method_checkpoint, save_method_checkpoint
 from .nn.methods import training_loss as method_training_loss
-from .nn.loss import logistic_normal_nll
+from .nn.loss import logistic_normal_nll, view_calibration_loss
 from .nn.network import References, UncertaintyNetwork, initialise_from
 from .nn.runtime import set_threads
 from .nn.render import normalise_poses
@@ -82,6 +83,13 @@ class TrainConfig:
     nll_beta: float = 0.0
     """β of the β-NLL weighting of Eq. 2 (:func:`arm_nbv.nn.loss.logistic_normal_nll`); 0 is
     the paper's loss."""
+    view_weight: float = 0.0
+    """Weight of a view-level calibration term (:func:`arm_nbv.nn.loss.view_calibration_loss`):
+    each target view's mean uncertainty over its rays against their mean squared error, on
+    a log scale, training the variance only. Not in the paper (0: Eq. 2 alone); it asks
+    for what a planner reads, a view's mean uncertainty that ranks as its error does."""
+    view_samples: int = 64
+    """Logit-normal draws per channel for that term."""
     object_rays: float = 0.0
     """Fraction of each object's rays drawn among the pixels where the target view sees the
     object (its mask), the rest uniformly over the image; 0 draws all uniformly. The object
@@ -115,6 +123,8 @@ class TrainConfig:
             raise ValueError(f"object_rays is a fraction in [0, 1], got {self.object_rays}")
         if any(not isinstance(m, str) or not m for m in self.train_only):
             raise ValueError(f"train_only names modules of the network, got {self.train_only!r}")
+        if self.view_weight < 0 or self.view_samples < 2:
+            raise ValueError(f"need view_weight ≥ 0 and view_samples ≥ 2, got {self.view_weight}, {self.view_samples}")
         if self.depth_weight < 0 or not 0.0 <= self.nll_beta <= 1.0:
             raise ValueError(f"need depth_weight ≥ 0 and 0 ≤ nll_beta ≤ 1, got {self.depth_weight}, {self.nll_beta}")
 
@@ -185,6 +195,9 @@ class Trainer:
         self.device = device
         torch.manual_seed(cfg.seed)
         self.method = check_method(method)  # ours, or a baseline of Table I (arm_nbv.nn.methods)
+        if cfg.view_weight > 0 and self.method != "ours":
+            raise ArmNbvError(f"--view-weight calibrates the logit-normal uncertainty of --method ours; "
+                              f"{self.method} has its own loss (use --view-weight 0)")
         self.model = (model or build_model(method, cfg.model)).to(device).train()
         if cfg.train_only:
             modules = dict(self.model.named_children())
@@ -254,19 +267,26 @@ class Trainer:
             drawn=drawn,  # per object: (object, target view, pixel indices, reference views)
         )
 
-    def forward(self, batch) -> tuple[torch.Tensor, torch.Tensor]:
+    def references(self, batch) -> References:
+        """The encoded references of a batch (:meth:`sample_batch`), as the network reads them."""
         S, K = batch["w2c"].shape[:2]
-        maps = self.model.sampling_map(batch["images"])
-        refs = References(
-            maps=maps, rgb=batch["images"] if self.model.config.use_reference_rgb else None,
+        return References(
+            maps=self.model.sampling_map(batch["images"]),
+            rgb=batch["images"] if self.model.config.use_reference_rgb else None,
             image_size=tuple(batch["images"].shape[-2:]), rotation=batch["w2c"][..., :3, :3],
             translation=batch["w2c"][..., :3, 3], intrinsics=self._k.expand(S, K, 4),
             mask=torch.ones(S, K, dtype=torch.bool, device=self.device),
         )
+
+    def forward(self, batch) -> tuple[torch.Tensor, torch.Tensor]:
+        refs = self.references(batch)
         if self.method == "ours":
             mu, logvar, t = self.model(batch["origins"], batch["dirs"], refs)
             loss = logistic_normal_nll(mu, logvar, batch["target"], beta=self.cfg.nll_beta).mean()
             mse = ((torch.sigmoid(mu) - batch["target"]) ** 2).mean()
+            if self.cfg.view_weight > 0:
+                view = view_calibration_loss(mu, logvar, batch["target"], self.cfg.view_samples).mean()
+                loss = loss + self.cfg.view_weight * view
         else:  # a baseline: its own network or loss, everything else alike
             loss, mse, t = method_training_loss(self.method, self.model, batch["origins"], batch["dirs"], refs,
                                                 batch["target"])
@@ -430,6 +450,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"weight of the auxiliary depth L1 loss (default: {d.depth_weight}; 0: colour only)")
     parser.add_argument("--nll-beta", type=float, default=d.nll_beta,
                         help=f"β-NLL exponent on Eq. 2 (default: {d.nll_beta}, the paper's loss)")
+    parser.add_argument("--view-weight", type=float, default=d.view_weight,
+                        help="weight of a view-level calibration term: each target view's mean uncertainty against "
+                             f"its mean squared error, on a log scale (default: {d.view_weight}: Eq. 2 alone)")
     parser.add_argument("--object-rays", type=float, default=d.object_rays,
                         help=f"fraction of the rays drawn on the object's pixels (default: {d.object_rays}: all uniform)")
     parser.add_argument("--nearest-probability", type=float, default=d.nearest_probability,
@@ -467,7 +490,7 @@ def main(args: argparse.Namespace) -> int:
         cfg = TrainConfig(model=model_cfg, steps=args.steps, lr=args.lr, lr_min=args.lr_min,
                           objects_per_batch=args.batch_objects, rays_per_object=args.rays, seed=args.seed,
                           checkpoint_minutes=args.checkpoint_minutes, depth_weight=args.depth_weight,
-                          nll_beta=args.nll_beta, object_rays=args.object_rays,
+                          nll_beta=args.nll_beta, object_rays=args.object_rays, view_weight=args.view_weight,
                           nearest_probability=args.nearest_probability,
                           train_only=tuple(m.strip() for m in args.train_only.split(",") if m.strip()))
     except ValueError as exc:

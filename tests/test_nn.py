@@ -11,6 +11,7 @@ import torch
 from arm_nbv.camera import Intrinsics, invert_pose, look_at, project
 from arm_nbv.nn import (ModelConfig, Renderer, UncertaintyNetwork, estimate_scene, logistic_normal_nll,
                         nearest_references, project_points, render, sample_colour)
+from arm_nbv.nn.loss import view_calibration_loss
 
 TINY = ModelConfig(input_height=16, input_width=16, encoder_channels=(8, 8), feature_dim=8, pe_frequencies=2,
                    feat_hidden=16, agg_dim=8, lstm_hidden=8, out_hidden=16, steps=4)
@@ -65,6 +66,36 @@ def test_loss_is_minimal_at_the_true_logit_mean():
     at = logistic_normal_nll(torch.full((1, 3), logit), logvar, y)
     for off in (-0.3, 0.2):
         assert logistic_normal_nll(torch.full((1, 3), logit + off), logvar, y) > at
+
+
+def test_view_calibration_term_matches_each_views_mean_uncertainty_to_its_error_through_the_variance_alone():
+    gen = torch.Generator().manual_seed(0)
+    mu = torch.randn(2, 64, 3, generator=gen, requires_grad=True)
+    target = torch.rand(2, 64, 3, generator=gen)
+    logvar = torch.full((2, 64, 3), -6.0, requires_grad=True)  # far too sure: ū ≪ ē
+    term = view_calibration_loss(mu, logvar, target, samples=32, generator=torch.Generator().manual_seed(1))
+    z = torch.randn((32, 2, 64, 3), generator=torch.Generator().manual_seed(1))
+    c = torch.sigmoid(mu.detach() + math.exp(-3.0) * z)  # the same draws by hand
+    unc = c.var(0, unbiased=True).mean((1, 2))
+    err = ((c.mean(0) - target) ** 2).mean((1, 2))
+    assert term.shape == (2,)
+    assert torch.allclose(term, (torch.log(unc + 1e-5) - torch.log(err + 1e-5)) ** 2)
+    assert torch.all(term > 20)  # ū/ē ≈ e^-5
+    term.sum().backward()
+    assert mu.grad is None  # the mean colour does not learn from it
+    assert (logvar.grad < 0).all()  # every variance is pushed up
+    # Adam on the variance alone brings each view's ratio to 1
+    logvar = torch.full((2, 64, 3), -6.0, requires_grad=True)
+    opt = torch.optim.Adam([logvar], lr=0.1)
+    for _ in range(400):
+        opt.zero_grad()
+        view_calibration_loss(mu.detach(), logvar, target).mean().backward()
+        opt.step()
+    rgb, unc = sample_colour(mu.detach(), logvar.detach(), 2000, torch.Generator().manual_seed(2))
+    ratio = unc.mean(1) / ((rgb - target) ** 2).mean((1, 2))
+    assert torch.all((ratio - 1).abs() < 0.05), ratio  # 1.01 and 1.006 here
+    with pytest.raises(ValueError, match="views, rays, 3"):
+        view_calibration_loss(mu[0], logvar[0], target[0])
 
 
 def test_uncertainty_within_bounds_and_matches_logit_normal():

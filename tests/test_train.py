@@ -11,6 +11,7 @@ import torch
 from arm_nbv.config import to_dict
 from arm_nbv.data import DataOptions, list_objects, load_object, object_list, render_dataset
 from arm_nbv.nn import ModelConfig, load_model
+from arm_nbv.nn.loss import view_calibration_loss
 from arm_nbv.train import TrainConfig, Trainer, TrainingData, train
 
 TINY = ModelConfig(input_height=16, input_width=16, encoder_channels=(8, 8), feature_dim=8, pe_frequencies=2,
@@ -162,6 +163,28 @@ def test_loss_settings_are_checked():
             _cfg(**bad)
     with pytest.raises(ValueError, match="nearest_probability"):
         _cfg(nearest_probability=1.2)
+    with pytest.raises(ValueError, match="view_weight"):
+        _cfg(view_weight=-1.0)
+
+
+def test_view_weight_adds_the_view_term_to_the_loss(data_dir):
+    torch.set_num_threads(1)
+    data = TrainingData(list_objects(data_dir), 16, 16, progress=False)
+    losses = {}
+    for w in (0.0, 2.0):
+        trainer = Trainer(_cfg(view_weight=w, seed=3), data, torch.device("cpu"))
+        batch = trainer.sample_batch()
+        torch.manual_seed(0)
+        losses[w] = trainer.forward(batch)[0].item()
+        mu, logvar, _ = trainer.model(batch["origins"], batch["dirs"], trainer.references(batch))
+    torch.manual_seed(0)  # the same draws as the forward above
+    view = view_calibration_loss(mu, logvar, batch["target"], 64).mean().item()
+    assert view > 0.01
+    assert losses[2.0] - losses[0.0] == pytest.approx(2.0 * view, rel=1e-4)
+    from arm_nbv.errors import ArmNbvError
+
+    with pytest.raises(ArmNbvError, match="--view-weight calibrates .* entropy has its own loss"):
+        Trainer(_cfg(view_weight=1.0), data, torch.device("cpu"), method="entropy")
 
 
 def test_references_come_from_the_nearest_pool_with_that_probability(data_dir):

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["CLAMP", "logistic_normal_nll", "sample_colour"]
+__all__ = ["CLAMP", "logistic_normal_nll", "sample_colour", "view_calibration_loss"]
 
 CLAMP = (0.001, 0.999)
 """Ground-truth channel values are clamped to this range before the logit."""
@@ -64,3 +64,38 @@ def sample_colour(
     rgb = c.mean(0)
     var = c.var(0, unbiased=False) if samples > 1 else torch.zeros_like(rgb)
     return rgb, var.mean(-1).clamp(0.0, 0.25)
+
+
+def view_calibration_loss(mu: torch.Tensor, logvar: torch.Tensor, target: torch.Tensor, samples: int = 64,
+                          eps: float = 1e-5, generator: torch.Generator | None = None) -> torch.Tensor:
+    """Squared log ratio of each view's mean uncertainty to its mean squared error.
+
+    A planner ranks views by their mean uncertainty (:func:`sample_colour`, averaged over
+    the view's pixels), so what it needs is that this mean follows the view's error; Eq. 2
+    asks it of every pixel on its own, in logit space. This term asks it of the view: for
+    each view (leading index), ``(log(ū + eps) − log(ē + eps))²`` with ``ū`` the mean over
+    its rays of the (unbiased) variance of ``samples`` reparameterised logit-normal draws,
+    averaged over channels, and ``ē`` the mean squared error of their mean colour against
+    ``target``. Only the variance learns from it: μ enters detached and ``ē`` is a
+    constant, so the term cannot lower itself by rendering worse. With ``samples`` draws
+    the sampled mean colour's own noise adds about ``ū / samples`` to ``ē``.
+
+    Args:
+        mu, logvar: ``(V, R, 3)``: V views of R rays each.
+        target: ground-truth colour ``(V, R, 3)`` in [0, 1].
+        samples: logit-normal draws per channel (≥ 2).
+        eps: added to both means before the log (well below a view's typical error).
+        generator: seeds the draws.
+
+    Returns:
+        the term of every view ``(V,)``; average it for a batch.
+    """
+    if mu.dim() != 3:
+        raise ValueError(f"expected (views, rays, 3), got {tuple(mu.shape)}")
+    if samples < 2:
+        raise ValueError(f"samples must be ≥ 2, got {samples}")
+    z = torch.randn((samples, *mu.shape), generator=generator, dtype=mu.dtype, device=mu.device)
+    c = torch.sigmoid(mu.detach() + torch.exp(0.5 * logvar) * z)
+    unc = c.var(0, unbiased=True).mean(-1).mean(-1)
+    err = ((c.mean(0).detach() - target) ** 2).mean((-2, -1))
+    return (torch.log(unc + eps) - torch.log(err + eps)) ** 2
