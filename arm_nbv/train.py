@@ -6,8 +6,9 @@ target's nearest views by direction, as a planner picks them, else anywhere), an
 ``rays_per_object`` random pixels of the target. The loss is the logistic-normal NLL
 (paper Eq. 2) averaged over the rays, plus (``depth_weight``) an auxiliary L1 loss on
 the marcher's final distance against the rendered depth and, if ``view_weight`` > 0, a
-view-level calibration term on each target view's mean uncertainty. Adam with a linear warm-up and a cosine decay of
-the learning rate over ``steps`` (see the model card for why not the paper's 1e-5).
+view-level calibration term on each target view's mean uncertainty. Adam with a linear
+warm-up and a cosine decay of the learning rate over ``steps`` (see the model card for
+why not the paper's 1e-5).
 
 The run folder ``--out`` holds ``train_config.json`` (the resolved settings),
 ``log.csv`` (step, time, lr, loss, PSNR of the mean colour, depth L1), ``last.pt`` (weights,
