@@ -36,9 +36,9 @@ def test_uncertainty_ranks_the_error_on_held_out_objects(held_out):
     results = [calibrate_object(renderer, views, sets=40, references=3, resolution=24,
                                 rng=np.random.default_rng(k)) for k, views in enumerate(held_out)]
     assert all(v.split == "test" for v in held_out)
-    # Measured with the shipped model: 0.81 here (0.78 and 0.83), 0.84 on average over 20
-    # held-out objects (32 px, 100 sets); the model shipped before it (two schedules) scored
-    # 0.72 here, the one before that (one schedule) 0.50, and a model whose uncertainty says
+    # Measured with the shipped model: 0.80 here (0.78 and 0.81), 0.84 on average over 20
+    # held-out objects (32 px, 100 sets); the models shipped before it scored 0.81 (three
+    # schedules), 0.72 (two) and 0.50 (one) here, and a model whose uncertainty says
     # nothing scores 0 ± 0.16.
     srcc = np.mean([r.srcc for r in results])
     assert srcc > 0.7, [r.srcc for r in results]

@@ -41,9 +41,8 @@ class ModelConfig:
     own ray: over the references whose image it projects into, the largest and the mean
     cosine between the target ray and the reference's ray to the point, and the fraction
     of references it projects into. A depth error moves a point's projection the more,
-    the wider that angle, so the colour error it causes grows with it. (Not in the shipped
-    model: grown onto it, it improved AUSE but not the planner's choices; see the model
-    card.)"""
+    the wider that angle, so the colour error it causes grows with it. (The shipped model
+    reads it, grown on in its fourth stage; see the model card.)"""
     pe_frequencies: int = 6
     """Octaves of the positional encoding γ of the point in each reference's frame."""
     feat_hidden: int = 64
