@@ -147,8 +147,8 @@ def main(argv: list[str] | None = None) -> int:
     folders = list_objects(args.data, args.split)[: args.objects]
     if not folders:
         sys.exit(f"{args.data}: no {args.split}-split objects; render some with "
-                 f"`arm-nbv data --out {args.data} --objects {'900-905' if args.split == 'test' else '0-5'} "
-                 "--views 50 --size 200 --seed 1`")
+                 f"`arm-nbv data --out {args.data} --objects "
+                 f"{'900-905 --views 50 --size 200 --seed 1' if args.split == 'test' else '0-5 --views 50 --size 64 --seed 0'}`")
     renderer = Renderer(load_model(args.model))
     rows = []
     for k, folder in enumerate(folders):

@@ -10,6 +10,7 @@ import torch
 
 from arm_nbv.config import to_dict
 from arm_nbv.data import DataOptions, list_objects, load_object, object_list, render_dataset
+from arm_nbv.errors import ArmNbvError
 from arm_nbv.nn import ModelConfig, load_model
 from arm_nbv.nn.loss import view_calibration_loss
 from arm_nbv.train import TrainConfig, Trainer, TrainingData, train
@@ -121,8 +122,6 @@ def test_init_starts_from_a_checkpoint_and_may_only_grow_mlp_out(data_dir, tmp_p
 
 
 def test_train_only_moves_those_modules_and_keeps_the_rest(data_dir):
-    from arm_nbv.errors import ArmNbvError
-
     torch.set_num_threads(1)
     data = TrainingData(list_objects(data_dir), 16, 16, progress=False)
     tr = Trainer(_cfg(train_only=("mlp_out",)), data, torch.device("cpu"))
@@ -181,8 +180,6 @@ def test_view_weight_adds_the_view_term_to_the_loss(data_dir):
     view = view_calibration_loss(mu, logvar, batch["target"], 64).mean().item()
     assert view > 0.01
     assert losses[2.0] - losses[0.0] == pytest.approx(2.0 * view, rel=1e-4)
-    from arm_nbv.errors import ArmNbvError
-
     with pytest.raises(ArmNbvError, match="--view-weight calibrates .* entropy has its own loss"):
         Trainer(_cfg(view_weight=1.0), data, torch.device("cpu"), method="entropy")
 

@@ -96,6 +96,6 @@ def view_calibration_loss(mu: torch.Tensor, logvar: torch.Tensor, target: torch.
         raise ValueError(f"samples must be ≥ 2, got {samples}")
     z = torch.randn((samples, *mu.shape), generator=generator, dtype=mu.dtype, device=mu.device)
     c = torch.sigmoid(mu.detach() + torch.exp(0.5 * logvar) * z)
-    unc = c.var(0, unbiased=True).mean(-1).mean(-1)
+    unc = c.var(0, unbiased=True).mean((-2, -1))
     err = ((c.mean(0).detach() - target) ** 2).mean((-2, -1))
     return (torch.log(unc + eps) - torch.log(err + eps)) ** 2
