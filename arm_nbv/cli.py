@@ -32,6 +32,7 @@ BENCHES = {
     "sim": "wrist-camera capture and trajectory execution speed",
     "render": "scoring 50 candidates with the uncertainty renderer",
     "mission": "a whole 20-view UR5 car mission",
+    "train": "training throughput: one process against data-parallel ones",
 }
 
 

@@ -17,6 +17,13 @@ optimizer and generator states: ``--resume`` continues from it exactly) and
 ``checkpoint_minutes`` and at the end. ``--minutes`` stops early (the schedule does not
 change, so a run cut by time is a prefix of the full run); same seed and settings, same
 result for the same number of steps on the same machine.
+
+``--processes N`` trains data-parallel on the CPU: N spawned processes (gloo) draw the
+same batches from one seed, each builds and differentiates its N-th of the step's objects,
+and one all-reduce per step averages their gradients, so every process takes the step one
+process would have taken (to float rounding; the view term's random draws differ). The
+first process logs and writes the checkpoints; a run resumes with any number of processes.
+``arm-nbv bench train`` measures what it buys against ``--threads``.
 """
 
 from __future__ import annotations
@@ -190,10 +197,18 @@ class Trainer:
     """One training run: model, optimizer, generator state, the step counter."""
 
     def __init__(self, cfg: TrainConfig, data: TrainingData, device: torch.device, model: UncertaintyNetwork | None = None,
-                 method: str = "ours"):
+                 method: str = "ours", rank: int = 0, world: int = 1):
         self.cfg = cfg
         self.data = data
         self.device = device
+        if world < 1 or not 0 <= rank < world:
+            raise ValueError(f"need 0 ≤ rank < world, got rank {rank} of {world}")
+        if cfg.objects_per_batch % world:
+            raise ArmNbvError(f"{world} processes split a step's {cfg.objects_per_batch} objects evenly: "
+                              f"choose --batch-objects a multiple of --processes")
+        self.rank, self.world = rank, world
+        per = cfg.objects_per_batch // world
+        self._mine = range(rank * per, (rank + 1) * per)  # this process's objects of every step
         torch.manual_seed(cfg.seed)
         self.method = check_method(method)  # ours, or a baseline of Table I (arm_nbv.nn.methods)
         if cfg.view_weight > 0 and self.method != "ours":
@@ -210,7 +225,9 @@ class Trainer:
                 p.requires_grad_(name.split(".")[0] in cfg.train_only)
         self._trainable = [p for p in self.model.parameters() if p.requires_grad]
         self.optimizer = torch.optim.Adam(self._trainable, lr=cfg.lr, weight_decay=cfg.weight_decay)
-        self.rng = np.random.default_rng(cfg.seed)
+        self.rng = np.random.default_rng(cfg.seed)  # the same stream in every process: the same batches
+        if rank:  # the view term's draws (torch's generator) differ between processes
+            torch.manual_seed(cfg.seed + 7919 * rank)
         self.step = 0
         k = data.intrinsics
         self._k = torch.tensor([k.fx, k.fy, k.cx, k.cy], dtype=torch.float32, device=device)
@@ -223,14 +240,17 @@ class Trainer:
         return cfg.lr_min + 0.5 * (cfg.lr - cfg.lr_min) * (1.0 + math.cos(math.pi * frac))
 
     def sample_batch(self):
-        """References, rays and target colours of one step (drawn from ``self.rng``)."""
+        """References, rays and target colours of one step (drawn from ``self.rng``).
+
+        Every process of a data-parallel run draws the whole step, so their generators stay
+        in step, and builds the tensors of its own share of the objects only."""
         cfg, data, rng = self.cfg, self.data, self.rng
         K = int(rng.integers(cfg.min_references, cfg.max_references + 1))
         objs = rng.integers(0, len(data), cfg.objects_per_batch)
         ref_imgs, ref_w2c, origins, dirs, targets, depths, drawn = [], [], [], [], [], [], []
         H, W = data.images[0].shape[-2:]
         n_on = round(cfg.object_rays * cfg.rays_per_object)  # rays per object drawn on its mask
-        for o in objs:
+        for i, o in enumerate(objs):
             V = len(data.images[o])
             tgt = int(rng.integers(V))
             others = np.delete(np.arange(V), tgt)
@@ -242,12 +262,14 @@ class Trainer:
             refs = rng.choice(pool, size=min(K, len(pool)), replace=False)
             if len(refs) < K:  # objects with very few views: repeat (weights stay normalised)
                 refs = np.resize(refs, K)
-            ref_imgs.append(data.images[o][refs])
-            ref_w2c.append(torch.linalg.inv(data.poses[o][refs]))
             pix = torch.as_tensor(rng.integers(0, H * W, cfg.rays_per_object))
             on = data.object_pixels[o][tgt] if n_on else ()
             if len(on):  # a view that misses the object keeps its uniform draw
                 pix[:n_on] = on[torch.as_tensor(rng.integers(0, len(on), n_on))].long()
+            if i not in self._mine:  # another process's object: drawn, not built
+                continue
+            ref_imgs.append(data.images[o][refs])
+            ref_w2c.append(torch.linalg.inv(data.poses[o][refs]))
             T = data.poses[o][tgt]
             d = data.pixel_directions[pix] @ T[:3, :3].T
             dirs.append(d / d.norm(dim=-1, keepdim=True))
@@ -259,7 +281,7 @@ class Trainer:
         dev = self.device
         imgs = torch.stack(ref_imgs).to(dev).float().div_(255.0)  # (S, K, 3, H, W)
         w2c = torch.stack(ref_w2c).to(dev)
-        S = len(objs)
+        S = len(ref_w2c)
         return dict(
             images=imgs.reshape(S * K, 3, H, W), w2c=w2c, K=K,
             origins=torch.stack(origins).to(dev), dirs=torch.stack(dirs).to(dev),
@@ -305,11 +327,33 @@ class Trainer:
         loss, mse = self.forward(batch)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
+        loss, mse = loss.item(), mse.item()
+        if self.world > 1:
+            loss, mse = self._average_over_processes(loss, mse)
         if self.cfg.grad_clip > 0:
             torch.nn.utils.clip_grad_norm_(self._trainable, self.cfg.grad_clip)
         self.optimizer.step()
         self.step += 1
-        return loss.item(), mse.item()
+        return loss, mse
+
+    def _average_over_processes(self, loss: float, mse: float) -> tuple[float, float]:
+        """Average the gradients and the step's figures over the processes, in one message.
+
+        Each process's loss is the mean over its equal share of the step's objects, so the
+        average is the gradient of the whole step's mean: what one process would compute."""
+        import torch.distributed as dist
+
+        grads = [p.grad if p.grad is not None else torch.zeros_like(p) for p in self._trainable]
+        figures = torch.tensor([loss, mse, self._last_depth_l1], dtype=grads[0].dtype, device=grads[0].device)
+        flat = torch.cat([g.reshape(-1) for g in grads] + [figures])
+        dist.all_reduce(flat)
+        flat /= self.world
+        offset = 0
+        for p, g in zip(self._trainable, grads):
+            p.grad = flat[offset:offset + g.numel()].view_as(p).clone()
+            offset += g.numel()
+        loss, mse, self._last_depth_l1 = flat[offset:].tolist()
+        return loss, mse
 
     def state(self) -> dict:
         return {"optimizer": self.optimizer.state_dict(), "rng": json.dumps(self.rng.bit_generator.state),
@@ -333,32 +377,124 @@ def _write_checkpoints(trainer: Trainer, out: Path, meta: dict) -> None:
 
 def train(cfg: TrainConfig, data_dir: str | os.PathLike, out: str | os.PathLike, minutes: float | None = None,
           device: str | None = None, resume: bool = False, progress: bool = True, command: str = "",
-          max_objects: int | None = None, method: str = "ours", init: str | os.PathLike | None = None) -> dict:
+          max_objects: int | None = None, method: str = "ours", init: str | os.PathLike | None = None,
+          processes: int = 1) -> dict:
     """Run (or resume) training; returns a summary (steps, wall time, final losses).
 
     ``init``: start from the weights of this checkpoint (same architecture) instead of a
     random initialisation (a second schedule after a first run); the optimizer starts fresh.
-    """
-    from tqdm import tqdm
 
+    ``processes`` > 1 trains data-parallel on the CPU: that many processes (each with
+    torch's current thread count) share every step's objects, average their gradients and
+    take the same step; the run is the one-process run up to float rounding and the view
+    term's draws, in about 1/``processes`` of the time.
+    """
     from .data import list_objects
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    if processes < 1:
+        raise ArmNbvError(f"--processes must be at least 1, got {processes}")
     dev = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
+    if processes > 1 and dev.type != "cpu":
+        raise ArmNbvError(f"--processes {processes} splits a step over CPU processes; on {dev} train with one")
+    if cfg.objects_per_batch % processes:
+        raise ArmNbvError(f"{processes} processes split a step's {cfg.objects_per_batch} objects evenly: "
+                          f"choose --batch-objects a multiple of --processes")
     folders = list_objects(data_dir, "train") or [f for f in list_objects(data_dir) if "/test/" not in str(f)]
     test_folders = [f for f in folders if json.loads((f / "cameras.json").read_text()).get("split") == "test"]
     if test_folders:
         raise ArmNbvError(f"{test_folders[0]} belongs to the test split; train only on train objects")
+    if not folders:
+        raise ArmNbvError(f"no rendered objects found in {data_dir}: run `arm-nbv data --out DIR` first and pass "
+                          "--data DIR")
     if max_objects is not None:
         folders = folders[:max_objects]
-    data = TrainingData(folders, cfg.model.input_height, cfg.model.input_width, progress=progress,
+    job = dict(cfg=cfg, folders=folders, data_dir=str(data_dir), out=str(out), minutes=minutes, device=str(dev),
+               resume=resume, progress=progress, command=command, method=method,
+               init=None if init is None else str(init), threads=torch.get_num_threads())
+    if processes == 1:
+        return _train_process(0, 1, job)
+    return _spawn(job, processes)
+
+
+def _spawn(job: dict, processes: int) -> dict:
+    """Run ``_train_process`` in ``processes`` fresh processes; the first one's summary."""
+    import tempfile
+
+    import torch.multiprocessing as mp
+    from torch.multiprocessing.spawn import ProcessException
+
+    logging.getLogger("torch.multiprocessing.spawn").setLevel(logging.ERROR)  # "terminating process …" on a failure
+    ctx = mp.get_context("spawn")
+    results = ctx.SimpleQueue()
+    with tempfile.TemporaryDirectory(prefix="arm-nbv-train-") as tmp:
+        job = {**job, "rendezvous": f"file://{Path(tmp) / 'rendezvous'}", "log_level": logging.getLogger().level}
+        try:
+            mp.start_processes(_spawned, args=(processes, job, results), nprocs=processes, start_method="spawn")
+        except ProcessException as exc:
+            errors = []
+            while not results.empty():
+                kind, value = results.get()
+                if kind == "error":
+                    errors.append(value)
+            raise ArmNbvError(errors[0] if errors else f"a training process failed: {exc}") from None
+    summary = None
+    while not results.empty():
+        kind, value = results.get()
+        if kind == "summary":
+            summary = value
+    return summary
+
+
+def _spawned(rank: int, world: int, job: dict, results) -> None:
+    import datetime
+
+    import torch.distributed as dist
+
+    logging.basicConfig(level=job["log_level"], format="%(levelname)s %(name)s: %(message)s")
+    dist.init_process_group("gloo", init_method=job["rendezvous"], rank=rank, world_size=world,
+                            timeout=datetime.timedelta(minutes=30))
+    try:
+        summary = _train_process(rank, world, job)
+        if rank == 0:
+            results.put(("summary", summary))
+    except ArmNbvError as exc:
+        results.put(("error", str(exc)))
+        raise
+    finally:
+        dist.destroy_process_group()
+
+
+def _control(world: int, flags: list[bool]) -> list[bool]:
+    """The first process's decisions (stop, checkpoint), the same in every process."""
+    if world == 1:
+        return flags
+    import torch.distributed as dist
+
+    t = torch.tensor([float(f) for f in flags])
+    dist.broadcast(t, 0)
+    return [bool(v) for v in t.tolist()]
+
+
+def _train_process(rank: int, world: int, job: dict) -> dict:
+    """One process of a run (the only one, or ``rank`` of ``world`` data-parallel ones)."""
+    from tqdm import tqdm
+
+    set_threads(job["threads"])
+    cfg, method, init, data_dir = job["cfg"], job["method"], job["init"], job["data_dir"]
+    lead = rank == 0
+    progress = job["progress"] and lead
+    out = Path(job["out"])
+    out.mkdir(parents=True, exist_ok=True)
+    dev = torch.device(job["device"])
+    data = TrainingData(job["folders"], cfg.model.input_height, cfg.model.input_width, progress=progress,
                         masks=cfg.object_rays > 0)
-    log.info("training on %d objects, %d views, device %s", len(data), data.views, dev)
-    trainer = Trainer(cfg, data, dev, method=method)
+    if lead:
+        log.info("training on %d objects, %d views, device %s, %d process(es)", len(data), data.views, dev, world)
+    trainer = Trainer(cfg, data, dev, method=method, rank=rank, world=world)
+    resume = job["resume"] and (out / "last.pt").is_file()
     elapsed_before = 0.0
     init_meta = None
-    if init is not None and not (resume and (out / "last.pt").is_file()):
+    if init is not None and not resume:
         blob = read_method_checkpoint(init)
         start_model = model_from_checkpoint(blob, str(init))
         try:
@@ -369,8 +505,9 @@ def train(cfg: TrainConfig, data_dir: str | os.PathLike, out: str | os.PathLike,
         init_meta = {"init": str(init), "init_steps": int(blob.get("step", 0)),
                      "init_wall_s": float(blob.get("meta", {}).get("wall_s", 0.0)),
                      "init_command": blob.get("meta", {}).get("command", "")}
-        log.info("initialised from %s (%d steps)", init, init_meta["init_steps"])
-    if resume and (out / "last.pt").is_file():
+        if lead:
+            log.info("initialised from %s (%d steps)", init, init_meta["init_steps"])
+    if resume:
         blob = read_method_checkpoint(out / "last.pt")
         if blob.get("meta", {}).get("method", "ours") != method:
             raise CheckpointError(f"{out / 'last.pt'} was trained with --method {blob['meta'].get('method', 'ours')}; "
@@ -383,30 +520,51 @@ def train(cfg: TrainConfig, data_dir: str | os.PathLike, out: str | os.PathLike,
             raise CheckpointError(f"{out / 'last.pt'} was trained with other settings; resume with the same "
                                   "options or choose another --out")
         trainer.load_state(blob)
+        if rank:  # the file holds the first process's generator; the others draw their own
+            torch.manual_seed(cfg.seed + 7919 * rank + trainer.step)
         elapsed_before = float(blob.get("meta", {}).get("wall_s", 0.0))
         init_meta = {k: v for k, v in blob.get("meta", {}).items() if k.startswith("init")} or None  # provenance
-        log.info("resumed at step %d", trainer.step)
-    (out / "train_config.json").write_text(json.dumps(config_io.to_dict(cfg), indent=1))
-    log_path = out / "log.csv"
-    new_log = not log_path.is_file() or trainer.step == 0
-    log_file = open(log_path, "w" if new_log else "a", newline="")
-    writer = csv.writer(log_file)
-    if new_log:
-        writer.writerow(["step", "wall_s", "lr", "loss", "psnr", "depth_l1"])
-    meta_base = {"method": method, "command": command, "data": str(data_dir), "objects": len(data), "views": data.views,
-                 "train_config": config_io.to_dict(cfg), "device": str(dev), "threads": torch.get_num_threads()}
+        if lead:
+            log.info("resumed at step %d", trainer.step)
+    if world > 1:  # one set of weights everywhere, whatever each process read
+        import torch.distributed as dist
+
+        for t in trainer.model.state_dict().values():
+            dist.broadcast(t, 0)
+    meta_base = {"method": method, "command": job["command"], "data": data_dir, "objects": len(data),
+                 "views": data.views, "train_config": config_io.to_dict(cfg), "device": str(dev),
+                 "threads": torch.get_num_threads(), "processes": world}
     if init_meta is not None:
         meta_base.update(init_meta)
+    log_file = writer = None
+    if lead:
+        (out / "train_config.json").write_text(json.dumps(config_io.to_dict(cfg), indent=1))
+        log_path = out / "log.csv"
+        new_log = not log_path.is_file() or trainer.step == 0
+        log_file = open(log_path, "w" if new_log else "a", newline="")
+        writer = csv.writer(log_file)
+        if new_log:
+            writer.writerow(["step", "wall_s", "lr", "loss", "psnr", "depth_l1"])
+    minutes = job["minutes"]
     start = time.monotonic()
     last_ckpt = start
     acc_loss, acc_mse, acc_depth, acc_n = 0.0, 0.0, 0.0, 0
     bar = tqdm(total=cfg.steps, initial=trainer.step, desc="training", unit="step", disable=not progress)
     stopped_by_time = False
+    finished = False
     try:
         while trainer.step < cfg.steps:
-            if minutes is not None and (time.monotonic() - start) / 60.0 >= minutes:
+            now = time.monotonic()
+            stop, checkpoint = _control(world, [minutes is not None and (now - start) / 60.0 >= minutes,
+                                                (now - last_ckpt) / 60.0 >= cfg.checkpoint_minutes])
+            if stop:
                 stopped_by_time = True
                 break
+            if checkpoint:
+                if lead:
+                    _write_checkpoints(trainer, out, {**meta_base, "wall_s": elapsed_before + now - start,
+                                                      "steps": trainer.step})
+                last_ckpt = now
             loss, mse = trainer.train_step()
             if not math.isfinite(loss):
                 raise ArmNbvError(f"the loss became {loss} at step {trainer.step}; lower --lr")
@@ -415,21 +573,22 @@ def train(cfg: TrainConfig, data_dir: str | os.PathLike, out: str | os.PathLike,
             bar.update(1)
             if trainer.step % cfg.log_every == 0:
                 psnr = -10.0 * math.log10(max(acc_mse / acc_n, 1e-10))
-                writer.writerow([trainer.step, round(elapsed_before + time.monotonic() - start, 2),
-                                 f"{trainer.lr_at(trainer.step - 1):.3e}", round(acc_loss / acc_n, 5), round(psnr, 3),
-                                 round(acc_depth / acc_n, 4)])
-                log_file.flush()
+                if lead:
+                    writer.writerow([trainer.step, round(elapsed_before + time.monotonic() - start, 2),
+                                     f"{trainer.lr_at(trainer.step - 1):.3e}", round(acc_loss / acc_n, 5),
+                                     round(psnr, 3), round(acc_depth / acc_n, 4)])
+                    log_file.flush()
                 bar.set_postfix(loss=f"{acc_loss / acc_n:.3f}", psnr=f"{psnr:.2f}")
                 acc_loss, acc_mse, acc_depth, acc_n = 0.0, 0.0, 0.0, 0
-            if (time.monotonic() - last_ckpt) / 60.0 >= cfg.checkpoint_minutes:
-                _write_checkpoints(trainer, out, {**meta_base, "wall_s": elapsed_before + time.monotonic() - start,
-                                                  "steps": trainer.step})
-                last_ckpt = time.monotonic()
+        finished = True
     finally:
         bar.close()
         wall = elapsed_before + time.monotonic() - start
-        _write_checkpoints(trainer, out, {**meta_base, "wall_s": wall, "steps": trainer.step})
-        log_file.close()
+        if lead:  # also when stopped by an error or Ctrl-C: the run so far is kept
+            _write_checkpoints(trainer, out, {**meta_base, "wall_s": wall, "steps": trainer.step})
+            log_file.close()
+        if finished and world > 1:  # nobody leaves while the first process still writes
+            _control(world, [False, False])
     return {"steps": trainer.step, "wall_s": wall, "stopped_by_time": stopped_by_time, "objects": len(data),
             "out": str(out)}
 
@@ -470,7 +629,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="uncertainty method: ours (Eq. 2), or the baselines of Table I: entropy (volume "
                              "rendering, Lee et al.), confidence (Rosu et al.'s loss) (default: ours)")
     parser.add_argument("--device", default=None, help="torch device (default: cuda if present, else cpu)")
-    parser.add_argument("--threads", type=int, default=1, help="CPU threads for torch (default: 1)")
+    parser.add_argument("--threads", type=int, default=1, help="CPU threads for torch, per process (default: 1)")
+    parser.add_argument("--processes", type=int, default=1,
+                        help="CPU processes sharing each step's objects (data-parallel; the same run up to float "
+                             "rounding, in about 1/N of the time; default: 1)")
     parser.add_argument("--checkpoint-minutes", type=float, default=d.checkpoint_minutes,
                         help=f"minutes between checkpoints (default: {d.checkpoint_minutes})")
     parser.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
@@ -499,7 +661,7 @@ def main(args: argparse.Namespace) -> int:
     command = "arm-nbv " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     summary = train(cfg, args.data, args.out, minutes=args.minutes, device=args.device, resume=args.resume,
                     progress=not args.no_progress, command=command, max_objects=args.max_objects,
-                    method=args.method, init=args.init)
+                    method=args.method, init=args.init, processes=args.processes)
     print(f"trained {summary['steps']} steps in {summary['wall_s'] / 60:.1f} min on {summary['objects']} objects; "
           f"model: {Path(args.out) / 'model.pt'}")
     return 0

@@ -81,6 +81,43 @@ def test_train_writes_log_and_checkpoints_and_resumes_exactly(data_dir, tmp_path
         train(_cfg(steps=14), data_dir, tmp_path / "d", progress=False, resume=True)
 
 
+def test_processes_share_each_step_and_train_as_one_process_does(data_dir, tmp_path):
+    """Two data-parallel processes draw the same batches, average their gradients and end
+    with the one-process run's weights (to float rounding), also when they resume a
+    one-process checkpoint."""
+    from arm_nbv.nn.checkpoint import read_checkpoint, save_checkpoint
+
+    torch.set_num_threads(1)
+    cfg = _cfg(steps=8, objects_per_batch=4, log_every=4)
+    one = train(cfg, data_dir, tmp_path / "one", progress=False)
+    two = train(cfg, data_dir, tmp_path / "two", progress=False, processes=2)
+    assert one["steps"] == two["steps"] == 8
+    a = load_model(tmp_path / "one" / "model.pt").state_dict()
+    b = load_model(tmp_path / "two" / "model.pt").state_dict()
+    start = Trainer(cfg, TrainingData(list_objects(data_dir), 16, 16, progress=False), torch.device("cpu"))
+    assert max(float((a[k] - start.model.state_dict()[k]).abs().max()) for k in a) > 1e-3  # the runs did move
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=0, atol=1e-5)
+    rows_one = list(csv.DictReader(open(tmp_path / "one" / "log.csv")))
+    rows_two = list(csv.DictReader(open(tmp_path / "two" / "log.csv")))
+    assert [r["step"] for r in rows_two] == ["4", "8"]
+    for r1, r2 in zip(rows_one, rows_two):  # the logged loss is the whole step's, not one process's
+        assert float(r2["loss"]) == pytest.approx(float(r1["loss"]), abs=1e-4)
+    assert read_checkpoint(tmp_path / "two" / "model.pt")["meta"]["processes"] == 2
+    for _ in range(4):
+        start.train_step()
+    save_checkpoint(tmp_path / "half" / "last.pt", start.model, {"train_config": to_dict(cfg)},
+                    optimizer=start.state(), step=start.step)
+    assert train(cfg, data_dir, tmp_path / "half", progress=False, resume=True, processes=2)["steps"] == 8
+    c = load_model(tmp_path / "half" / "model.pt").state_dict()
+    for k in a:
+        torch.testing.assert_close(a[k], c[k], rtol=0, atol=1e-5)
+    with pytest.raises(ArmNbvError, match="multiple of --processes"):
+        train(_cfg(objects_per_batch=3), data_dir, tmp_path / "odd", progress=False, processes=2)
+    with pytest.raises(ArmNbvError, match="at least 1"):
+        train(cfg, data_dir, tmp_path / "none", progress=False, processes=0)
+
+
 def test_init_starts_from_a_checkpoint_and_may_only_grow_mlp_out(data_dir, tmp_path):
     """``init`` copies the weights of a first run (same architecture, or the same one with
     ``out_reads_marcher`` and/or ``out_reads_angles`` switched on); any other architecture
@@ -200,3 +237,22 @@ def test_references_come_from_the_nearest_pool_with_that_probability(data_dir):
             assert np.mean(inside) == expect
         else:  # 2 of 5 other views anywhere: both in the pool of 3 with probability 3/10
             assert np.mean(inside) < 0.6
+
+
+def test_bench_train_prints_each_configuration_against_one_process(data_dir, capsys):
+    import argparse
+    import json
+
+    from arm_nbv.bench import train as bench
+
+    parser = argparse.ArgumentParser()
+    bench.add_arguments(parser)
+    assert bench.main(parser.parse_args(["--data", str(data_dir), "--steps", "20", "--configs", "2x1"])) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    figures = json.loads(lines[-1])
+    assert figures["speedup_1x1"] == 1.0 and figures["s_per_step_1x1"] > 0
+    assert 0.2 < figures["speedup_2x1"] < 4.0
+    assert figures["max_weight_diff_2x1"] < 1e-4  # the same 20 steps as one process took
+    assert any(line.startswith("2x1") for line in lines)
+    with pytest.raises(ArmNbvError, match="PROCESSESxTHREADS"):
+        bench._configs("two")
