@@ -387,7 +387,9 @@ def train(cfg: TrainConfig, data_dir: str | os.PathLike, out: str | os.PathLike,
     ``processes`` > 1 trains data-parallel on the CPU: that many processes (each with
     torch's current thread count) share every step's objects, average their gradients and
     take the same step; the run is the one-process run up to float rounding and the view
-    term's draws, in about 1/``processes`` of the time.
+    term's draws, in less time where the cores are free (``arm-nbv bench train``). The
+    processes are spawned, so a script that calls this needs the usual
+    ``if __name__ == "__main__":`` guard.
     """
     from .data import list_objects
 
@@ -632,7 +634,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, default=1, help="CPU threads for torch, per process (default: 1)")
     parser.add_argument("--processes", type=int, default=1,
                         help="CPU processes sharing each step's objects (data-parallel; the same run up to float "
-                             "rounding, in about 1/N of the time; default: 1)")
+                             "rounding; faster where the cores are free: see arm-nbv bench train; default: 1)")
     parser.add_argument("--checkpoint-minutes", type=float, default=d.checkpoint_minutes,
                         help=f"minutes between checkpoints (default: {d.checkpoint_minutes})")
     parser.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")

@@ -21,6 +21,11 @@ vertical axis along x or y) and the rest (table and floor). Per object it prints
 then the means as one JSON line. The objects need masks and depth: render them with a
 current ``arm-nbv data`` (``--objects 900-905`` and the calibration's ``--seed``).
 
+Pooled over the objects, ``ratio_<part>_<lo>-<hi>`` is the same ratio over the views whose
+nearest reference is ``lo``–``hi`` degrees away (the angle between the optical axes; bins
+of ``--angle-bins``): where the uncertainty keeps up with how the error grows with the
+references' distance, these stay level.
+
 ``--nearest K`` draws each set's references among the test view's K nearest views (by
 viewing direction) as training mostly draws them, instead of anywhere as the protocol
 does; ``--split train`` reads training objects. Together they tell a shift between the
@@ -80,9 +85,30 @@ def nearest_references(table: np.ndarray, camera_to_world: np.ndarray, center: n
     return out
 
 
+def nearest_angle(camera_to_world: np.ndarray, refs, test: int) -> float:
+    """Degrees between the optical axis of view ``test`` and that of its nearest reference."""
+    axes = camera_to_world[:, :3, 2]
+    return float(np.degrees(np.arccos(np.clip(axes[list(refs)] @ axes[test], -1.0, 1.0))).min())
+
+
+def binned_ratios(per_view: dict[str, np.ndarray], edges) -> dict[str, float]:
+    """``ratio_<part>_<lo>-<hi>``: a part's summed error over its summed uncertainty over
+    the views (``per_view``: ``angle``, ``err_<part>``, ``unc_<part>``) in each angle bin."""
+    out = {}
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        k = (per_view["angle"] >= lo) & (per_view["angle"] < hi)
+        for part in PARTS:
+            c = per_view[f"unc_{part}"][k].sum()
+            out[f"ratio_{part}_{lo:g}-{hi:g}"] = float(per_view[f"err_{part}"][k].sum() / c) if c > 0 else float("nan")
+        out[f"views_{lo:g}-{hi:g}"] = int(k.sum())
+    return out
+
+
 def object_parts(renderer, views, sets: int, resolution: int, rng: np.random.Generator,
-                 wall_distance: float, seed: int = 0, blur: float = 1.5, nearest: int = 0) -> dict[str, float]:
-    """The figures of one object (see the module docstring)."""
+                 wall_distance: float, seed: int = 0, blur: float = 1.5, nearest: int = 0,
+                 per_view: dict[str, list] | None = None) -> dict[str, float]:
+    """The figures of one object (see the module docstring); each view's angle to its
+    nearest reference and parts' error and uncertainty are appended to ``per_view``."""
     from arm_nbv.evaluation.calibration import ause, downsized, draw_test_sets, render_test_sets, spearman
 
     table = draw_test_sets(len(views.rgb), sets, 3, rng)
@@ -104,6 +130,11 @@ def object_parts(renderer, views, sets: int, resolution: int, rng: np.random.Gen
             err_part[part].append((err * m).sum() / err.size)  # the part's term of the view's mean
             unc_part[part].append((u * m).sum() / u.size)
     mse, unc = np.asarray(mse), np.asarray(unc)
+    if per_view is not None:
+        per_view.setdefault("angle", []).extend(nearest_angle(views.camera_to_world, t[:3], int(t[3])) for t in table)
+        for part in PARTS:
+            per_view.setdefault(f"err_{part}", []).extend(err_part[part])
+            per_view.setdefault(f"unc_{part}", []).extend(unc_part[part])
     row = {"object": views.name, "srcc": spearman(unc, mse), "ause": float(np.mean(ause_model)),
            "ause_blurred_error": float(np.mean(ause_blur))}
     for part in PARTS:
@@ -118,7 +149,7 @@ def object_parts(renderer, views, sets: int, resolution: int, rng: np.random.Gen
 
 
 def main(argv: list[str] | None = None) -> int:
-    from arm_nbv.bench._report import emit
+    from arm_nbv.bench._report import emit, table
     from arm_nbv.data import list_objects, load_object
     from arm_nbv.nn import Renderer, load_model
     from arm_nbv.nn.runtime import set_threads
@@ -140,8 +171,16 @@ def main(argv: list[str] | None = None) -> int:
                     help="draw the references among the test view's K nearest views (default: 0, anywhere)")
     ap.add_argument("--split", choices=("test", "train"), default="test",
                     help="which split's objects to read (default: test, the held-out ones)")
+    ap.add_argument("--angle-bins", default="0,15,30,45,180",
+                    help="edges [deg] of the bins of the angle to the nearest reference (default: 0,15,30,45,180)")
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
     args = ap.parse_args(argv)
+    try:
+        edges = [float(x) for x in args.angle_bins.split(",")]
+    except ValueError:
+        sys.exit(f"--angle-bins: '{args.angle_bins}' is not comma-separated numbers, e.g. 0,15,30,45,180")
+    if len(edges) < 2 or any(b <= a for a, b in zip(edges, edges[1:])):
+        sys.exit(f"--angle-bins: need at least two increasing edges, got {args.angle_bins}")
 
     set_threads(args.threads)
     folders = list_objects(args.data, args.split)[: args.objects]
@@ -150,15 +189,21 @@ def main(argv: list[str] | None = None) -> int:
                  f"`arm-nbv data --out {args.data} --objects "
                  f"{'900-905 --views 50 --size 200 --seed 1' if args.split == 'test' else '0-5 --views 50 --size 64 --seed 0'}`")
     renderer = Renderer(load_model(args.model))
-    rows = []
+    rows, per_view = [], {}
     for k, folder in enumerate(folders):
         views = load_object(folder, depth=True, mask=True)
         if views.mask is None or views.depth is None:
             sys.exit(f"{folder}: no masks or depth on disk; render it again with the current `arm-nbv data`")
         rows.append(object_parts(renderer, views, args.sets, args.resolution, np.random.default_rng([args.seed, k]),
-                                 args.wall_distance, seed=args.seed, blur=args.blur, nearest=args.nearest))
+                                 args.wall_distance, seed=args.seed, blur=args.blur, nearest=args.nearest,
+                                 per_view=per_view))
     means = {key: float(np.nanmean([r[key] for r in rows])) for key in rows[0] if key != "object"}
-    emit(rows + [{"object": "mean", **means}], {**means, "objects": len(rows)},
+    binned = binned_ratios({k: np.asarray(v) for k, v in per_view.items()}, edges)
+    bins = [f"{lo:g}-{hi:g}" for lo, hi in zip(edges[:-1], edges[1:])]
+    print(table([{"angle to nearest reference [deg]": b, "views": binned[f"views_{b}"],
+                  **{f"ratio_{p}": binned[f"ratio_{p}_{b}"] for p in PARTS}} for b in bins],
+                "error over uncertainty by the angle to the nearest reference, pooled over the objects"))
+    emit(rows + [{"object": "mean", **means}], {**means, **binned, "objects": len(rows)},
          title=f"calibration by image part: {len(rows)} {args.split}-split objects × {args.sets} sets, "
                f"{args.resolution}×{args.resolution} px")
     return 0

@@ -65,3 +65,23 @@ def test_nearest_references_are_drawn_among_the_test_views_nearest_and_never_the
     assert all(len(set(row[:3])) == 3 for row in out)
     with pytest.raises(ValueError, match="at least the 3 references"):
         parts.nearest_references(table, poses, np.zeros(3), 2, np.random.default_rng(0))
+
+
+def test_angle_bins_pool_each_parts_error_over_its_uncertainty():
+    poses = np.stack([look_at(np.array(eye, float), np.zeros(3)) for eye in
+                      ([1, 0, 0.5], [1, 0.2, 0.5], [0, 1, 0.5], [-1, 0, 0.5])])
+    axes = poses[:, :3, 2]
+    expected = np.degrees(np.arccos(np.clip(axes[1] @ axes[0], -1, 1)))
+    assert parts.nearest_angle(poses, [1, 2, 3], 0) == pytest.approx(expected)
+    assert 5 < expected < 15
+    per_view = {"angle": np.array([5.0, 10.0, 20.0, 50.0])}
+    for part in parts.PARTS:
+        per_view[f"err_{part}"] = np.array([1.0, 1.0, 3.0, 2.0])
+        per_view[f"unc_{part}"] = np.array([2.0, 2.0, 3.0, 1.0])
+    per_view["unc_walls"] = np.zeros(4)
+    out = parts.binned_ratios(per_view, [0, 15, 30, 180])
+    assert out["ratio_table_0-15"] == pytest.approx(0.5)  # (1 + 1) / (2 + 2)
+    assert out["ratio_table_15-30"] == pytest.approx(1.0)
+    assert out["ratio_object_30-180"] == pytest.approx(2.0)
+    assert np.isnan(out["ratio_walls_0-15"])
+    assert [out[f"views_{b}"] for b in ("0-15", "15-30", "30-180")] == [2, 1, 1]
