@@ -193,6 +193,12 @@ class TrainingData:
         return sum(len(x) for x in self.images)
 
 
+def _check_split(cfg: TrainConfig, processes: int) -> None:
+    if cfg.objects_per_batch % processes:
+        raise ArmNbvError(f"{processes} processes split a step's {cfg.objects_per_batch} objects evenly: "
+                          f"choose --batch-objects a multiple of --processes")
+
+
 class Trainer:
     """One training run: model, optimizer, generator state, the step counter."""
 
@@ -203,9 +209,7 @@ class Trainer:
         self.device = device
         if world < 1 or not 0 <= rank < world:
             raise ValueError(f"need 0 ≤ rank < world, got rank {rank} of {world}")
-        if cfg.objects_per_batch % world:
-            raise ArmNbvError(f"{world} processes split a step's {cfg.objects_per_batch} objects evenly: "
-                              f"choose --batch-objects a multiple of --processes")
+        _check_split(cfg, world)
         self.rank, self.world = rank, world
         per = cfg.objects_per_batch // world
         self._mine = range(rank * per, (rank + 1) * per)  # this process's objects of every step
@@ -350,7 +354,7 @@ class Trainer:
         flat /= self.world
         offset = 0
         for p, g in zip(self._trainable, grads):
-            p.grad = flat[offset:offset + g.numel()].view_as(p).clone()
+            p.grad = flat[offset:offset + g.numel()].view_as(p)
             offset += g.numel()
         loss, mse, self._last_depth_l1 = flat[offset:].tolist()
         return loss, mse
@@ -398,9 +402,7 @@ def train(cfg: TrainConfig, data_dir: str | os.PathLike, out: str | os.PathLike,
     dev = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
     if processes > 1 and dev.type != "cpu":
         raise ArmNbvError(f"--processes {processes} splits a step over CPU processes; on {dev} train with one")
-    if cfg.objects_per_batch % processes:
-        raise ArmNbvError(f"{processes} processes split a step's {cfg.objects_per_batch} objects evenly: "
-                          f"choose --batch-objects a multiple of --processes")
+    _check_split(cfg, processes)  # here too, before any process loads the data
     folders = list_objects(data_dir, "train") or [f for f in list_objects(data_dir) if "/test/" not in str(f)]
     test_folders = [f for f in folders if json.loads((f / "cameras.json").read_text()).get("split") == "test"]
     if test_folders:
