@@ -230,11 +230,16 @@ class Trainer:
         self._trainable = [p for p in self.model.parameters() if p.requires_grad]
         self.optimizer = torch.optim.Adam(self._trainable, lr=cfg.lr, weight_decay=cfg.weight_decay)
         self.rng = np.random.default_rng(cfg.seed)  # the same stream in every process: the same batches
-        if rank:  # the view term's draws (torch's generator) differ between processes
-            torch.manual_seed(cfg.seed + 7919 * rank)
         self.step = 0
+        self._seed_own_draws()
         k = data.intrinsics
         self._k = torch.tensor([k.fx, k.fy, k.cx, k.cy], dtype=torch.float32, device=device)
+
+    def _seed_own_draws(self) -> None:
+        """Processes after the first give torch's generator (the view term's draws) a seed
+        of their own, from the run's seed and the step they start at."""
+        if self.rank:
+            torch.manual_seed(self.cfg.seed + 7919 * self.rank + self.step)
 
     def lr_at(self, step: int) -> float:
         cfg = self.cfg
@@ -369,8 +374,9 @@ class Trainer:
         if "optimizer" in opt:
             self.optimizer.load_state_dict(opt["optimizer"])
             self.rng.bit_generator.state = json.loads(opt["rng"])
-            torch.set_rng_state(opt["torch_rng"])
+            torch.set_rng_state(opt["torch_rng"])  # the first process's
         self.step = int(blob.get("step", 0))
+        self._seed_own_draws()
 
 
 def _write_checkpoints(trainer: Trainer, out: Path, meta: dict) -> None:
@@ -407,9 +413,6 @@ def train(cfg: TrainConfig, data_dir: str | os.PathLike, out: str | os.PathLike,
     test_folders = [f for f in folders if json.loads((f / "cameras.json").read_text()).get("split") == "test"]
     if test_folders:
         raise ArmNbvError(f"{test_folders[0]} belongs to the test split; train only on train objects")
-    if not folders:
-        raise ArmNbvError(f"no rendered objects found in {data_dir}: run `arm-nbv data --out DIR` first and pass "
-                          "--data DIR")
     if max_objects is not None:
         folders = folders[:max_objects]
     job = dict(cfg=cfg, folders=folders, data_dir=str(data_dir), out=str(out), minutes=minutes, device=str(dev),
@@ -432,21 +435,18 @@ def _spawn(job: dict, processes: int) -> dict:
     results = ctx.SimpleQueue()
     with tempfile.TemporaryDirectory(prefix="arm-nbv-train-") as tmp:
         job = {**job, "rendezvous": f"file://{Path(tmp) / 'rendezvous'}", "log_level": logging.getLogger().level}
+        failure = None
         try:
             mp.start_processes(_spawned, args=(processes, job, results), nprocs=processes, start_method="spawn")
         except ProcessException as exc:
-            errors = []
-            while not results.empty():
-                kind, value = results.get()
-                if kind == "error":
-                    errors.append(value)
-            raise ArmNbvError(errors[0] if errors else f"a training process failed: {exc}") from None
-    summary = None
+            failure = exc
+    messages = {}
     while not results.empty():
         kind, value = results.get()
-        if kind == "summary":
-            summary = value
-    return summary
+        messages.setdefault(kind, value)  # the first error, the summary
+    if failure is not None:
+        raise ArmNbvError(messages.get("error", f"a training process failed: {failure}")) from None
+    return messages["summary"]
 
 
 def _spawned(rank: int, world: int, job: dict, results) -> None:
@@ -524,8 +524,6 @@ def _train_process(rank: int, world: int, job: dict) -> dict:
             raise CheckpointError(f"{out / 'last.pt'} was trained with other settings; resume with the same "
                                   "options or choose another --out")
         trainer.load_state(blob)
-        if rank:  # the file holds the first process's generator; the others draw their own
-            torch.manual_seed(cfg.seed + 7919 * rank + trainer.step)
         elapsed_before = float(blob.get("meta", {}).get("wall_s", 0.0))
         init_meta = {k: v for k, v in blob.get("meta", {}).items() if k.startswith("init")} or None  # provenance
         if lead:

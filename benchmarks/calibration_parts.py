@@ -87,8 +87,9 @@ def nearest_references(table: np.ndarray, camera_to_world: np.ndarray, center: n
 
 def nearest_angle(camera_to_world: np.ndarray, refs, test: int) -> float:
     """Degrees between the optical axis of view ``test`` and that of its nearest reference."""
-    axes = camera_to_world[:, :3, 2]
-    return float(np.degrees(np.arccos(np.clip(axes[list(refs)] @ axes[test], -1.0, 1.0))).min())
+    from arm_nbv.views import angular_distance
+
+    return float(np.degrees(angular_distance(camera_to_world[list(refs)], camera_to_world[test])).min())
 
 
 def binned_ratios(per_view: dict[str, np.ndarray], edges) -> dict[str, float]:
