@@ -49,7 +49,7 @@ from .nn.config import ModelConfig
 from .nn.methods import METHODS, build_model, check_method, read_method_checkpoint, save_method_checkpoint
 from .nn.methods import training_loss as method_training_loss
 from .nn.loss import logistic_normal_nll, view_calibration_loss
-from .nn.network import References, UncertaintyNetwork, initialise_from
+from .nn.network import GROWN_INPUTS, References, UncertaintyNetwork, initialise_from
 from .nn.runtime import set_threads
 from .nn.render import normalise_poses
 
@@ -505,7 +505,7 @@ def _train_process(rank: int, world: int, job: dict) -> dict:
             initialise_from(trainer.model, start_model)
         except ValueError:
             raise CheckpointError(f"{init}: its architecture differs from this run's; pass the same --model-config "
-                                  "(or one that only switches on out_reads_marcher / out_reads_angles)") from None
+                                  f"(or one that only switches on some of {' / '.join(GROWN_INPUTS)})") from None
         init_meta = {"init": str(init), "init_steps": int(blob.get("step", 0)),
                      "init_wall_s": float(blob.get("meta", {}).get("wall_s", 0.0)),
                      "init_command": blob.get("meta", {}).get("command", "")}

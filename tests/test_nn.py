@@ -196,6 +196,109 @@ def test_photo_consistency_pools_the_raw_colours_and_the_share_of_references_tha
     np.testing.assert_allclose(b[-4:-1].numpy(), 0.0, atol=1e-6)
 
 
+@torch.no_grad()
+def test_out_reads_colours_gives_mlp_out_the_references_colour_mean_and_spread_at_the_final_point():
+    """``out_reads_colours``: at a point two of three flat-coloured references see, the
+    six added inputs are the weighted mean of their colours and its per-channel spread
+    (√variance), in any reference order; a model grown to read them starts as it was."""
+    from dataclasses import replace
+
+    from arm_nbv.nn.network import initialise_from
+
+    torch.manual_seed(0)
+    cfg = replace(TINY, out_reads_colours=True)
+    model = UncertaintyNetwork(cfg).eval()
+    assert model.mlp_out[0].in_features == 2 * TINY.agg_dim + UncertaintyNetwork.COLOUR_FEATURES
+    intr = Intrinsics.from_fov(16, 16, 60.0)
+    poses = np.stack([look_at([0.0, 0.0, 1.0], [0.0, 0.0, 0.0]), look_at([1.0, 0.0, 0.3], [0.0, 0.0, 0.0]),
+                      look_at([0.0, 0.0, -1.0], [0.0, 0.3, -2.0])])  # the third looks away from the origin
+    colours = np.array([[0.2, 0.4, 0.6], [0.8, 0.4, 0.0], [0.5, 0.5, 0.5]], np.float32)
+    r = Renderer(model)
+    enc = r.encode(np.broadcast_to(colours[:, None, None, :], (3, 16, 16, 3)).copy(), poses, intr,
+                   scene_center=(0, 0, 0), scene_radius=1.0)
+    point, direction = torch.zeros(1, 1, 3), torch.tensor([[[0.0, 0.0, -1.0]]])
+    t = torch.zeros(1, 1, 1)
+    stats = {}
+    for order in ([0, 1, 2], [2, 0, 1]):
+        refs = r._gather(enc, np.array([order]), np.ones((1, 3), bool))
+        stats[tuple(order)] = model._pool(t, model.ray_frames(point, direction, refs), refs, colours=True)[1][0, 0]
+    a = stats[(0, 1, 2)]
+    torch.testing.assert_close(a, stats[(2, 0, 1)], rtol=0, atol=1e-6)
+    lam = float((a[0] - colours[1, 0]) / (colours[0, 0] - colours[1, 0]))
+    assert 0.0 < lam < 1.0  # only the two references that see the point count
+    np.testing.assert_allclose(a[:3].numpy(), lam * colours[0] + (1 - lam) * colours[1], atol=1e-5)
+    spread = np.sqrt(lam * (1 - lam) * (colours[0] - colours[1]) ** 2 + 1e-6)
+    np.testing.assert_allclose(a[3:].numpy(), spread, atol=1e-5)
+    assert float(a[4]) < 2e-3  # the green channel agrees
+    # grown from a model without it (here one reading the marcher and the angles), it renders as that one did
+    start_cfg = replace(TINY, out_reads_marcher=True, out_reads_angles=True)
+    start = UncertaintyNetwork(start_cfg).eval()
+    grown = UncertaintyNetwork(replace(start_cfg, out_reads_colours=True)).eval()
+    initialise_from(grown, start)
+    b, c = _three_reference_render(start, seed=4), _three_reference_render(grown, seed=4)
+    np.testing.assert_allclose(c.rgb, b.rgb, atol=1e-6)
+    np.testing.assert_allclose(c.uncertainty, b.uncertainty, atol=1e-7)
+    with pytest.raises(ValueError, match="use_reference_rgb"):
+        UncertaintyNetwork(replace(cfg, use_reference_rgb=False))
+
+
+@torch.no_grad()
+def test_place_is_the_final_points_height_horizontal_distance_ray_slope_and_distance():
+    """``out_reads_place``: a ray from (2, 0, 1) straight down to x = (2, 0, -0.5) at
+    t = 1.5 gives height −0.5, horizontal distance 2, d_z = −1 and t; MLP_out reads four
+    more inputs, and a model grown to read them starts as it was."""
+    from dataclasses import replace
+
+    from arm_nbv.nn.network import initialise_from
+
+    origins = torch.tensor([[[2.0, 0.0, 1.0], [0.0, 0.0, 0.5]]])
+    directions = torch.tensor([[[0.0, 0.0, -1.0], [0.6, 0.8, 0.0]]])
+    t = torch.tensor([[[1.5], [2.0]]])
+    place = UncertaintyNetwork.place(origins, directions, t)[0]
+    torch.testing.assert_close(place[0], torch.tensor([-0.5, 2.0, -1.0, 1.5]))
+    torch.testing.assert_close(place[1], torch.tensor([0.5, 2.0, 0.0, 2.0]))
+    torch.manual_seed(0)
+    start = UncertaintyNetwork(TINY).eval()
+    grown = UncertaintyNetwork(replace(TINY, out_reads_place=True)).eval()
+    assert grown.mlp_out[0].in_features == start.mlp_out[0].in_features + UncertaintyNetwork.PLACE_FEATURES
+    initialise_from(grown, start)
+    a, b = _three_reference_render(start, seed=5), _three_reference_render(grown, seed=5)
+    np.testing.assert_allclose(b.uncertainty, a.uncertainty, atol=1e-7)
+    grown.mlp_out[0].weight[:, -UncertaintyNetwork.PLACE_FEATURES:] = 0.5
+    assert np.abs(_three_reference_render(grown, seed=5).uncertainty - a.uncertainty).max() > 1e-4
+
+
+@torch.no_grad()
+def test_a_model_grown_an_uncertainty_head_starts_as_it_was_and_its_colour_stays_with_mlp_out():
+    """``uncertainty_hidden``: MLP_var takes over the log-variance. Grown from a model
+    without it (and with an input switched on at once) the render is unchanged; changing
+    MLP_var moves the uncertainty and leaves the colour alone."""
+    from dataclasses import replace
+
+    from arm_nbv.nn.network import initialise_from
+
+    torch.manual_seed(2)
+    start = UncertaintyNetwork(replace(TINY, out_reads_marcher=True)).eval()
+    grown = UncertaintyNetwork(replace(TINY, out_reads_marcher=True, out_reads_angles=True,
+                                       uncertainty_hidden=2 * TINY.out_hidden)).eval()
+    initialise_from(grown, start)
+    a, b = _three_reference_render(start, seed=6), _three_reference_render(grown, seed=6)
+    np.testing.assert_allclose(b.rgb, a.rgb, atol=1e-6)
+    np.testing.assert_allclose(b.uncertainty, a.uncertainty, atol=1e-7)
+    grown.mlp_var[4].weight.add_(0.3)
+    c = _three_reference_render(grown, seed=6)
+    assert np.abs(c.uncertainty - a.uncertainty).max() > 1e-4
+    np.testing.assert_allclose(c.rgb.mean((1, 2)), a.rgb.mean((1, 2)), atol=0.05)  # mean colour barely moves
+    # growing on from a model that has one keeps it
+    again = UncertaintyNetwork(replace(grown.config, out_reads_colours=True)).eval()
+    initialise_from(again, grown)
+    np.testing.assert_allclose(_three_reference_render(again, seed=6).uncertainty, c.uncertainty, atol=1e-7)
+    with pytest.raises(ValueError, match="uncertainty_hidden"):  # a head is not dropped
+        initialise_from(UncertaintyNetwork(replace(again.config, uncertainty_hidden=0)), again)
+    with pytest.raises(ValueError, match="uncertainty_hidden"):
+        replace(TINY, uncertainty_hidden=TINY.out_hidden - 1)
+
+
 def _three_reference_render(model, seed: int):
     """Two 8×8 target views rendered by ``model`` from three random 16×16 references."""
     intr = Intrinsics.from_fov(16, 16, 60.0)

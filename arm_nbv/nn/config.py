@@ -43,6 +43,23 @@ class ModelConfig:
     of references it projects into. A depth error moves a point's projection the more,
     the wider that angle, so the colour error it causes grows with it. (The shipped model
     reads it, grown on in its fourth stage; see the model card.)"""
+    out_reads_colours: bool = False
+    """Feed MLP_out whether the references agree in raw colour at the final point: the
+    weighted mean and standard deviation (per channel, MLP_feat's weights) of the colours
+    the references see there (needs ``use_reference_rgb``). Where the march ends off the
+    surface, the references see different things there, and the more so the more the
+    surface is textured, which is where a depth error costs colour."""
+    out_reads_place: bool = False
+    """Feed MLP_out where the final point lies in the scene (normalised frame, world z
+    up as everywhere in arm-nbv): its height, its horizontal distance from the scene
+    centre, the ray's vertical direction and the final distance along it. They tell the
+    table below the object, the room's walls and the object itself apart, whose errors
+    differ in scale for the same agreement of the references."""
+    uncertainty_hidden: int = 0
+    """0: MLP_out predicts the colour's logit mean and log-variance together. Otherwise a
+    separate MLP_var of this width (two hidden layers, at least ``out_hidden``) reads
+    MLP_out's inputs and predicts the log-variance alone. :func:`initialise_from` grows it
+    from a model without one, starting from MLP_out's own log-variance."""
     pe_frequencies: int = 6
     """Octaves of the positional encoding γ of the point in each reference's frame."""
     feat_hidden: int = 64
@@ -71,6 +88,9 @@ class ModelConfig:
             raise ValueError(f"input size must be at least 8×8 px, got {self.input_height}×{self.input_width}")
         if not self.encoder_channels:
             raise ValueError("encoder_channels must name at least one stage")
+        if self.uncertainty_hidden and self.uncertainty_hidden < self.out_hidden:
+            raise ValueError(f"uncertainty_hidden must be 0 or at least out_hidden ({self.out_hidden}), "
+                             f"got {self.uncertainty_hidden}")
         if self.steps < 1:
             raise ValueError(f"steps must be ≥ 1, got {self.steps}")
         if not 0.0 < self.near < self.far:

@@ -12,7 +12,9 @@ MLP_out turns the aggregated feature at the final point into the logit mean μ a
 log-variance log σ² of the colour (the depth is the final t). With
 ``ModelConfig.out_reads_marcher`` (the shipped model) MLP_out also reads the LSTM's final
 hidden state, which has seen the whole march; with ``out_reads_angles`` it reads how
-closely the references saw the final point (:meth:`UncertaintyNetwork.view_angles`).
+closely the references saw the final point (:meth:`UncertaintyNetwork.view_angles`); with
+``out_reads_colours``, whether the references agree in raw colour there; with
+``out_reads_place``, where in the scene that point lies (:meth:`UncertaintyNetwork.place`).
 :func:`initialise_from` grows a model trained without these inputs.
 
 All geometry is in the normalised scene frame (see :mod:`arm_nbv.nn.config`).
@@ -179,7 +181,7 @@ def _mlp(sizes: list[int]) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
-GROWN_INPUTS = ("out_reads_marcher", "out_reads_angles")
+GROWN_INPUTS = ("out_reads_marcher", "out_reads_angles", "out_reads_colours", "out_reads_place")
 """Switches that only add inputs to MLP_out: :func:`initialise_from` can turn them on."""
 
 
@@ -189,7 +191,9 @@ def _out_columns(model: "UncertaintyNetwork") -> dict[str, tuple[int, int]]:
     spans, at = {}, 0
     for name, size, on in (("pooled", model.pooled_dim, True),
                            ("out_reads_marcher", cfg.lstm_hidden, cfg.out_reads_marcher),
-                           ("out_reads_angles", UncertaintyNetwork.ANGLE_FEATURES, cfg.out_reads_angles)):
+                           ("out_reads_angles", UncertaintyNetwork.ANGLE_FEATURES, cfg.out_reads_angles),
+                           ("out_reads_colours", UncertaintyNetwork.COLOUR_FEATURES, cfg.out_reads_colours),
+                           ("out_reads_place", UncertaintyNetwork.PLACE_FEATURES, cfg.out_reads_place)):
         if on:
             spans[name] = (at, at + size)
             at += size
@@ -202,7 +206,8 @@ def initialise_from(model: "UncertaintyNetwork", start: "UncertaintyNetwork") ->
     The two architectures must be equal, or ``model`` may switch on some of
     :data:`GROWN_INPUTS` that ``start`` has off: MLP_out's weights on the inputs it gains
     are then zero, so ``model`` computes exactly what ``start`` did and training learns how
-    much to read them.
+    much to read them. ``model`` may also add an uncertainty head
+    (``ModelConfig.uncertainty_hidden``), which starts as MLP_out's log-variance.
     """
     from dataclasses import replace
 
@@ -211,18 +216,42 @@ def initialise_from(model: "UncertaintyNetwork", start: "UncertaintyNetwork") ->
         model.load_state_dict(start.state_dict())
         return
     gained = [n for n in GROWN_INPUTS if getattr(b, n) and not getattr(a, n)]
-    if not gained or replace(a, **{n: True for n in gained}) != b:
+    grows_var = bool(b.uncertainty_hidden) and not a.uncertainty_hidden
+    same_otherwise = replace(a, **{n: True for n in gained}, uncertainty_hidden=b.uncertainty_hidden) == b
+    if not (gained or grows_var) or not same_otherwise or (a.uncertainty_hidden and not b.uncertainty_hidden):
         raise ValueError("the architectures differ by more than switching on "
-                         + " / ".join(GROWN_INPUTS))
+                         + " / ".join(GROWN_INPUTS) + " or adding uncertainty_hidden")
     state = dict(start.state_dict())
-    w = state["mlp_out.0.weight"]
-    grown = torch.zeros_like(model.mlp_out[0].weight)
-    new = _out_columns(model)
-    for name, (i, j) in _out_columns(start).items():
-        k, m = new[name]
-        grown[:, k:m] = w[:, i:j]
-    state["mlp_out.0.weight"] = grown
+    old, new = _out_columns(start), _out_columns(model)
+    heads = ("mlp_out", "mlp_var") if a.uncertainty_hidden else ("mlp_out",)
+    for head in heads:  # the first layer of each head gains zero columns for the new inputs
+        w = state[f"{head}.0.weight"]
+        grown = torch.zeros_like(getattr(model, head)[0].weight)
+        for name, (i, j) in old.items():
+            k, m = new[name]
+            grown[:, k:m] = w[:, i:j]
+        state[f"{head}.0.weight"] = grown
+    if grows_var:
+        state.update(_var_head_from_mlp_out(model, state))
     model.load_state_dict(state)
+
+
+def _var_head_from_mlp_out(model: "UncertaintyNetwork", state: dict) -> dict:
+    """MLP_var's weights such that it computes MLP_out's log-variance rows exactly: the
+    first ``out_hidden`` units of each layer copy MLP_out's, the units beyond keep their
+    random initialisation on the way in and get zero weight on the way out, so they start
+    silent and can learn."""
+    oh = model.config.out_hidden
+    var = {k: v.clone() for k, v in model.mlp_var.state_dict().items()}
+    var["0.weight"][:oh] = state["mlp_out.0.weight"]
+    var["0.bias"][:oh] = state["mlp_out.0.bias"]
+    var["2.weight"][:oh, :oh] = state["mlp_out.2.weight"]
+    var["2.weight"][:oh, oh:] = 0.0
+    var["2.bias"][:oh] = state["mlp_out.2.bias"]
+    var["4.weight"][:, :oh] = state["mlp_out.4.weight"][3:]
+    var["4.weight"][:, oh:] = 0.0
+    var["4.bias"][:] = state["mlp_out.4.bias"][3:]
+    return {f"mlp_var.{k}": v for k, v in var.items()}
 
 
 class UncertaintyNetwork(nn.Module):
@@ -237,6 +266,10 @@ class UncertaintyNetwork(nn.Module):
 
     ANGLE_FEATURES = 3
     """Inputs :meth:`view_angles` adds to MLP_out with ``out_reads_angles``."""
+    COLOUR_FEATURES = 6
+    """Inputs (mean and standard deviation of the references' colours) ``out_reads_colours`` adds."""
+    PLACE_FEATURES = 4
+    """Inputs :meth:`place` adds to MLP_out with ``out_reads_place``."""
 
     def __init__(self, config: ModelConfig | None = None):
         super().__init__()
@@ -249,9 +282,16 @@ class UncertaintyNetwork(nn.Module):
         self.mlp_feat = _mlp([h] * config.feat_layers + [config.agg_dim + 1])
         self.lstm = nn.LSTMCell(self.pooled_dim, config.lstm_hidden)
         self.step_head = nn.Linear(config.lstm_hidden, 1)
+        if (config.photo_consistency or config.out_reads_colours) and not config.use_reference_rgb:
+            raise ValueError("photo_consistency and out_reads_colours read the raw reference colours: "
+                             "they need use_reference_rgb")
         out_in = (self.pooled_dim + (config.lstm_hidden if config.out_reads_marcher else 0)
-                  + (self.ANGLE_FEATURES if config.out_reads_angles else 0))
+                  + (self.ANGLE_FEATURES if config.out_reads_angles else 0)
+                  + (self.COLOUR_FEATURES if config.out_reads_colours else 0)
+                  + (self.PLACE_FEATURES if config.out_reads_place else 0))
         self.mlp_out = _mlp([out_in, config.out_hidden, config.out_hidden, 6])
+        if config.uncertainty_hidden:
+            self.mlp_var = _mlp([out_in, config.uncertainty_hidden, config.uncertainty_hidden, 3])
         # Δt = step_head(h) · step_scale; initialised so that `steps` equal jumps end at the
         # hemisphere centre (distance 1), the prior guess for where the object is.
         self.step_scale = (config.far - config.near) / config.steps
@@ -285,6 +325,11 @@ class UncertaintyNetwork(nn.Module):
         ``photo_consistency`` the weighted mean ‖ variance of the raw colours and the
         fraction of references that see the point) at distance ``t (V, R, 1)`` along rays
         given by :meth:`ray_frames`."""
+        return self._pool(t, frames, refs)[0]
+
+    def _pool(self, t: torch.Tensor, frames, refs: References, colours: bool = False):
+        """:meth:`aggregate_at`'s pooled feature and, with ``colours``, the weighted mean ‖
+        standard deviation ``(V, R, 6)`` of the references' raw colours at the points."""
         cfg = self.config
         o_ref, d_ref, d_term = frames
         V, K, R, _ = o_ref.shape
@@ -306,12 +351,16 @@ class UncertaintyNetwork(nn.Module):
         w = w / (w.sum(1, keepdim=True) + 1e-6)
         mean = (w[..., None] * feat).sum(1)
         var = (w[..., None] * (feat - mean[:, None]) ** 2).sum(1)
+        stats = None
+        if cfg.photo_consistency or colours:
+            c_mean = (w[..., None] * colour).sum(1)
+            c_var = (w[..., None] * (colour - c_mean[:, None]) ** 2).sum(1)
+            if colours:
+                stats = torch.cat([c_mean, torch.sqrt(c_var + 1e-6)], -1)
         if not cfg.photo_consistency:
-            return torch.cat([mean, var], -1)
-        c_mean = (w[..., None] * colour).sum(1)
-        c_var = (w[..., None] * (colour - c_mean[:, None]) ** 2).sum(1)
+            return torch.cat([mean, var], -1), stats
         seen = valid.to(h.dtype).sum(1) / refs.mask.to(h.dtype).sum(1, keepdim=True).clamp(min=1.0)
-        return torch.cat([mean, var, c_mean, c_var, seen[..., None]], -1)
+        return torch.cat([mean, var, c_mean, c_var, seen[..., None]], -1), stats
 
     def view_angles(self, t: torch.Tensor, frames, refs: References) -> torch.Tensor:
         """How closely the references saw the points at ``t (V, R, 1)`` along the rays of
@@ -330,6 +379,14 @@ class UncertaintyNetwork(nn.Module):
         mean = (cos * seen).sum(1) / count.clamp(min=1.0)
         frac = count / refs.mask.to(cos.dtype).sum(1, keepdim=True).clamp(min=1.0)
         return torch.stack([best, mean, frac], -1)
+
+    @staticmethod
+    def place(origins: torch.Tensor, directions: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        """Where the points at ``t (V, R, 1)`` along rays ``(V, R, 3)`` (normalised frame)
+        lie: their height z, their horizontal distance from the scene centre, the ray's
+        vertical direction d_z and ``t`` itself, ``(V, R, 4)``."""
+        x = origins + t * directions
+        return torch.cat([x[..., 2:], x[..., :2].norm(dim=-1, keepdim=True), directions[..., 2:], t], -1)
 
     def aggregate(self, points: torch.Tensor, directions: torch.Tensor, refs: References) -> torch.Tensor:
         """Pooled feature ``(V, R, pooled_dim)`` at ``points (V, R, 3)`` seen along ``directions``."""
@@ -355,14 +412,18 @@ class UncertaintyNetwork(nn.Module):
             h, c = self.lstm(agg.reshape(V * R, -1), (h, c))
             dt = self.step_head(h).reshape(V, R, 1) * self.step_scale
             t = (t + dt).clamp(cfg.near, cfg.far)
-        agg = self.aggregate_at(t, frames, refs)
+        agg, colours = self._pool(t, frames, refs, colours=cfg.out_reads_colours)
         if cfg.out_reads_marcher:
             agg = torch.cat([agg, h.reshape(V, R, -1)], -1)
         if cfg.out_reads_angles:
             agg = torch.cat([agg, self.view_angles(t, frames, refs)], -1)
+        if cfg.out_reads_colours:
+            agg = torch.cat([agg, colours], -1)
+        if cfg.out_reads_place:
+            agg = torch.cat([agg, self.place(origins, directions, t)], -1)
         out = self.mlp_out(agg)
         mu = out[..., :3]
-        raw = out[..., 3:]
+        raw = self.mlp_var(agg) if cfg.uncertainty_hidden else out[..., 3:]
         logvar = cfg.logvar_min + F.softplus(raw - cfg.logvar_min)
         logvar = cfg.logvar_max - F.softplus(cfg.logvar_max - logvar)
         return mu, logvar, t[..., 0]
