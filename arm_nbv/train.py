@@ -48,7 +48,7 @@ from .nn.checkpoint import model_from_checkpoint, read_checkpoint, save_checkpoi
 from .nn.config import ModelConfig
 from .nn.methods import METHODS, build_model, check_method, read_method_checkpoint, save_method_checkpoint
 from .nn.methods import training_loss as method_training_loss
-from .nn.loss import logistic_normal_nll, view_calibration_loss
+from .nn.loss import logistic_normal_nll, view_log_ratio, view_ranking_loss
 from .nn.network import GROWN_INPUTS, References, UncertaintyNetwork, initialise_from
 from .nn.runtime import set_threads
 from .nn.render import normalise_poses
@@ -98,6 +98,14 @@ class TrainConfig:
     for what a planner reads, a view's mean uncertainty that ranks as its error does."""
     view_samples: int = 64
     """Logit-normal draws per channel for that term."""
+    views_per_object: int = 1
+    """Target views drawn per object of a step, each with its own references: the step's
+    ``objects_per_batch`` entries are ``objects_per_batch / views_per_object`` objects,
+    each ``views_per_object`` times."""
+    rank_weight: float = 0.0
+    """Weight of a term on how an object's views rank (:func:`arm_nbv.nn.loss.view_ranking_loss`:
+    the spread of their log ratios of mean uncertainty to error about the object's own
+    mean), training the variance only; needs ``views_per_object`` ≥ 2. 0: off."""
     object_rays: float = 0.0
     """Fraction of each object's rays drawn among the pixels where the target view sees the
     object (its mask), the rest uniformly over the image; 0 draws all uniformly. The object
@@ -133,6 +141,12 @@ class TrainConfig:
             raise ValueError(f"train_only names modules of the network, got {self.train_only!r}")
         if self.view_weight < 0 or self.view_samples < 2:
             raise ValueError(f"need view_weight ≥ 0 and view_samples ≥ 2, got {self.view_weight}, {self.view_samples}")
+        if self.views_per_object < 1 or self.objects_per_batch % self.views_per_object:
+            raise ValueError(f"views_per_object must be ≥ 1 and divide objects_per_batch ({self.objects_per_batch}), "
+                             f"got {self.views_per_object}")
+        if self.rank_weight < 0 or (self.rank_weight > 0 and self.views_per_object < 2):
+            raise ValueError(f"rank_weight ≥ 0 ranks the views of one object: it needs views_per_object ≥ 2, "
+                             f"got rank_weight {self.rank_weight} with views_per_object {self.views_per_object}")
         if self.depth_weight < 0 or not 0.0 <= self.nll_beta <= 1.0:
             raise ValueError(f"need depth_weight ≥ 0 and 0 ≤ nll_beta ≤ 1, got {self.depth_weight}, {self.nll_beta}")
 
@@ -197,6 +211,10 @@ def _check_split(cfg: TrainConfig, processes: int) -> None:
     if cfg.objects_per_batch % processes:
         raise ArmNbvError(f"{processes} processes split a step's {cfg.objects_per_batch} objects evenly: "
                           f"choose --batch-objects a multiple of --processes")
+    if (cfg.objects_per_batch // processes) % cfg.views_per_object:
+        raise ArmNbvError(f"each of {processes} processes must hold whole objects of "
+                          f"--views-per-object {cfg.views_per_object}: choose --batch-objects a multiple of "
+                          f"{processes * cfg.views_per_object}")
 
 
 class Trainer:
@@ -215,7 +233,7 @@ class Trainer:
         self._mine = range(rank * per, (rank + 1) * per)  # this process's objects of every step
         torch.manual_seed(cfg.seed)
         self.method = check_method(method)  # ours, or a baseline of Table I (arm_nbv.nn.methods)
-        if cfg.view_weight > 0 and self.method != "ours":
+        if (cfg.view_weight > 0 or cfg.rank_weight > 0) and self.method != "ours":
             raise ArmNbvError(f"--view-weight calibrates the logit-normal uncertainty of --method ours; "
                               f"{self.method} has its own loss (use --view-weight 0)")
         self.model = (model or build_model(method, cfg.model)).to(device).train()
@@ -255,7 +273,10 @@ class Trainer:
         in step, and builds the tensors of its own share of the objects only."""
         cfg, data, rng = self.cfg, self.data, self.rng
         K = int(rng.integers(cfg.min_references, cfg.max_references + 1))
-        objs = rng.integers(0, len(data), cfg.objects_per_batch)
+        G = cfg.views_per_object
+        objs = rng.integers(0, len(data), cfg.objects_per_batch // G)
+        if G > 1:
+            objs = np.repeat(objs, G)
         ref_imgs, ref_w2c, origins, dirs, targets, depths, drawn = [], [], [], [], [], [], []
         H, W = data.images[0].shape[-2:]
         n_on = round(cfg.object_rays * cfg.rays_per_object)  # rays per object drawn on its mask
@@ -316,9 +337,11 @@ class Trainer:
             mu, logvar, t = self.model(batch["origins"], batch["dirs"], refs)
             loss = logistic_normal_nll(mu, logvar, batch["target"], beta=self.cfg.nll_beta).mean()
             mse = ((torch.sigmoid(mu) - batch["target"]) ** 2).mean()
-            if self.cfg.view_weight > 0:
-                view = view_calibration_loss(mu, logvar, batch["target"], self.cfg.view_samples).mean()
-                loss = loss + self.cfg.view_weight * view
+            if self.cfg.view_weight > 0 or self.cfg.rank_weight > 0:
+                ratio = view_log_ratio(mu, logvar, batch["target"], self.cfg.view_samples)
+                loss = loss + self.cfg.view_weight * (ratio ** 2).mean()
+                if self.cfg.rank_weight > 0:
+                    loss = loss + self.cfg.rank_weight * view_ranking_loss(ratio, self.cfg.views_per_object)
         else:  # a baseline: its own network or loss, everything else alike
             loss, mse, t = method_training_loss(self.method, self.model, batch["origins"], batch["dirs"], refs,
                                                 batch["target"])
@@ -615,6 +638,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--view-weight", type=float, default=d.view_weight,
                         help="weight of a view-level calibration term: each target view's mean uncertainty against "
                              f"its mean squared error, on a log scale (default: {d.view_weight}: Eq. 2 alone)")
+    parser.add_argument("--views-per-object", type=int, default=d.views_per_object,
+                        help="target views drawn per object of a step, each with its own references "
+                             f"(divides --batch-objects; default: {d.views_per_object})")
+    parser.add_argument("--rank-weight", type=float, default=d.rank_weight,
+                        help="weight of a term on how each object's views rank: the spread of their log ratios of "
+                             "mean uncertainty to error (needs --views-per-object ≥ 2; default: "
+                             f"{d.rank_weight}: off)")
     parser.add_argument("--object-rays", type=float, default=d.object_rays,
                         help=f"fraction of the rays drawn on the object's pixels (default: {d.object_rays}: all uniform)")
     parser.add_argument("--nearest-probability", type=float, default=d.nearest_probability,
@@ -656,6 +686,7 @@ def main(args: argparse.Namespace) -> int:
                           objects_per_batch=args.batch_objects, rays_per_object=args.rays, seed=args.seed,
                           checkpoint_minutes=args.checkpoint_minutes, depth_weight=args.depth_weight,
                           nll_beta=args.nll_beta, object_rays=args.object_rays, view_weight=args.view_weight,
+                          views_per_object=args.views_per_object, rank_weight=args.rank_weight,
                           nearest_probability=args.nearest_probability,
                           train_only=tuple(m.strip() for m in args.train_only.split(",") if m.strip()))
     except ValueError as exc:

@@ -12,7 +12,7 @@ from arm_nbv.config import to_dict
 from arm_nbv.data import DataOptions, list_objects, load_object, object_list, render_dataset
 from arm_nbv.errors import ArmNbvError
 from arm_nbv.nn import ModelConfig, load_model
-from arm_nbv.nn.loss import view_calibration_loss
+from arm_nbv.nn.loss import view_calibration_loss, view_log_ratio, view_ranking_loss
 from arm_nbv.train import TrainConfig, Trainer, TrainingData, train
 
 TINY = ModelConfig(input_height=16, input_width=16, encoder_channels=(8, 8), feature_dim=8, pe_frequencies=2,
@@ -219,6 +219,45 @@ def test_view_weight_adds_the_view_term_to_the_loss(data_dir):
     assert losses[2.0] - losses[0.0] == pytest.approx(2.0 * view, rel=1e-4)
     with pytest.raises(ArmNbvError, match="--view-weight calibrates .* entropy has its own loss"):
         Trainer(_cfg(view_weight=1.0), data, torch.device("cpu"), method="entropy")
+
+
+def test_views_per_object_draw_each_object_that_many_times_and_the_rank_term_joins_the_loss(data_dir):
+    """``views_per_object`` 2: the step's 4 entries are 2 objects twice each, every entry
+    with its own target view; ``rank_weight`` adds the spread of the log ratios within each
+    object (the same draws by hand)."""
+    torch.set_num_threads(1)
+    data = TrainingData(list_objects(data_dir), 16, 16, progress=False)
+    trainer = Trainer(_cfg(objects_per_batch=4, views_per_object=2, seed=5), data, torch.device("cpu"))
+    pairs, targets = [], []
+    for _ in range(20):
+        drawn = trainer.sample_batch()["drawn"]
+        pairs += [drawn[0][0] == drawn[1][0], drawn[2][0] == drawn[3][0]]
+        targets.append(drawn[0][1] != drawn[1][1])
+    assert all(pairs) and 0 < np.mean(targets) < 1  # the same object, mostly another view
+    losses = {}
+    for w in (0.0, 3.0):
+        trainer = Trainer(_cfg(objects_per_batch=4, views_per_object=2, view_weight=1.0, rank_weight=w, seed=3),
+                          data, torch.device("cpu"))
+        batch = trainer.sample_batch()
+        torch.manual_seed(0)
+        losses[w] = trainer.forward(batch)[0].item()
+        mu, logvar, _ = trainer.model(batch["origins"], batch["dirs"], trainer.references(batch))
+    torch.manual_seed(0)
+    ratio = view_log_ratio(mu, logvar, batch["target"], 64)
+    spread = ((ratio[0] - ratio[1]) ** 2 + (ratio[2] - ratio[3]) ** 2).item() / 8  # each is ± half its gap
+    assert view_ranking_loss(ratio, 2).item() == pytest.approx(spread, rel=1e-5)
+    assert losses[3.0] - losses[0.0] == pytest.approx(3.0 * spread, rel=1e-3, abs=1e-6)
+    # the term ignores a factor shared by an object's views, and nothing else
+    assert view_ranking_loss(torch.tensor([0.5, 0.5, -2.0, -2.0]), 2).item() == 0.0
+    assert view_ranking_loss(torch.tensor([0.0, 1.0, 0.0, 0.0]), 2).item() == pytest.approx(0.125)
+    with pytest.raises(ValueError, match="groups"):
+        view_ranking_loss(torch.zeros(3), 2)
+    with pytest.raises(ValueError, match="views_per_object"):
+        _cfg(objects_per_batch=4, views_per_object=3)
+    with pytest.raises(ValueError, match="rank_weight"):
+        _cfg(rank_weight=1.0)
+    with pytest.raises(ArmNbvError, match="whole objects"):
+        Trainer(_cfg(objects_per_batch=4, views_per_object=4), data, torch.device("cpu"), world=2)
 
 
 def test_references_come_from_the_nearest_pool_with_that_probability(data_dir):

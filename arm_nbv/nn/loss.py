@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["CLAMP", "logistic_normal_nll", "sample_colour", "view_calibration_loss"]
+__all__ = ["CLAMP", "logistic_normal_nll", "sample_colour", "view_calibration_loss", "view_log_ratio",
+           "view_ranking_loss"]
 
 CLAMP = (0.001, 0.999)
 """Ground-truth channel values are clamped to this range before the logit."""
@@ -66,18 +67,18 @@ def sample_colour(
     return rgb, var.mean(-1).clamp(0.0, 0.25)
 
 
-def view_calibration_loss(mu: torch.Tensor, logvar: torch.Tensor, target: torch.Tensor, samples: int = 64,
-                          eps: float = 1e-5, generator: torch.Generator | None = None) -> torch.Tensor:
-    """Squared log ratio of each view's mean uncertainty to its mean squared error.
+def view_log_ratio(mu: torch.Tensor, logvar: torch.Tensor, target: torch.Tensor, samples: int = 64,
+                   eps: float = 1e-5, generator: torch.Generator | None = None) -> torch.Tensor:
+    """Log ratio of each view's mean uncertainty to its mean squared error.
 
     A planner ranks views by their mean uncertainty (:func:`sample_colour`, averaged over
     the view's pixels), so what it needs is that this mean follows the view's error; Eq. 2
     asks it of every pixel on its own, in logit space. This term asks it of the view: for
-    each view (leading index), ``(log(ū + eps) − log(ē + eps))²`` with ``ū`` the mean over
+    each view (leading index), ``log(ū + eps) − log(ē + eps)`` with ``ū`` the mean over
     its rays of the (unbiased) variance of ``samples`` reparameterised logit-normal draws,
     averaged over channels, and ``ē`` the mean squared error of their mean colour against
     ``target``. Only the variance learns from it: μ enters detached and ``ē`` is a
-    constant, so the term cannot lower itself by rendering worse. With ``samples`` draws
+    constant, so a term built on it cannot lower itself by rendering worse. With ``samples`` draws
     the sampled mean colour's own noise adds about ``ū / samples`` to ``ē``.
 
     Args:
@@ -88,7 +89,7 @@ def view_calibration_loss(mu: torch.Tensor, logvar: torch.Tensor, target: torch.
         generator: seeds the draws.
 
     Returns:
-        the term of every view ``(V,)``; average it for a batch.
+        the log ratio of every view ``(V,)``.
     """
     if mu.dim() != 3:
         raise ValueError(f"expected (views, rays, 3), got {tuple(mu.shape)}")
@@ -98,4 +99,26 @@ def view_calibration_loss(mu: torch.Tensor, logvar: torch.Tensor, target: torch.
     c = torch.sigmoid(mu.detach() + torch.exp(0.5 * logvar) * z)
     unc = c.var(0, unbiased=True).mean((-2, -1))
     err = ((c.mean(0).detach() - target) ** 2).mean((-2, -1))
-    return (torch.log(unc + eps) - torch.log(err + eps)) ** 2
+    return torch.log(unc + eps) - torch.log(err + eps)
+
+
+def view_calibration_loss(mu: torch.Tensor, logvar: torch.Tensor, target: torch.Tensor, samples: int = 64,
+                          eps: float = 1e-5, generator: torch.Generator | None = None) -> torch.Tensor:
+    """The square of :func:`view_log_ratio` for every view ``(V,)``; average it for a batch."""
+    return view_log_ratio(mu, logvar, target, samples, eps, generator) ** 2
+
+
+def view_ranking_loss(log_ratio: torch.Tensor, group: int) -> torch.Tensor:
+    """How differently the views of one object are calibrated: ``log_ratio (V,)``
+    (:func:`view_log_ratio`) in consecutive groups of ``group`` views of the same object,
+    each group's spread about its own mean (mean square), averaged over the groups.
+
+    What a planner needs of its utility is the order of an object's candidate views, not
+    their scale: this term is zero when every view of an object is off by the same factor,
+    and only then.
+    """
+    if group < 2 or log_ratio.dim() != 1 or len(log_ratio) % group:
+        raise ValueError(f"need views in groups of ≥ 2 that divide their number, got {tuple(log_ratio.shape)} "
+                         f"in groups of {group}")
+    r = log_ratio.reshape(-1, group)
+    return ((r - r.mean(1, keepdim=True)) ** 2).mean()
