@@ -203,8 +203,6 @@ def test_out_reads_colours_gives_mlp_out_the_references_colour_mean_and_spread_a
     (√variance), in any reference order; a model grown to read them starts as it was."""
     from dataclasses import replace
 
-    from arm_nbv.nn.network import initialise_from
-
     torch.manual_seed(0)
     cfg = replace(TINY, out_reads_colours=True)
     model = UncertaintyNetwork(cfg).eval()
@@ -234,10 +232,7 @@ def test_out_reads_colours_gives_mlp_out_the_references_colour_mean_and_spread_a
     start_cfg = replace(TINY, out_reads_marcher=True, out_reads_angles=True)
     start = UncertaintyNetwork(start_cfg).eval()
     grown = UncertaintyNetwork(replace(start_cfg, out_reads_colours=True)).eval()
-    initialise_from(grown, start)
-    b, c = _three_reference_render(start, seed=4), _three_reference_render(grown, seed=4)
-    np.testing.assert_allclose(c.rgb, b.rgb, atol=1e-6)
-    np.testing.assert_allclose(c.uncertainty, b.uncertainty, atol=1e-7)
+    _grown_renders_as_it_was(grown, start, seed=4)
     with pytest.raises(ValueError, match="use_reference_rgb"):
         UncertaintyNetwork(replace(cfg, use_reference_rgb=False))
 
@@ -249,8 +244,6 @@ def test_place_is_the_final_points_height_horizontal_distance_ray_slope_and_dist
     more inputs, and a model grown to read them starts as it was."""
     from dataclasses import replace
 
-    from arm_nbv.nn.network import initialise_from
-
     origins = torch.tensor([[[2.0, 0.0, 1.0], [0.0, 0.0, 0.5]]])
     directions = torch.tensor([[[0.0, 0.0, -1.0], [0.6, 0.8, 0.0]]])
     t = torch.tensor([[[1.5], [2.0]]])
@@ -261,9 +254,7 @@ def test_place_is_the_final_points_height_horizontal_distance_ray_slope_and_dist
     start = UncertaintyNetwork(TINY).eval()
     grown = UncertaintyNetwork(replace(TINY, out_reads_place=True)).eval()
     assert grown.mlp_out[0].in_features == start.mlp_out[0].in_features + UncertaintyNetwork.PLACE_FEATURES
-    initialise_from(grown, start)
-    a, b = _three_reference_render(start, seed=5), _three_reference_render(grown, seed=5)
-    np.testing.assert_allclose(b.uncertainty, a.uncertainty, atol=1e-7)
+    a = _grown_renders_as_it_was(grown, start, seed=5)
     grown.mlp_out[0].weight[:, -UncertaintyNetwork.PLACE_FEATURES:] = 0.5
     assert np.abs(_three_reference_render(grown, seed=5).uncertainty - a.uncertainty).max() > 1e-4
 
@@ -281,10 +272,7 @@ def test_a_model_grown_an_uncertainty_head_starts_as_it_was_and_its_colour_stays
     start = UncertaintyNetwork(replace(TINY, out_reads_marcher=True)).eval()
     grown = UncertaintyNetwork(replace(TINY, out_reads_marcher=True, out_reads_angles=True,
                                        uncertainty_hidden=2 * TINY.out_hidden)).eval()
-    initialise_from(grown, start)
-    a, b = _three_reference_render(start, seed=6), _three_reference_render(grown, seed=6)
-    np.testing.assert_allclose(b.rgb, a.rgb, atol=1e-6)
-    np.testing.assert_allclose(b.uncertainty, a.uncertainty, atol=1e-7)
+    a = _grown_renders_as_it_was(grown, start, seed=6)
     grown.mlp_var[4].weight.add_(0.3)
     c = _three_reference_render(grown, seed=6)
     assert np.abs(c.uncertainty - a.uncertainty).max() > 1e-4
@@ -305,6 +293,19 @@ def _three_reference_render(model, seed: int):
     poses = _poses(5, center=(0, 0, 0), radius=1.0)
     imgs = np.random.default_rng(seed).random((5, 16, 16, 3)).astype(np.float32)
     return render(imgs[:3], poses[:3], intr, poses[3:], (8, 8), model, scene_center=(0, 0, 0), scene_radius=1.0)
+
+
+def _grown_renders_as_it_was(grown, start, seed: int):
+    """Grow ``grown`` from ``start`` (:func:`initialise_from`) and check that it renders
+    what ``start`` does; returns ``start``'s render."""
+    from arm_nbv.nn.network import initialise_from
+
+    initialise_from(grown, start)
+    a, b = _three_reference_render(start, seed=seed), _three_reference_render(grown, seed=seed)
+    np.testing.assert_allclose(b.rgb, a.rgb, atol=1e-6)
+    np.testing.assert_allclose(b.uncertainty, a.uncertainty, atol=1e-7)
+    np.testing.assert_allclose(b.depth, a.depth, atol=1e-6)
+    return a
 
 
 @torch.no_grad()
