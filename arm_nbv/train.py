@@ -48,7 +48,7 @@ from .nn.checkpoint import model_from_checkpoint, read_checkpoint, save_checkpoi
 from .nn.config import ModelConfig
 from .nn.methods import METHODS, build_model, check_method, read_method_checkpoint, save_method_checkpoint
 from .nn.methods import training_loss as method_training_loss
-from .nn.loss import logistic_normal_nll, view_log_ratio, view_ranking_loss
+from .nn.loss import logistic_normal_nll, view_log_means, view_pair_ranking_loss, view_ranking_loss
 from .nn.network import GROWN_INPUTS, References, UncertaintyNetwork, initialise_from
 from .nn.runtime import set_threads
 from .nn.render import normalise_poses
@@ -106,6 +106,12 @@ class TrainConfig:
     """Weight of a term on how an object's views rank (:func:`arm_nbv.nn.loss.view_ranking_loss`:
     the spread of their log ratios of mean uncertainty to error about the object's own
     mean), training the variance only; needs ``views_per_object`` ≥ 2. 0: off."""
+    rank_loss: str = "spread"
+    """Which ranking term ``rank_weight`` weighs: ``"spread"`` (:func:`arm_nbv.nn.loss.view_ranking_loss`)
+    or ``"pairs"`` (:func:`arm_nbv.nn.loss.view_pair_ranking_loss`: only the order of each
+    pair of an object's views, by their errors)."""
+    rank_scale: float = 0.1
+    """The log-uncertainty margin of the ``"pairs"`` term."""
     object_rays: float = 0.0
     """Fraction of each object's rays drawn among the pixels where the target view sees the
     object (its mask), the rest uniformly over the image; 0 draws all uniformly. The object
@@ -147,6 +153,9 @@ class TrainConfig:
         if self.rank_weight < 0 or (self.rank_weight > 0 and self.views_per_object < 2):
             raise ValueError(f"rank_weight ≥ 0 ranks the views of one object: it needs views_per_object ≥ 2, "
                              f"got rank_weight {self.rank_weight} with views_per_object {self.views_per_object}")
+        if self.rank_loss not in ("spread", "pairs") or self.rank_scale <= 0:
+            raise ValueError(f"rank_loss is 'spread' or 'pairs' and rank_scale > 0, got {self.rank_loss!r}, "
+                             f"{self.rank_scale}")
         if self.depth_weight < 0 or not 0.0 <= self.nll_beta <= 1.0:
             raise ValueError(f"need depth_weight ≥ 0 and 0 ≤ nll_beta ≤ 1, got {self.depth_weight}, {self.nll_beta}")
 
@@ -338,9 +347,13 @@ class Trainer:
             loss = logistic_normal_nll(mu, logvar, batch["target"], beta=self.cfg.nll_beta).mean()
             mse = ((torch.sigmoid(mu) - batch["target"]) ** 2).mean()
             if self.cfg.view_weight > 0 or self.cfg.rank_weight > 0:
-                ratio = view_log_ratio(mu, logvar, batch["target"], self.cfg.view_samples)
+                log_unc, log_err = view_log_means(mu, logvar, batch["target"], self.cfg.view_samples)
+                ratio = log_unc - log_err
                 loss = loss + self.cfg.view_weight * (ratio ** 2).mean()
-                if self.cfg.rank_weight > 0:
+                if self.cfg.rank_weight > 0 and self.cfg.rank_loss == "pairs":
+                    loss = loss + self.cfg.rank_weight * view_pair_ranking_loss(
+                        log_unc, log_err, self.cfg.views_per_object, self.cfg.rank_scale)
+                elif self.cfg.rank_weight > 0:
                     loss = loss + self.cfg.rank_weight * view_ranking_loss(ratio, self.cfg.views_per_object)
         else:  # a baseline: its own network or loss, everything else alike
             loss, mse, t = method_training_loss(self.method, self.model, batch["origins"], batch["dirs"], refs,
@@ -645,6 +658,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="weight of a term on how each object's views rank: the spread of their log ratios of "
                              "mean uncertainty to error (needs --views-per-object ≥ 2; default: "
                              f"{d.rank_weight}: off)")
+    parser.add_argument("--rank-loss", choices=("spread", "pairs"), default=d.rank_loss,
+                        help="the ranking term: 'spread' of the log ratios, or 'pairs' (only the order of each pair of "
+                             f"an object's views; default: {d.rank_loss})")
+    parser.add_argument("--rank-scale", type=float, default=d.rank_scale,
+                        help=f"log-uncertainty margin of the 'pairs' term (default: {d.rank_scale})")
     parser.add_argument("--object-rays", type=float, default=d.object_rays,
                         help=f"fraction of the rays drawn on the object's pixels (default: {d.object_rays}: all uniform)")
     parser.add_argument("--nearest-probability", type=float, default=d.nearest_probability,
@@ -687,6 +705,7 @@ def main(args: argparse.Namespace) -> int:
                           checkpoint_minutes=args.checkpoint_minutes, depth_weight=args.depth_weight,
                           nll_beta=args.nll_beta, object_rays=args.object_rays, view_weight=args.view_weight,
                           views_per_object=args.views_per_object, rank_weight=args.rank_weight,
+                          rank_loss=args.rank_loss, rank_scale=args.rank_scale,
                           nearest_probability=args.nearest_probability,
                           train_only=tuple(m.strip() for m in args.train_only.split(",") if m.strip()))
     except ValueError as exc:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import math
 
 import numpy as np
 import pytest
@@ -12,7 +13,7 @@ from arm_nbv.config import to_dict
 from arm_nbv.data import DataOptions, list_objects, load_object, object_list, render_dataset
 from arm_nbv.errors import ArmNbvError
 from arm_nbv.nn import ModelConfig, load_model
-from arm_nbv.nn.loss import view_calibration_loss, view_log_ratio, view_ranking_loss
+from arm_nbv.nn.loss import view_calibration_loss, view_log_means, view_log_ratio, view_pair_ranking_loss, view_ranking_loss
 from arm_nbv.train import TrainConfig, Trainer, TrainingData, train
 
 TINY = ModelConfig(input_height=16, input_width=16, encoder_channels=(8, 8), feature_dim=8, pe_frequencies=2,
@@ -258,6 +259,38 @@ def test_views_per_object_draw_each_object_that_many_times_and_the_rank_term_joi
         _cfg(rank_weight=1.0)
     with pytest.raises(ArmNbvError, match="whole objects"):
         Trainer(_cfg(objects_per_batch=4, views_per_object=4), data, torch.device("cpu"), world=2)
+
+
+def test_the_pair_ranking_term_costs_only_misordered_pairs_by_their_error_gap(data_dir):
+    """``view_pair_ranking_loss`` by hand, and ``rank_loss="pairs"`` puts it in the loss."""
+    f = lambda x: 0.1 * math.log1p(math.exp(x / 0.1))  # noqa: E731  scale · softplus(x / scale)
+    # one object of 3 views: errors (log) 0, 1, 3; uncertainties (log) 0, 2, 1
+    u, e = torch.tensor([0.0, 2.0, 1.0]), torch.tensor([0.0, 1.0, 3.0])
+    by_hand = (1.0 * f(-(2.0 - 0.0)) + 3.0 * f(-(1.0 - 0.0)) + 2.0 * f(-(1.0 - 2.0))) / 3  # pairs (1,0), (2,0), (2,1)
+    assert view_pair_ranking_loss(u, e, 3).item() == pytest.approx(by_hand, rel=1e-5)
+    assert by_hand == pytest.approx(2.0 * 1.0 / 3, rel=1e-3)  # only the misordered pair (2, 1) costs: |Δe| · |Δu|
+    # a shared factor, a uniform shift of the errors or of the uncertainties changes nothing
+    assert view_pair_ranking_loss(u + 5.0, e - 2.0, 3).item() == pytest.approx(by_hand, rel=1e-5)
+    assert view_pair_ranking_loss(torch.tensor([0.0, 0.0]), torch.tensor([1.0, 1.0]), 2).item() == 0.0
+    with pytest.raises(ValueError, match="groups"):
+        view_pair_ranking_loss(torch.zeros(3), torch.zeros(3), 2)
+    with pytest.raises(ValueError, match="rank_loss"):
+        _cfg(objects_per_batch=4, views_per_object=2, rank_weight=1.0, rank_loss="order")
+    torch.set_num_threads(1)
+    data = TrainingData(list_objects(data_dir), 16, 16, progress=False)
+    losses = {}
+    for w in (0.0, 3.0):
+        trainer = Trainer(_cfg(objects_per_batch=4, views_per_object=2, view_weight=1.0, rank_weight=w,
+                               rank_loss="pairs", seed=3), data, torch.device("cpu"))
+        batch = trainer.sample_batch()
+        torch.manual_seed(0)
+        losses[w] = trainer.forward(batch)[0].item()
+        mu, logvar, _ = trainer.model(batch["origins"], batch["dirs"], trainer.references(batch))
+    torch.manual_seed(0)
+    log_unc, log_err = view_log_means(mu, logvar, batch["target"], 64)
+    term = view_pair_ranking_loss(log_unc, log_err, 2).item()
+    assert term > 0
+    assert losses[3.0] - losses[0.0] == pytest.approx(3.0 * term, rel=1e-3, abs=1e-6)
 
 
 def test_references_come_from_the_nearest_pool_with_that_probability(data_dir):

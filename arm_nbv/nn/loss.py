@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["CLAMP", "logistic_normal_nll", "sample_colour", "view_calibration_loss", "view_log_ratio",
-           "view_ranking_loss"]
+__all__ = ["CLAMP", "logistic_normal_nll", "sample_colour", "view_calibration_loss", "view_log_means",
+           "view_log_ratio", "view_pair_ranking_loss", "view_ranking_loss"]
 
 CLAMP = (0.001, 0.999)
 """Ground-truth channel values are clamped to this range before the logit."""
@@ -67,19 +67,19 @@ def sample_colour(
     return rgb, var.mean(-1).clamp(0.0, 0.25)
 
 
-def view_log_ratio(mu: torch.Tensor, logvar: torch.Tensor, target: torch.Tensor, samples: int = 64,
-                   eps: float = 1e-5, generator: torch.Generator | None = None) -> torch.Tensor:
-    """Log ratio of each view's mean uncertainty to its mean squared error.
+def view_log_means(mu: torch.Tensor, logvar: torch.Tensor, target: torch.Tensor, samples: int = 64,
+                   eps: float = 1e-5, generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each view's log mean uncertainty and log mean squared error, ``(V,)`` each.
 
     A planner ranks views by their mean uncertainty (:func:`sample_colour`, averaged over
     the view's pixels), so what it needs is that this mean follows the view's error; Eq. 2
-    asks it of every pixel on its own, in logit space. This term asks it of the view: for
-    each view (leading index), ``log(ū + eps) − log(ē + eps)`` with ``ū`` the mean over
-    its rays of the (unbiased) variance of ``samples`` reparameterised logit-normal draws,
-    averaged over channels, and ``ē`` the mean squared error of their mean colour against
-    ``target``. Only the variance learns from it: μ enters detached and ``ē`` is a
-    constant, so a term built on it cannot lower itself by rendering worse. With ``samples`` draws
-    the sampled mean colour's own noise adds about ``ū / samples`` to ``ē``.
+    asks it of every pixel on its own, in logit space. For each view (leading index) this
+    gives ``log(ū + eps)`` with ``ū`` the mean over its rays of the (unbiased) variance of
+    ``samples`` reparameterised logit-normal draws, averaged over channels, and
+    ``log(ē + eps)`` with ``ē`` the mean squared error of their mean colour against
+    ``target``. Only the variance learns from terms built on them: μ enters detached and
+    ``ē`` is a constant, so such a term cannot lower itself by rendering worse. With
+    ``samples`` draws the sampled mean colour's own noise adds about ``ū / samples`` to ``ē``.
 
     Args:
         mu, logvar: ``(V, R, 3)``: V views of R rays each.
@@ -87,9 +87,6 @@ def view_log_ratio(mu: torch.Tensor, logvar: torch.Tensor, target: torch.Tensor,
         samples: logit-normal draws per channel (≥ 2).
         eps: added to both means before the log (well below a view's typical error).
         generator: seeds the draws.
-
-    Returns:
-        the log ratio of every view ``(V,)``.
     """
     if mu.dim() != 3:
         raise ValueError(f"expected (views, rays, 3), got {tuple(mu.shape)}")
@@ -99,7 +96,15 @@ def view_log_ratio(mu: torch.Tensor, logvar: torch.Tensor, target: torch.Tensor,
     c = torch.sigmoid(mu.detach() + torch.exp(0.5 * logvar) * z)
     unc = c.var(0, unbiased=True).mean((-2, -1))
     err = ((c.mean(0).detach() - target) ** 2).mean((-2, -1))
-    return torch.log(unc + eps) - torch.log(err + eps)
+    return torch.log(unc + eps), torch.log(err + eps)
+
+
+def view_log_ratio(mu: torch.Tensor, logvar: torch.Tensor, target: torch.Tensor, samples: int = 64,
+                   eps: float = 1e-5, generator: torch.Generator | None = None) -> torch.Tensor:
+    """Log ratio of each view's mean uncertainty to its mean squared error ``(V,)``:
+    ``log(ū + eps) − log(ē + eps)`` of :func:`view_log_means` (same arguments)."""
+    log_unc, log_err = view_log_means(mu, logvar, target, samples, eps, generator)
+    return log_unc - log_err
 
 
 def view_calibration_loss(mu: torch.Tensor, logvar: torch.Tensor, target: torch.Tensor, samples: int = 64,
@@ -122,3 +127,29 @@ def view_ranking_loss(log_ratio: torch.Tensor, group: int) -> torch.Tensor:
                          f"in groups of {group}")
     r = log_ratio.reshape(-1, group)
     return ((r - r.mean(1, keepdim=True)) ** 2).mean()
+
+
+def view_pair_ranking_loss(log_unc: torch.Tensor, log_err: torch.Tensor, group: int, scale: float = 0.1) -> torch.Tensor:
+    """A pairwise alternative to :func:`view_ranking_loss` that asks for the order of an
+    object's views alone, not that their ratios agree.
+
+    ``log_unc`` and ``log_err`` ``(V,)`` (:func:`view_log_means`) come in consecutive groups
+    of ``group`` views of the same object. For every pair of views of a group, the one with
+    the larger error should have the larger uncertainty: the pair costs
+    ``|Δ log ē| · scale · softplus(−Δ log ū / scale)`` with the differences taken from the
+    larger-error view to the other, so a pair whose errors barely differ (and whose order
+    the rays measure least surely) counts little, and one ordered by more than a few
+    ``scale`` costs almost nothing. Mean over the pairs.
+    """
+    if group < 2 or log_unc.dim() != 1 or log_unc.shape != log_err.shape or len(log_unc) % group:
+        raise ValueError(f"need views in groups of ≥ 2 that divide their number, got {tuple(log_unc.shape)} "
+                         f"and {tuple(log_err.shape)} in groups of {group}")
+    if scale <= 0:
+        raise ValueError(f"scale must be > 0, got {scale}")
+    u, e = log_unc.reshape(-1, group), log_err.reshape(-1, group)
+    du = u[:, :, None] - u[:, None, :]  # (objects, i, j): view i against view j
+    de = e[:, :, None] - e[:, None, :]
+    upper = torch.triu(torch.ones(group, group, dtype=torch.bool, device=u.device), 1)
+    sign = torch.sign(de)
+    cost = de.abs() * scale * torch.nn.functional.softplus(-sign * du / scale)
+    return cost[:, upper].mean()
