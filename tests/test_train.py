@@ -13,7 +13,8 @@ from arm_nbv.config import to_dict
 from arm_nbv.data import DataOptions, list_objects, load_object, object_list, render_dataset
 from arm_nbv.errors import ArmNbvError
 from arm_nbv.nn import ModelConfig, load_model
-from arm_nbv.nn.loss import view_calibration_loss, view_log_means, view_log_ratio, view_pair_ranking_loss, view_ranking_loss
+from arm_nbv.nn.loss import (view_calibration_loss, view_log_means, view_log_ratio, view_pair_ranking_loss,
+                             view_ranking_loss)
 from arm_nbv.train import TrainConfig, Trainer, TrainingData, train
 
 TINY = ModelConfig(input_height=16, input_width=16, encoder_channels=(8, 8), feature_dim=8, pe_frequencies=2,

@@ -129,7 +129,8 @@ def view_ranking_loss(log_ratio: torch.Tensor, group: int) -> torch.Tensor:
     return ((r - r.mean(1, keepdim=True)) ** 2).mean()
 
 
-def view_pair_ranking_loss(log_unc: torch.Tensor, log_err: torch.Tensor, group: int, scale: float = 0.1) -> torch.Tensor:
+def view_pair_ranking_loss(log_unc: torch.Tensor, log_err: torch.Tensor, group: int,
+                           scale: float = 0.1) -> torch.Tensor:
     """A pairwise alternative to :func:`view_ranking_loss` that asks for the order of an
     object's views alone, not that their ratios agree.
 
