@@ -350,11 +350,11 @@ class Trainer:
                 log_unc, log_err = view_log_means(mu, logvar, batch["target"], self.cfg.view_samples)
                 ratio = log_unc - log_err
                 loss = loss + self.cfg.view_weight * (ratio ** 2).mean()
-                if self.cfg.rank_weight > 0 and self.cfg.rank_loss == "pairs":
-                    loss = loss + self.cfg.rank_weight * view_pair_ranking_loss(
-                        log_unc, log_err, self.cfg.views_per_object, self.cfg.rank_scale)
-                elif self.cfg.rank_weight > 0:
-                    loss = loss + self.cfg.rank_weight * view_ranking_loss(ratio, self.cfg.views_per_object)
+                if self.cfg.rank_weight > 0:
+                    group = self.cfg.views_per_object
+                    rank = (view_pair_ranking_loss(log_unc, log_err, group, self.cfg.rank_scale)
+                            if self.cfg.rank_loss == "pairs" else view_ranking_loss(ratio, group))
+                    loss = loss + self.cfg.rank_weight * rank
         else:  # a baseline: its own network or loss, everything else alike
             loss, mse, t = method_training_loss(self.method, self.model, batch["origins"], batch["dirs"], refs,
                                                 batch["target"])
