@@ -1,4 +1,4 @@
-"""``arm-nbv run``: the next-best-view loop of DESIGN.md, recorded step by step.
+"""``arm-nbv run``: the next-best-view loop of docs/architecture.md, recorded step by step.
 
 ::
 

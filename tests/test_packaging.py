@@ -3,6 +3,7 @@ after a plain ``pip install .`` and after an editable one."""
 
 import json
 import os
+import site
 import subprocess
 import sys
 import zipfile
@@ -25,10 +26,33 @@ print(json.dumps({"package": arm_nbv.__file__, "robots": str(preset_dir("robots"
 
 
 def _venv(path: Path) -> Path:
-    # --without-pip + system site packages: the venv sees the installed dependencies and this
-    # interpreter's pip and setuptools, so nothing is downloaded.
-    subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", "--without-pip", str(path)], check=True)
-    return path / "bin" / "python"
+    """A bare venv (no pip, no system site-packages) that sees this interpreter's installed
+    packages, so that nothing is downloaded.
+
+    ``--system-site-packages`` would not do: a venv's "system" site-packages are those of
+    the *base* interpreter, not of the venv running the tests, and on a fresh machine the
+    base has none of the dependencies. Instead the new venv reads a folder of links to the
+    running interpreter's site-packages, less any installed copy of arm-nbv itself (which
+    would shadow the install under test), through ``site.addsitedir`` so that the packages'
+    own ``.pth`` files (cmeel's, for Pinocchio) are processed too.
+    """
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(path)], check=True)
+    python = path / "bin" / "python"
+    overlay = path / "outer-site-packages"
+    overlay.mkdir()
+    for site_dir in dict.fromkeys(site.getsitepackages()):
+        if not Path(site_dir).is_dir():
+            continue
+        for entry in Path(site_dir).iterdir():
+            if entry.name.lower().startswith(("arm_nbv", "arm-nbv", "__editable__.arm_nbv", "__editable___arm_nbv")):
+                continue
+            link = overlay / entry.name
+            if not link.exists():
+                link.symlink_to(entry)
+    purelib = subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
+                             check=True, capture_output=True, text=True).stdout.strip()
+    Path(purelib, "_outer_site_packages.pth").write_text(f"import site; site.addsitedir({str(overlay)!r})\n")
+    return python
 
 
 def _pip(python: Path, *args: str) -> None:
@@ -120,3 +144,14 @@ def test_editable_install_uses_the_checkout(tmp_path):
     for folder in ("robots", "planners", "sim"):
         assert Path(found[folder]).resolve() == ROOT / folder
     assert Path(found["ur5_source"]).resolve() == ROOT / "robots" / "ur5.yaml"
+
+
+def test_ci_runs_the_readme_test_command():
+    """.ci/run runs the README's second set-up command verbatim, so that what CI proves is
+    what a newcomer types."""
+    readme = (ROOT / "README.md").read_text()
+    commands = [line for line in readme.splitlines() if line.startswith("python3 -m venv .venv")]
+    assert len(commands) == 2, commands  # the mission, and the tests
+    test_command = next(c for c in commands if "pytest" in c)
+    ci_lines = (ROOT / ".ci" / "run").read_text().splitlines()
+    assert test_command in ci_lines
