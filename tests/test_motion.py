@@ -92,11 +92,11 @@ def test_sweep_bound_covers_the_motion_of_every_geometry_point(ur5):
     assert radii[0] > 0.8 and np.all(np.diff(radii) <= 1e-12)  # base joint carries the most
     data = ur5.model.createData()
     gd = pin.GeometryData(ur5.geom_model)
-    corners = [motion._aabb_corners(ur5.geom_model.geometryObjects[k].geometry) for k in range(ur5.n_robot_geoms)]
+    corners = [motion.sweep._aabb_corners(ur5.geom_model.geometryObjects[k].geometry) for k in range(ur5.n_robot_geoms)]
 
     def points(q):
         pin.updateGeometryPlacements(ur5.model, data, ur5.geom_model, gd, q)
-        return np.concatenate([motion._se3_apply(gd.oMg[k], corners[k]) for k in range(ur5.n_robot_geoms)])
+        return np.concatenate([motion.sweep._se3_apply(gd.oMg[k], corners[k]) for k in range(ur5.n_robot_geoms)])
 
     worst = 0.0
     for _ in range(200):
@@ -113,7 +113,7 @@ def test_culled_checks_equal_full_checks(ur5):
     from arm_nbv.scene import load_scene
 
     obstacles = load_scene("car").obstacles
-    edge = motion._EdgeValidator(ur5, obstacles, 0.01)
+    edge = motion.sweep._EdgeValidator(ur5, obstacles, 0.01)
     full = ur5.collision_checker(obstacles)
     rng = np.random.default_rng(0)
     qs = np.array([ur5.random_configuration(rng) for _ in range(300)])
@@ -193,7 +193,7 @@ def _enclosure(robot, q, margin=0.03, wall=0.02, z_open=0.25):
     data = robot.model.createData()
     gd = pin.GeometryData(robot.geom_model)
     pin.updateGeometryPlacements(robot.model, data, robot.geom_model, gd, q)
-    pts = np.concatenate([motion._se3_apply(gd.oMg[k], motion._aabb_corners(robot.geom_model.geometryObjects[k].geometry))
+    pts = np.concatenate([motion.sweep._se3_apply(gd.oMg[k], motion.sweep._aabb_corners(robot.geom_model.geometryObjects[k].geometry))
                           for k in range(robot.n_robot_geoms) if robot.geom_model.geometryObjects[k].parentJoint >= 2])
     lo, hi = pts.min(axis=0) - margin, pts.max(axis=0) + margin
     (cx, cy), top = (lo[:2] + hi[:2]) / 2, hi[2]
@@ -341,8 +341,8 @@ def test_a_colliding_blend_falls_back_and_the_result_is_checked(ur5, settings):
         for g in range(ur5.n_robot_geoms):
             if ur5.geom_model.geometryObjects[g].parentJoint < 4:
                 continue
-            for corner in motion._aabb_corners(ur5.geom_model.geometryObjects[g].geometry):
-                p = motion._se3_apply(gd.oMg[g], corner[None])[0]
+            for corner in motion.sweep._aabb_corners(ur5.geom_model.geometryObjects[g].geometry):
+                p = motion.sweep._se3_apply(gd.oMg[g], corner[None])[0]
                 box = (Box("pin", (0.006,) * 3, pose_matrix(p)),)
                 if (not ur5.collision_checker(box).is_free(q[k])
                         and motion.first_collision_on_segment(ur5, a, b, box, 0.002) is None
@@ -474,17 +474,17 @@ def test_check_samples_include_the_sim_instants_and_keep_every_point_within_reso
     path = _random_path(ur5, np.random.default_rng(4), 3, step=0.8)
     trajectory = motion.time_parametrize(path, ur5, settings)
     radii = motion.sweep_radii(ur5)
-    times = motion._sweep_times(trajectory, 0.0, trajectory.duration, 1 / 240, ur5.acceleration_limits, radii, 0.01)
+    times = motion.sweep._sweep_times(trajectory, 0.0, trajectory.duration, 1 / 240, ur5.acceleration_limits, radii, 0.01)
     sim_t = trajectory.sample_uniform(1 / 240)[0]
     assert np.all(np.isin(sim_t[sim_t < trajectory.duration], times)) and times[-1] == trajectory.duration
     assert np.all(np.diff(times) > 0) and len(times) > len(sim_t)
     data = ur5.model.createData()
     gd = pin.GeometryData(ur5.geom_model)
-    corners = [motion._aabb_corners(ur5.geom_model.geometryObjects[k].geometry) for k in range(ur5.n_robot_geoms)]
+    corners = [motion.sweep._aabb_corners(ur5.geom_model.geometryObjects[k].geometry) for k in range(ur5.n_robot_geoms)]
 
     def points(q):
         pin.updateGeometryPlacements(ur5.model, data, ur5.geom_model, gd, q)
-        return np.concatenate([motion._se3_apply(gd.oMg[k], corners[k]) for k in range(ur5.n_robot_geoms)])
+        return np.concatenate([motion.sweep._se3_apply(gd.oMg[k], corners[k]) for k in range(ur5.n_robot_geoms)])
 
     qs = trajectory.sample(times)[0]
     # between consecutive samples, also at the midpoint in time (the arc, not only the chord)
