@@ -276,7 +276,7 @@ def test_extra_starts_only_add_reachable_views(panda, scene):
 def test_single_start_solver_follows_the_batched_one(name, ur5, panda):
     """Two implementations of one iteration (Pinocchio's kinematics, and the numpy batch)."""
     robot = {"ur5": ur5, "panda": panda}[name]
-    solver = reach._Solver(robot, reach.BatchKinematics(robot), ReachOptions())
+    solver = reach.ik._Solver(robot, reach.BatchKinematics(robot), ReachOptions())
     rng = np.random.default_rng(9)
     agree = 0
     for q in _free_configurations(robot, 20, rng):
