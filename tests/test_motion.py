@@ -10,15 +10,16 @@ is compared with Ruckig's own; the sweep bound with the motion of geometry point
 from __future__ import annotations
 
 import copy
+import itertools
 import json
 import math
-import time
 
 import numpy as np
 import pinocchio as pin
 import pytest
 
 from arm_nbv import motion
+from arm_nbv.bench.motion import enclosed_goal, invalid_endpoints
 from arm_nbv.errors import ArmNbvError, ConfigError
 from arm_nbv.geometry import Box, pose_matrix
 from arm_nbv.robot import Robot
@@ -53,6 +54,25 @@ def _segments_free(robot, path, obstacles, resolution=0.004):
             if not (robot.within_limits(q) and checker.is_free(q)):
                 return False
     return True
+
+
+_UNIT_CUBE = np.array(list(itertools.product((0.0, 1.0), repeat=3)))  # (8, 3)
+
+
+def _local_corners(robot) -> list[np.ndarray]:
+    """Per robot geometry, the ``(8, 3)`` corners [m] of its local bounding box (coal's AABB)."""
+    corners = []
+    for k in range(robot.n_robot_geoms):
+        shape = robot.geom_model.geometryObjects[k].geometry
+        shape.computeLocalAABB()
+        lo, hi = np.asarray(shape.aabb_local.min_, float), np.asarray(shape.aabb_local.max_, float)
+        corners.append(lo + _UNIT_CUBE * (hi - lo))
+    return corners
+
+
+def _placed(placement, points: np.ndarray) -> np.ndarray:
+    """``points`` ``(K, 3)`` moved by a Pinocchio SE3 ``placement``."""
+    return points @ np.asarray(placement.rotation).T + np.asarray(placement.translation)
 
 
 def _finite_differences(trajectory, dt=DT):
@@ -92,11 +112,11 @@ def test_sweep_bound_covers_the_motion_of_every_geometry_point(ur5):
     assert radii[0] > 0.8 and np.all(np.diff(radii) <= 1e-12)  # base joint carries the most
     data = ur5.model.createData()
     gd = pin.GeometryData(ur5.geom_model)
-    corners = [motion.sweep._aabb_corners(ur5.geom_model.geometryObjects[k].geometry) for k in range(ur5.n_robot_geoms)]
+    corners = _local_corners(ur5)
 
     def points(q):
         pin.updateGeometryPlacements(ur5.model, data, ur5.geom_model, gd, q)
-        return np.concatenate([motion.sweep._se3_apply(gd.oMg[k], corners[k]) for k in range(ur5.n_robot_geoms)])
+        return np.concatenate([_placed(gd.oMg[k], corners[k]) for k in range(ur5.n_robot_geoms)])
 
     worst = 0.0
     for _ in range(200):
@@ -172,56 +192,31 @@ def test_every_planner_choice_solves_the_box_problem(ur5, planner):
     assert _segments_free(ur5, result.path, BLOCK)
 
 
-def test_invalid_start_or_goal_are_typed_failures_found_quickly(ur5, settings):
-    wrist = ur5.frame_pose(Q_A, "wrist_2_link")[:3, 3]
-    around_start = (Box("cage", (0.1, 0.1, 0.1), pose_matrix(wrist)),)
-    t0 = time.perf_counter()
-    result = motion.plan(ur5, Q_A, ur5.home, around_start, settings)
+def test_invalid_start_or_goal_are_typed_failures_found_before_any_search(ur5, settings):
+    (in_cage, home, cage), (_, into_cage, _), (beyond, _, free) = invalid_endpoints(ur5)
+    result = motion.plan(ur5, in_cage, home, cage, settings)
     assert result.status is motion.PlanStatus.START_INVALID and not result.ok
     assert "cage" in result.message and result.path.shape == (0, ur5.nq)
-    result = motion.plan(ur5, ur5.home, Q_A, around_start, settings)
+    assert result.planner == "" and result.collision_checks == 1  # the start alone was checked
+    result = motion.plan(ur5, home, into_cage, cage, settings)
     assert result.status is motion.PlanStatus.GOAL_INVALID and "cage" in result.message
-    beyond = ur5.home.copy()
-    beyond[1] = 0.5  # shoulder_lift above its upper limit 0
-    result = motion.plan(ur5, beyond, ur5.home, (), settings)
+    assert result.planner == "" and result.collision_checks == 2
+    result = motion.plan(ur5, beyond, home, free, settings)
+    assert beyond[1] > ur5.upper[1]
     assert result.status is motion.PlanStatus.START_INVALID and "shoulder_lift_joint" in result.message
-    assert time.perf_counter() - t0 < 1.0
-
-
-def _enclosure(robot, q, margin=0.03, wall=0.02, z_open=0.25):
-    """Four walls and a lid around the links of ``q`` above ``z_open`` [m], open below."""
-    data = robot.model.createData()
-    gd = pin.GeometryData(robot.geom_model)
-    pin.updateGeometryPlacements(robot.model, data, robot.geom_model, gd, q)
-    pts = np.concatenate([motion.sweep._se3_apply(gd.oMg[k], motion.sweep._aabb_corners(robot.geom_model.geometryObjects[k].geometry))
-                          for k in range(robot.n_robot_geoms) if robot.geom_model.geometryObjects[k].parentJoint >= 2])
-    lo, hi = pts.min(axis=0) - margin, pts.max(axis=0) + margin
-    (cx, cy), top = (lo[:2] + hi[:2]) / 2, hi[2]
-    h, zc = top - z_open, z_open + (top - z_open) / 2
-    sx, sy = hi[0] - lo[0], hi[1] - lo[1]
-    return (Box("wall_x-", (wall, sy + 2 * wall, h), pose_matrix((lo[0] - wall / 2, cy, zc))),
-            Box("wall_x+", (wall, sy + 2 * wall, h), pose_matrix((hi[0] + wall / 2, cy, zc))),
-            Box("wall_y-", (sx, wall, h), pose_matrix((cx, lo[1] - wall / 2, zc))),
-            Box("wall_y+", (sx, wall, h), pose_matrix((cx, hi[1] + wall / 2, zc))),
-            Box("lid", (sx + 2 * wall, sy + 2 * wall, wall), pose_matrix((cx, cy, top + wall / 2))))
+    assert result.planner == "" and result.collision_checks == 0  # out of limits: not even checked
 
 
 def test_goal_enclosed_in_obstacles_is_no_path_within_the_time_limit(ur5):
-    """The arm upright inside a closed tube; outside it stretched out under the tube's
-    open bottom. The elbow, 0.425 m from the shoulder, can only enter the tube from above
-    its lower edge, through a wall: no path exists."""
-    q_goal = np.array([0.0, -np.pi / 2, 0.0, -np.pi / 2, 0.0, 0.0])
-    q_start = np.zeros(6)
-    walls = _enclosure(ur5, q_goal)
+    q_start, q_goal, walls = enclosed_goal(ur5)
     checker = ur5.collision_checker(walls)
     assert checker.is_valid(q_start) and checker.is_valid(q_goal)
+    assert motion.first_collision_on_segment(ur5, q_start, q_goal, walls) is not None
     s = motion.MotionSettings(time_limit=0.3)
-    t0 = time.perf_counter()
     result = motion.plan(ur5, q_start, q_goal, walls, s)
-    elapsed = time.perf_counter() - t0
     assert result.status is motion.PlanStatus.NO_PATH and result.path.shape == (0, 6)
-    assert "0.3 s" in result.message
-    assert 0.3 <= elapsed < 1.5
+    assert result.planner == "rrt_connect" and "0.3 s" in result.message
+    assert result.collision_checks > 100  # the planner searched before giving up
 
 
 def test_bad_inputs_are_clear_errors(ur5, settings):
@@ -335,14 +330,14 @@ def test_a_colliding_blend_falls_back_and_the_result_is_checked(ur5, settings):
 
     data = ur5.model.createData()
     gd = pin.GeometryData(ur5.geom_model)
+    corners = _local_corners(ur5)
     pin_box = None
     for k in np.argsort([-off_path(x) for x in q])[:10]:
         pin.updateGeometryPlacements(ur5.model, data, ur5.geom_model, gd, q[k])
         for g in range(ur5.n_robot_geoms):
             if ur5.geom_model.geometryObjects[g].parentJoint < 4:
                 continue
-            for corner in motion.sweep._aabb_corners(ur5.geom_model.geometryObjects[g].geometry):
-                p = motion.sweep._se3_apply(gd.oMg[g], corner[None])[0]
+            for p in _placed(gd.oMg[g], corners[g]):
                 box = (Box("pin", (0.006,) * 3, pose_matrix(p)),)
                 if (not ur5.collision_checker(box).is_free(q[k])
                         and motion.first_collision_on_segment(ur5, a, b, box, 0.002) is None
@@ -458,6 +453,10 @@ def test_bench_prints_a_table_then_json(capsys):
     assert figures["success_rate"] == 1.0 and figures["planned_success_rate"] == 1.0
     assert 1.0 <= figures["duration_ratio_vs_toppra"] < 1.5
     assert figures["planned_duration_ratio_vs_toppra"] < figures["planned_stop_ratio_vs_toppra"]
+    # the failures are timed there, not in these tests
+    assert figures["refused_all"] is True and figures["refuse_invalid_ms"] > 0
+    assert figures["no_path_status"] == "no_path" and figures["no_path_time_limit_s"] == 0.3
+    assert figures["no_path_s"] > 0
 
 
 def test_start_equal_to_goal_gives_a_still_trajectory(ur5, settings):
@@ -480,11 +479,11 @@ def test_check_samples_include_the_sim_instants_and_keep_every_point_within_reso
     assert np.all(np.diff(times) > 0) and len(times) > len(sim_t)
     data = ur5.model.createData()
     gd = pin.GeometryData(ur5.geom_model)
-    corners = [motion.sweep._aabb_corners(ur5.geom_model.geometryObjects[k].geometry) for k in range(ur5.n_robot_geoms)]
+    corners = _local_corners(ur5)
 
     def points(q):
         pin.updateGeometryPlacements(ur5.model, data, ur5.geom_model, gd, q)
-        return np.concatenate([motion.sweep._se3_apply(gd.oMg[k], corners[k]) for k in range(ur5.n_robot_geoms)])
+        return np.concatenate([_placed(gd.oMg[k], corners[k]) for k in range(ur5.n_robot_geoms)])
 
     qs = trajectory.sample(times)[0]
     # between consecutive samples, also at the midpoint in time (the arc, not only the chord)

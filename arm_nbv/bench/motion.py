@@ -16,11 +16,19 @@ Between hemisphere views the straight joint-space line is nearly always free, so
 second table exercises OMPL: ``--planned-pairs`` random collision-free configurations of
 the same scene whose straight line collides (figures prefixed ``planned_``, with the
 ratio to TOPPRA both blending through the waypoints and stopping at each).
+
+Two fixed UR5 problems (whatever ``--robot`` names) time how planning fails:
+``refuse_invalid_ms``, the three calls that refuse an invalid start or goal (one in
+collision each way, one beyond a joint limit) before any search, together, after one
+warm-up call; and
+``no_path_s``, the call that searches for ``no_path_time_limit_s`` and then gives up
+on :func:`enclosed_goal`, a goal that no path reaches.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import time
 
 import numpy as np
@@ -138,6 +146,95 @@ def _planned_figures(robot, obstacles, settings, pairs, seed: int, vmax, amax):
     return rows, figures
 
 
+UR5_CROSSING = np.array([-1.2, -1.0, 1.2, -1.5, -1.57, 0.0])
+"""A UR5 configuration [rad] away from its home, free of collisions."""
+
+_UNIT_CUBE = np.array(list(itertools.product((0.0, 1.0), repeat=3)))  # (8, 3)
+
+
+def _link_box_corners(robot, q: np.ndarray, first_joint: int) -> np.ndarray:
+    """``(K, 3)`` [m] corners of the bounding boxes of the robot's collision geometries
+    carried by joint ``first_joint`` and those after it, at ``q``."""
+    import pinocchio as pin
+
+    data = robot.model.createData()
+    gd = pin.GeometryData(robot.geom_model)
+    pin.updateGeometryPlacements(robot.model, data, robot.geom_model, gd, q)
+    corners = []
+    for k in range(robot.n_robot_geoms):
+        geometry = robot.geom_model.geometryObjects[k]
+        if geometry.parentJoint < first_joint:
+            continue
+        shape = geometry.geometry
+        shape.computeLocalAABB()
+        lo, hi = np.asarray(shape.aabb_local.min_, float), np.asarray(shape.aabb_local.max_, float)
+        M = gd.oMg[k]
+        corners.append((lo + _UNIT_CUBE * (hi - lo)) @ np.asarray(M.rotation).T + np.asarray(M.translation))
+    return np.concatenate(corners)
+
+
+def enclosed_goal(robot, margin: float = 0.03, wall: float = 0.02, z_open: float = 0.25):
+    """A start and a goal of a UR arm that no path joins: ``(q_start, q_goal, walls)``.
+
+    At the goal the arm stands upright inside a closed tube (four walls and a lid around
+    its links above ``z_open`` [m], ``margin`` [m] clear of them, open below); at the
+    start it lies stretched out under the tube's open bottom. The elbow, 0.425 m from the
+    shoulder on a UR5, can only enter the tube from above its lower edge, through a wall.
+    """
+    from ..geometry import Box, pose_matrix
+
+    q_goal = np.array([0.0, -np.pi / 2, 0.0, -np.pi / 2, 0.0, 0.0])
+    q_start = np.zeros(6)
+    pts = _link_box_corners(robot, q_goal, first_joint=2)
+    lo, hi = pts.min(axis=0) - margin, pts.max(axis=0) + margin
+    (cx, cy), top = (lo[:2] + hi[:2]) / 2, hi[2]
+    h, zc = top - z_open, z_open + (top - z_open) / 2
+    sx, sy = hi[0] - lo[0], hi[1] - lo[1]
+    walls = (Box("wall_x-", (wall, sy + 2 * wall, h), pose_matrix((lo[0] - wall / 2, cy, zc))),
+             Box("wall_x+", (wall, sy + 2 * wall, h), pose_matrix((hi[0] + wall / 2, cy, zc))),
+             Box("wall_y-", (sx, wall, h), pose_matrix((cx, lo[1] - wall / 2, zc))),
+             Box("wall_y+", (sx, wall, h), pose_matrix((cx, hi[1] + wall / 2, zc))),
+             Box("lid", (sx + 2 * wall, sy + 2 * wall, wall), pose_matrix((cx, cy, top + wall / 2))))
+    return q_start, q_goal, walls
+
+
+def invalid_endpoints(robot):
+    """Three (q_start, q_goal, obstacles) problems of a UR arm that ``motion.plan``
+    refuses before searching: the start in a cage around the wrist, the goal in it, and
+    a start with ``shoulder_lift_joint`` above its upper limit (0 rad)."""
+    from ..geometry import Box, pose_matrix
+
+    wrist = robot.frame_pose(UR5_CROSSING, "wrist_2_link")[:3, 3]
+    cage = (Box("cage", (0.1, 0.1, 0.1), pose_matrix(wrist)),)
+    beyond = robot.home.copy()
+    beyond[1] = 0.5
+    return [(UR5_CROSSING, robot.home, cage), (robot.home, UR5_CROSSING, cage), (beyond, robot.home, ())]
+
+
+def _refusal_figures(settings, no_path_time_limit: float = 0.3) -> dict[str, float]:
+    from .. import motion
+    from ..robot import Robot
+
+    ur5 = Robot("ur5")
+    problems = invalid_endpoints(ur5)
+    motion.plan(ur5, *problems[0][:2], problems[0][2], settings)  # warm-up: the cage's collision model
+    t0 = time.perf_counter()
+    refused = [motion.plan(ur5, a, b, obstacles, settings) for a, b, obstacles in problems]
+    refuse_ms = 1e3 * (time.perf_counter() - t0)
+    q_start, q_goal, walls = enclosed_goal(ur5)
+    limited = motion.MotionSettings(**{**settings.__dict__, "time_limit": no_path_time_limit})
+    t0 = time.perf_counter()
+    result = motion.plan(ur5, q_start, q_goal, walls, limited)
+    no_path_s = time.perf_counter() - t0
+    return {
+        "refuse_invalid_ms": refuse_ms,
+        "refused_all": all(r.status is not motion.PlanStatus.SUCCESS for r in refused),
+        "no_path_s": no_path_s,
+        "no_path_time_limit_s": no_path_time_limit,
+        "no_path_status": result.status.value,
+    }
+
+
 def _median(values) -> float:
     return float(np.median(values)) if values else float("nan")
 
@@ -192,6 +289,7 @@ def main(args) -> int:
     if args.planned_pairs > 0:
         pairs = _colliding_pairs(robot, obstacles, args.planned_pairs, np.random.default_rng(args.seed + 1))
         planned_rows, planned = _planned_figures(robot, obstacles, settings, pairs, args.seed, vmax, amax)
+    refusals = _refusal_figures(settings)
 
     figures = {
         "robot": args.robot,
@@ -209,6 +307,7 @@ def main(args) -> int:
         "duration_ratio_vs_toppra": med(ratios),
         "max_duration_ratio_vs_toppra": float(np.max(ratios)) if ratios else float("nan"),
         **planned,
+        **refusals,
     }
     title = (f"motion: {args.pairs} view pairs, {args.robot} in '{args.object}' "
              f"(planner {settings.planner}, resolution {settings.collision_resolution} m)")
