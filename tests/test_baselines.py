@@ -281,7 +281,9 @@ def test_train_method_runs_the_shared_loop_and_resumes(method, tmp_path):
     out = tmp_path / "run"
     assert train(cfg, data, out, progress=False, method=method)["steps"] == 4
     assert method_of_checkpoint(out / "model.pt") == method
-    assert load_method_renderer(method, out / "model.pt") is not None
+    renderer = load_method_renderer(method, out / "model.pt")
+    assert type(renderer) is {"entropy": VolumeRenderer, "confidence": ConfidenceRenderer}[method]
+    assert renderer.model.config == tiny  # the network trained here, not a default one
     longer = TrainConfig(**{**cfg.__dict__, "steps": 6})
     with pytest.raises(CheckpointError, match="other settings"):  # the settings are checked as for ours
         train(longer, data, out, progress=False, method=method, resume=True)

@@ -13,6 +13,7 @@ import pytest
 
 from arm_nbv import reach
 from arm_nbv.camera import Intrinsics
+from arm_nbv.errors import ArmNbvError
 from arm_nbv.planners import Collection, PlannerConfig, UncertaintyPlanner
 from arm_nbv.robot import Robot
 from arm_nbv.scene import load_camera_config, load_scene
@@ -158,7 +159,7 @@ def test_no_reachable_candidate_is_a_value_and_best_explains(setup):
     far[:3, 3] = [3.0, 0.0, 0.5]  # 3 m away: beyond any UR5 configuration
     res = s["scorer"].score(s["images"], s["poses"], far[None], s["q_now"], s["intr"])
     assert res.n_reachable == 0 and res.ranking == () and res.views[0].reason == reach.Reason.NO_IK
-    with pytest.raises(Exception, match="none of the 1 candidates is reachable"):
+    with pytest.raises(ArmNbvError, match="none of the 1 candidates is reachable"):
         res.best
 
 
