@@ -26,7 +26,7 @@ def _model_args() -> list[str]:
 
 
 def test_every_example_is_numbered_and_known_to_the_demo_command():
-    assert sorted(known_examples()) == [1, 2, 3, 4]
+    assert sorted(known_examples()) == [1, 2, 3]
     assert {p.name for p in EXAMPLES.glob("*.py")} == {p.name for p in known_examples().values()}
 
 
@@ -38,9 +38,10 @@ def test_01_score_views(tmp_path: Path, capsys):
     assert (tmp_path / "best_and_worst.png").is_file()
 
 
-@pytest.mark.parametrize("script, robot, nq", [("02_inspect_car_ur5.py", "ur5", 6), ("03_inspect_car_panda.py", "panda", 7)])
-def test_02_03_inspect_the_car(tmp_path: Path, capsys, script, robot, nq):
-    rc = _main(script)(["--budget", "3", "--candidates", "6", "--out", str(tmp_path), *_model_args()])
+@pytest.mark.parametrize("robot, nq", [("ur5", 6), ("panda", 7)])
+def test_02_inspect_the_car(tmp_path: Path, capsys, robot, nq):
+    rc = _main("02_inspect_car.py")(["--robot", robot, "--budget", "3", "--candidates", "6", "--out", str(tmp_path),
+                                     *_model_args()])
     assert rc == 0
     assert "3 views" in capsys.readouterr().out
     steps = [json.loads(line) for line in (tmp_path / "steps.jsonl").read_text().splitlines()]
@@ -52,8 +53,8 @@ def test_02_03_inspect_the_car(tmp_path: Path, capsys, script, robot, nq):
     assert (tmp_path / "summary.png").is_file() and (tmp_path / "mission.gif").is_file()
 
 
-def test_04_compare_planners(tmp_path: Path, capsys):
-    rc = _main("04_compare_planners.py")(["--budget", "4", "--candidates", "6", "--test-views", "3", "--resolution", "12",
+def test_03_compare_planners(tmp_path: Path, capsys):
+    rc = _main("03_compare_planners.py")(["--budget", "4", "--candidates", "6", "--test-views", "3", "--resolution", "12",
                                           "--out", str(tmp_path), *_model_args()])
     assert rc == 0
     text = capsys.readouterr().out
@@ -67,7 +68,8 @@ def test_04_compare_planners(tmp_path: Path, capsys):
 
 
 def test_demo_runs_an_example_with_its_arguments(tmp_path: Path, capsys):
-    assert cli.main(["demo", "3", "--budget", "2", "--candidates", "4", "--out", str(tmp_path), *_model_args()]) == 0
+    assert cli.main(["demo", "2", "--robot", "panda", "--budget", "2", "--candidates", "4", "--out", str(tmp_path),
+                     *_model_args()]) == 0
     assert "2 views" in capsys.readouterr().out
     assert cli.main(["demo", "9"]) == 2
-    assert "known examples: 1, 2, 3, 4" in capsys.readouterr().err
+    assert "known examples: 1, 2, 3" in capsys.readouterr().err

@@ -1,11 +1,17 @@
-"""Inspect the car with a Franka Panda: the same mission, another arm, no code change.
+"""Inspect the car with a UR5 or a Panda: a full next-best-view mission through the library API.
 
-The same as ``arm-nbv run --robot panda --object car``. Only the robot preset changes
-(``robots/panda.yaml``: its model, camera mount, limits and home); reachability, paths
-and timing follow from it. The Panda reaches other views than the UR5 (shorter arm,
-seven joints): compare the reasons in ``steps.jsonl`` with those of example 02.
+The same as ``arm-nbv run --robot ur5 --object car``: two random reachable views, then
+each next view is the reachable candidate the network is least sure about, reached along
+an OMPL path timed by Ruckig and executed in PyBullet. The run directory holds the
+images, poses, trajectories, ``steps.jsonl``, ``transforms.json``, ``summary.png`` and
+``mission.gif``.
 
-    python examples/03_inspect_car_panda.py [--budget 20] [--candidates 50] [--out DIR]
+``--robot panda`` flies the same mission with a Franka Panda, with no code change: only
+the robot preset differs (``robots/panda.yaml``: its model, camera mount, limits and
+home); reachability, paths and timing follow from it. The Panda reaches other views than
+the UR5 (shorter arm, seven joints): compare the reasons in the two ``steps.jsonl``.
+
+    python examples/02_inspect_car.py [--robot ur5|panda] [--budget 20] [--candidates 50] [--out DIR]
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ from pathlib import Path
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--robot", default="ur5", help="robot preset (robots/<name>.yaml): ur5, panda, ...")
     parser.add_argument("--budget", type=int, default=20, help="images in all")
     parser.add_argument("--candidates", type=int, default=50, help="reachable candidates per step")
     parser.add_argument("--seed", type=int, default=0, help="mission seed")
@@ -29,8 +36,8 @@ def main(argv: list[str] | None = None) -> int:
     from arm_nbv.planners import load_planner_config
 
     planner = load_planner_config("uncertainty", budget=args.budget, candidates=args.candidates)
-    config = MissionConfig(robot="panda", object="car", planner=planner, seed=args.seed, model=args.model)
-    out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="arm-nbv-panda-car-"))
+    config = MissionConfig(robot=args.robot, object="car", planner=planner, seed=args.seed, model=args.model)
+    out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix=f"arm-nbv-{args.robot}-car-"))
 
     def report(step):
         u = "-" if step.utility != step.utility else f"{step.utility:.4f}"

@@ -7,7 +7,7 @@ network from the (at most 5) nearest images collected so far and compared with w
 simulator's camera sees there. Writes ``psnr_vs_views.png`` and prints the table.
 ``arm-nbv eval planners`` is the full experiment (many objects and seeds, SSIM, CSV).
 
-    python examples/04_compare_planners.py [--object car] [--budget 20] [--out DIR]
+    python examples/03_compare_planners.py [--object car] [--budget 20] [--out DIR]
 """
 
 from __future__ import annotations
