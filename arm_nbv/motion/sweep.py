@@ -15,8 +15,8 @@ Relative motion of two links is caused only by the joints between them, so the s
 bound covers self-collisions. :func:`sweep_radii` gives r_i = max_g L_gi (a UR5:
 1.30, 1.16, 0.72, 0.33, 0.24, 0.14 m/rad, so ~130 checks per radian of the base at
 d = 1 cm). OMPL's planners and shortcutting use the same rule through a motion validator
-(:class:`~arm_nbv.motion.planning._OmplMotionValidator`); timed (curved) trajectories use it between samples with
-a velocity bound (:func:`_sweep_times`).
+(:class:`~arm_nbv.motion.planning._OmplMotionValidator`); timed (curved) trajectories use
+it between samples with a velocity bound (:func:`_sweep_times`).
 
 The same levers make the checks cheap: a group of consecutive states is checked with
 only the collision pairs whose bounding boxes, inflated by how far each geometry can

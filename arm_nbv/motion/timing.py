@@ -5,13 +5,13 @@ Timing through waypoints (the community Ruckig has no intermediate waypoints)
 Each path segment W_k → W_k+1 is one Ruckig problem with prescribed boundary states
 (W_k, V_k, 0) → (W_k+1, V_k+1, 0), concatenated exactly. The ends are at rest. With
 zero velocity at both ends of a segment, Ruckig's Phase synchronization keeps it on its
-straight line (the one collision-checked by :func:`~arm_nbv.motion.plan`). At an interior waypoint the
-pass-through velocity V_k points along the bisector of the two adjacent unit directions;
-a joint that changes direction there (or does not move on one side) gets zero velocity;
-each joint is capped by its velocity limit and by the speed from which it could still
-stop, jerk-limited, within either adjacent segment's share of its travel; of that
-largest admissible velocity, the fraction (0, ¼, ½, ¾, 1) that makes the two adjacent
-Ruckig segments shortest is taken, waypoint by waypoint from stop-and-go, in two
+straight line (the one collision-checked by :func:`~arm_nbv.motion.plan`). At an interior
+waypoint the pass-through velocity V_k points along the bisector of the two adjacent unit
+directions; a joint that changes direction there (or does not move on one side) gets
+zero velocity; each joint is capped by its velocity limit and by the speed from which it
+could still stop, jerk-limited, within either adjacent segment's share of its travel; of
+that largest admissible velocity, the fraction (0, ¼, ½, ¾, 1) that makes the two
+adjacent Ruckig segments shortest is taken, waypoint by waypoint from stop-and-go, in two
 sweeps (so the duration never exceeds stopping at every waypoint; on OMPL paths in the
 ``car`` scene it comes within ~1.07× of TOPPRA's, against ~1.35× when stopping).
 """
