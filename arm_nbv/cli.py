@@ -20,8 +20,8 @@ from .errors import ArmNbvError
 # command -> (module, one-line help)
 COMMANDS = {
     "run": ("arm_nbv.mission", "run a next-best-view mission: robot, object, planner, budget"),
-    "data": ("arm_nbv.data", "render the multi-view training and test data"),
-    "train": ("arm_nbv.train", "train the uncertainty renderer"),
+    "data": ("arm_nbv.commands.data", "render the multi-view training and test data"),
+    "train": ("arm_nbv.commands.train", "train the uncertainty renderer"),
     "eval": ("arm_nbv.evaluation", "the paper's experiments: calibration, planners"),
     "demo": ("arm_nbv.demo", "run one of the numbered examples"),
 }
