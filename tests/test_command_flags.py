@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -150,10 +151,10 @@ def test_settings_the_dataclass_refuses_are_a_config_error_saying_where_they_cam
     assert isinstance(caught.value, ArmNbvError)
     path = tmp_path / "zero.yaml"
     path.write_text("steps: 0\n")
-    with pytest.raises(ConfigError, match=f"^{path}: steps must be"):
+    with pytest.raises(ConfigError, match=f"^{re.escape(str(path))}: steps must be"):
         _build("--config", str(path))
     path.write_text("rate: 1.0\n")
-    with pytest.raises(ConfigError, match=f"^{path} with the command line: steps must be"):
+    with pytest.raises(ConfigError, match=f"^{re.escape(str(path))} with the command line: steps must be"):
         _build("--config", str(path), "--steps", "0")
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -83,3 +84,29 @@ def test_deterministic_for_a_seed_and_resumable(rendered, tmp_path):
     # an unfinished folder (no cameras.json) is rendered again
     (again[0] / "cameras.json").unlink()
     assert render_dataset(tmp_path, object_list("7"), seed=3, opts=OPTS, progress=False) == again
+
+
+def test_the_data_command_renders_what_render_dataset_does(rendered, tmp_path, capsys):
+    """``arm-nbv data``: the options from ``--config`` under the flags given; the same
+    object folder as :func:`render_dataset` with those options."""
+    from arm_nbv.cli import build_parser
+    from arm_nbv.commands import data as command
+    from arm_nbv.errors import ConfigError
+
+    _, folders = rendered
+
+    def run(*words: str) -> int:
+        argv = ["data", "--out", str(tmp_path / "out"), "--objects", "7", "--seed", "3", *words]
+        return command.main(build_parser(argv).parse_args(argv))
+
+    (tmp_path / "opts.yaml").write_text("views: 3\nsize: 64\n")
+    assert run("--config", str(tmp_path / "opts.yaml"), "--size", "32") == 0  # OPTS: 3 views from the file, 32 px
+    assert capsys.readouterr().out.strip() == f"1 of 1 objects rendered in {tmp_path / 'out'}"
+    a, b = load_object(folders[0]), load_object(tmp_path / "out" / "train" / "random_007")
+    np.testing.assert_array_equal(a.rgb, b.rgb)
+    np.testing.assert_array_equal(a.camera_to_world, b.camera_to_world)
+    (tmp_path / "bad.yaml").write_text("view: 3\n")
+    with pytest.raises(ConfigError, match=f"^{re.escape(str(tmp_path / 'bad.yaml'))}, key 'view': unknown key"):
+        run("--config", str(tmp_path / "bad.yaml"))
+    with pytest.raises(ArmNbvError, match="need --views ≥ 1 and --size ≥ 8, got 0 and 200"):
+        run("--views", "0")

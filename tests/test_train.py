@@ -329,3 +329,80 @@ def test_bench_train_prints_each_configuration_against_one_process(data_dir, cap
     assert any(line.startswith("2x1") for line in lines)
     with pytest.raises(ArmNbvError, match="PROCESSESxTHREADS"):
         bench._configs("two")
+
+
+# Every flag of `arm-nbv train` before its flags came from TrainConfig's fields.
+EARLIER_FLAGS = (
+    "--data", "--out", "--steps", "--minutes", "--lr", "--lr-min", "--batch-objects", "--rays", "--depth-weight",
+    "--nll-beta", "--view-weight", "--views-per-object", "--rank-weight", "--rank-loss", "--rank-scale",
+    "--object-rays", "--nearest-probability", "--train-only", "--model-config", "--max-objects", "--seed",
+    "--method", "--device", "--threads", "--processes", "--checkpoint-minutes", "--resume", "--init", "--no-progress",
+)
+
+
+def _train_args(*words: str):
+    from arm_nbv.cli import build_parser
+
+    argv = ["train", "--data", "DATA", "--out", "OUT", *words]
+    return build_parser(argv).parse_args(argv)
+
+
+def test_the_train_command_keeps_every_earlier_flag_and_fills_train_config_from_them(tmp_path):
+    import argparse
+    import re
+
+    from arm_nbv.commands.train import add_arguments, train_config
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    listed = [line.strip().split("  ")[0] for line in parser.format_help().splitlines() if line.startswith("  -")]
+    options = {word.rstrip(",") for line in listed for word in line.split() if word.startswith("-")}
+    assert set(EARLIER_FLAGS) <= options
+    assert {"--objects-per-batch", "--rays-per-object", "--warmup-steps", "--config"} <= options
+    assert train_config(_train_args()) == TrainConfig()
+    (tmp_path / "model.yaml").write_text("input_height: 16\ninput_width: 16\nlstm_hidden: 8\n")
+    cfg = train_config(_train_args(
+        "--steps", "7", "--lr", "1e-3", "--lr-min", "1e-5", "--batch-objects", "6", "--rays", "32",
+        "--depth-weight", "0.5", "--nll-beta", "0.25", "--view-weight", "2", "--views-per-object", "2",
+        "--rank-weight", "3", "--rank-loss", "pairs", "--rank-scale", "0.2", "--object-rays", "0.5",
+        "--nearest-probability", "0.8", "--train-only", "mlp_out, encoder", "--seed", "4",
+        "--checkpoint-minutes", "2.5", "--model-config", str(tmp_path / "model.yaml")))
+    assert cfg == TrainConfig(
+        model=ModelConfig(input_height=16, input_width=16, lstm_hidden=8), steps=7, lr=1e-3, lr_min=1e-5,
+        objects_per_batch=6, rays_per_object=32, depth_weight=0.5, nll_beta=0.25, view_weight=2.0,
+        views_per_object=2, rank_weight=3.0, rank_loss="pairs", rank_scale=0.2, object_rays=0.5,
+        nearest_probability=0.8, train_only=("mlp_out", "encoder"), seed=4, checkpoint_minutes=2.5)
+    assert train_config(_train_args("--objects-per-batch", "6", "--rays-per-object", "32")) == TrainConfig(
+        objects_per_batch=6, rays_per_object=32)
+    with pytest.raises(SystemExit):
+        _train_args("--rank-loss", "order")
+    with pytest.raises(ArmNbvError, match="the command line: views_per_object must be ≥ 1 and divide objects_per_b"):
+        train_config(_train_args("--batch-objects", "3", "--views-per-object", "2"))
+
+
+def test_the_train_command_trains_from_a_config_file_under_its_flags(data_dir, tmp_path, capsys):
+    """``--config``: TrainConfig's fields, the model's among them, from YAML; a flag given
+    wins over the file; an unknown key names the file and the key before anything runs."""
+    import json
+    import re
+
+    import yaml
+
+    from arm_nbv.commands import train as command
+    from arm_nbv.errors import ConfigError
+
+    torch.set_num_threads(1)
+    settings = tmp_path / "settings.yaml"
+    settings.write_text(yaml.safe_dump({**to_dict(_cfg()), "steps": 100}))
+    args = _train_args("--config", str(settings), "--steps", "3", "--no-progress")
+    args.data, args.out = str(data_dir), str(tmp_path / "run")
+    assert command.main(args) == 0
+    model = re.escape(str(tmp_path / "run" / "model.pt"))
+    assert re.fullmatch(rf"trained 3 steps in [\d.]+ min on 2 objects; model: {model}\n", capsys.readouterr().out)
+    saved = json.loads((tmp_path / "run" / "train_config.json").read_text())
+    assert saved == to_dict(_cfg(steps=3))
+    assert load_model(tmp_path / "run" / "model.pt").config == TINY
+    settings.write_text("steps: 3\nbatch_objects: 2\n")
+    unknown = f"^{re.escape(str(settings))}, key 'batch_objects': unknown key; known keys of TrainConfig"
+    with pytest.raises(ConfigError, match=unknown):
+        command.main(args)

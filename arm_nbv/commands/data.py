@@ -1,4 +1,8 @@
-"""``arm-nbv data``: render the multi-view training and test data (:mod:`arm_nbv.data`)."""
+"""``arm-nbv data``: render the multi-view training and test data (:func:`arm_nbv.data.render_dataset`).
+
+How each object is rendered is the fields of :class:`~arm_nbv.data.DataOptions`, one flag
+each, from ``--config FILE.yaml`` or the defaults where no flag is given.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +10,9 @@ import argparse
 
 from ..data import DataOptions, object_list, render_dataset
 from ..errors import ArmNbvError
+from ._flags import DataclassFlags
+
+OPTIONS = DataclassFlags(DataOptions)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -14,19 +21,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="train (random 000-899 + extra meshes), test (900-999), all, or indices/ranges "
                              "of random_urdfs and 'extra', e.g. 0-499,extra or 900-919,950 (default: train)")
     parser.add_argument("--limit", type=int, default=None, help="render only the first N objects of the list")
-    parser.add_argument("--views", type=int, default=50, help="views per object (default: 50)")
-    parser.add_argument("--size", type=int, default=200,
-                        help="stored image size [px]; rendered at the camera's and area-downsampled (default: 200)")
     parser.add_argument("--seed", type=int, default=0, help="seed of every random choice (default: 0)")
+    OPTIONS.add_to(parser.add_argument_group("rendering (DataOptions)"))
 
 
 def main(args: argparse.Namespace) -> int:
-    if args.views < 1 or args.size < 8:
-        raise ArmNbvError(f"need --views ≥ 1 and --size ≥ 8, got {args.views} and {args.size}")
+    opts = OPTIONS.build(args)
+    if opts.views < 1 or opts.size < 8:
+        raise ArmNbvError(f"need --views ≥ 1 and --size ≥ 8, got {opts.views} and {opts.size}")
     entries = object_list(args.objects)
     if args.limit is not None:
         entries = entries[: args.limit]
-    opts = DataOptions(views=args.views, size=args.size)
     done = render_dataset(args.out, entries, seed=args.seed, opts=opts)
     print(f"{len(done)} of {len(entries)} objects rendered in {args.out}"
           + ("" if len(done) == len(entries) else " (the others were skipped: see the warnings)"))

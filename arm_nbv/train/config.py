@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 from ..nn.config import ModelConfig
 
@@ -57,7 +58,7 @@ class TrainConfig:
     """Weight of a term on how an object's views rank (:func:`arm_nbv.nn.loss.view_ranking_loss`:
     the spread of their log ratios of mean uncertainty to error about the object's own
     mean), training the variance only; needs ``views_per_object`` ≥ 2. 0: off."""
-    rank_loss: str = "spread"
+    rank_loss: Literal["spread", "pairs"] = "spread"
     """Which ranking term ``rank_weight`` weighs: ``"spread"`` (:func:`arm_nbv.nn.loss.view_ranking_loss`)
     or ``"pairs"`` (:func:`arm_nbv.nn.loss.view_pair_ranking_loss`: only the order of each
     pair of an object's views, by their errors)."""
