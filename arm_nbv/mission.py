@@ -653,6 +653,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-gif", action="store_true", help="do not write mission.gif")
     parser.add_argument("--no-summary", action="store_true", help="do not write summary.png")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    parser.add_argument("--viewer", action="store_true", help="show the mission live in the browser, as 'arm-nbv view' "
+                        "does (needs viser: pip install \"arm-nbv[viewer]\")")
+    parser.add_argument("--viewer-port", type=int, default=8080, help="port of --viewer on 127.0.0.1 (default: 8080)")
 
 
 def _default_out(cfg: MissionConfig) -> Path:
@@ -707,9 +710,16 @@ def main(args: argparse.Namespace) -> int:
             raise ArmNbvError(f"{run_dir} exists and is not empty: pass --resume {run_dir} to continue that run, "
                               "or another --out")
         resume = False
+    viewer = None
+    if args.viewer:  # viser is imported only here; a port in use fails before anything is written
+        from .viewer.command import LiveViewer
+
+        viewer = LiveViewer(port=args.viewer_port)
     mission = Mission(cfg, run_dir, gui=args.gui, device=args.device, resume=resume)
     bar = None
     try:
+        if viewer is not None:
+            viewer.attach(run_dir)
         done = len(mission.steps)
         if done >= mission.budget:
             print(f"{run_dir}: all {done} views already taken; redrawing its summary", file=sys.stderr)
@@ -722,6 +732,8 @@ def main(args: argparse.Namespace) -> int:
             bar.set_postfix_str(f"u={u} reach={t['reach_s']:.2f}s score={t['score_s']:.2f}s "
                                 f"motion={t['motion_s']:.2f}s exec={t['execute_s']:.2f}s", refresh=False)
             bar.update(1)
+            if viewer is not None:
+                viewer.refresh()
 
         summary = mission.run(on_step=tick)
         bar.close()
@@ -745,4 +757,6 @@ def main(args: argparse.Namespace) -> int:
             bar.close()
         mission.close()
     print(_format_summary(summary))
+    if viewer is not None:
+        viewer.serve_until_interrupted()
     return 0

@@ -57,36 +57,45 @@ def _serve(server, viewers, poll: bool) -> None:
 
 
 class LiveViewer:
-    """The viewer of a mission being run (``arm-nbv run --viewer``): call :meth:`refresh`
-    after each step; :meth:`serve_until_interrupted` keeps it up after the mission.
+    """The viewer of a mission being run (``arm-nbv run --viewer``).
+
+    The server starts at once (a port in use fails before the mission writes anything);
+    :meth:`attach` shows the run once its ``config.yaml`` is written, :meth:`refresh` after
+    each step, and :meth:`serve_until_interrupted` keeps it up after the mission.
 
     Args:
-        run_dir: The run directory (its ``config.yaml`` must be written).
         host, port: Where the server listens.
     """
 
-    def __init__(self, run_dir: str | os.PathLike, host: str = "127.0.0.1", port: int = DEFAULT_PORT):
+    def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_PORT):
         _require_viser()
-        from .run_data import RunData
-        from .server import MissionViewer, start_server
+        from .server import start_server
 
         self.server = start_server(host, port)
-        try:
-            self.viewer = MissionViewer(self.server, RunData(run_dir), follow=True)
-        except BaseException:
-            self.server.stop()
-            raise
+        self.viewer = None
+        self._closed = False
+
+    def attach(self, run_dir: str | os.PathLike) -> None:
+        from .run_data import RunData
+        from .server import MissionViewer
+
+        self.viewer = MissionViewer(self.server, RunData(run_dir), follow=True)
         _announce(self.server, f"the mission in {run_dir}")
 
     def refresh(self) -> int:
-        return self.viewer.refresh()
+        return self.viewer.refresh() if self.viewer is not None else 0
 
     def serve_until_interrupted(self) -> None:
         print("arm-nbv run: the viewer stays up; Ctrl-C stops it", file=sys.stderr, flush=True)
-        _serve(self.server, [self.viewer], poll=False)
+        self._closed = True
+        _serve(self.server, [self.viewer] if self.viewer is not None else [], poll=False)
 
     def close(self) -> None:
-        self.viewer.close()
+        if self._closed:
+            return
+        self._closed = True
+        if self.viewer is not None:
+            self.viewer.close()
         self.server.stop()
 
 

@@ -548,6 +548,7 @@ def psnr_figure(missions: list[EvalMission], width_px: int = 420) -> np.ndarray:
         mean, std = m.psnr_mean, m.psnr_std
         (line,) = ax.plot(x, mean, marker="o", ms=3, label=m.planner)
         ax.fill_between(x, mean - std, mean + std, color=line.get_color(), alpha=0.15, linewidth=0)
+    ax.set_xticks(sorted({n for m in missions for n in m.n_views}))
     ax.set_xlabel("views")
     ax.set_ylabel("PSNR [dB]")
     ax.grid(alpha=0.3)
