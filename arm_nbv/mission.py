@@ -94,7 +94,7 @@ class MissionConfig:
     """... and this [rad] of the pose the reach filter solved for."""
     third_person: bool = True
     """Save a third-person frame per step (for ``mission.gif``)."""
-    motion_frames: int = 2
+    motion_frames: int = 8
     """Extra ``mission.gif`` frames per step along the executed motion (wrist and third-person
     views rendered at trajectory samples after the step's capture); 0 for none."""
     gif: bool = True

@@ -101,7 +101,7 @@ def test_run_writes_every_artefact(full_run: Path):
         np.testing.assert_allclose(f["transform_matrix"], np.asarray(s["camera_to_world"]) @ OPENCV_TO_OPENGL)
     assert imageio.imread(d / "summary.png").ndim == 3
     gif = imageio.mimread(d / "mission.gif")
-    assert len(gif) == BUDGET * 3  # two frames along each motion, then the view
+    assert len(gif) == BUDGET * 9  # eight frames along each motion, then the view
 
 
 def test_every_executed_trajectory_passed_the_check_and_touched_nothing(full_run: Path):
