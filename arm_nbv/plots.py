@@ -5,8 +5,8 @@ it was captured (one colour scale, one colour bar), and a 3D plot of the hemisph
 every candidate (coloured by reach verdict and utility, as ``arm-nbv view`` colours them),
 the chosen views and the camera path. ``mission.gif``: the wrist camera beside a
 third-person view along each motion and at each view, labelled. :func:`comparison_figure`
-draws the planner comparison's curves and, given them, the paired differences between
-planners. All use matplotlib's Agg backend (no window).
+draws the planner comparison's curves (:func:`comparison_curves` reads them from an
+``eval planners`` aggregation) and, given them, the paired differences between planners. All use matplotlib's Agg backend (no window).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from .recorder import RunRecorder, atomic_write_bytes, image_to_uint8, read_imag
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Curve", "PairedDifference", "comparison_figure", "figure_png", "gif_frames", "summary_figure",
+__all__ = ["Curve", "PairedDifference", "comparison_curves", "comparison_figure", "figure_png", "gif_frames", "summary_figure",
            "write_gif", "write_summary"]
 
 
@@ -320,3 +320,18 @@ def figure_png(fig) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", metadata={"Software": None})
     return buf.getvalue()
+
+
+def comparison_curves(comp, group: str) -> dict[str, list[Curve]]:
+    """``{"PSNR [dB]": [...], "SSIM": [...]}``: one :class:`Curve` per planner of group
+    ``group`` of an ``eval planners`` aggregation (``Comparison.stats[group][planner][n] =
+    (PSNR mean, std, SSIM mean, std, ...)``), mean ± standard deviation."""
+    out: dict[str, list[Curve]] = {"PSNR [dB]": [], "SSIM": []}
+    for planner in comp.planners:
+        st = comp.stats[group][planner]
+        xs = tuple(n for n in comp.points if n in st)
+        if not xs:
+            continue
+        for name, (m, s) in (("PSNR [dB]", (0, 1)), ("SSIM", (2, 3))):
+            out[name].append(Curve(planner, xs, np.array([st[n][m] for n in xs]), np.array([st[n][s] for n in xs])))
+    return out

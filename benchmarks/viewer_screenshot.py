@@ -77,6 +77,22 @@ async def _capture(ws_url: str, url: str, width: int, height: int, wait_s: float
         return base64.b64decode(shot["data"])
 
 
+def small_png(png: bytes, colors: int) -> bytes:
+    """``png`` with a palette of ``colors`` (octree, no dither): a quarter of the bytes,
+    the same picture to the eye. ``colors`` 0 keeps it as it is."""
+    if colors <= 0:
+        return png
+    import io
+
+    from PIL import Image
+
+    im = Image.open(io.BytesIO(png)).convert("RGB")
+    buf = io.BytesIO()
+    im.quantize(colors=colors, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE).save(buf, "PNG",
+                                                                                                 optimize=True)
+    return buf.getvalue()
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run_dir", help="a run directory of arm-nbv run")
@@ -85,6 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--motion", type=int, default=100, help="percent of that step's motion (default: 100)")
     parser.add_argument("--size", type=int, nargs=2, default=(1280, 760), metavar=("W", "H"), help="page size [px]")
     parser.add_argument("--wait", type=float, default=25.0, help="seconds to let the page load and draw")
+    parser.add_argument("--colors", type=int, default=256, help="palette size of the PNG; 0: full colour")
     parser.add_argument("--browser", default=shutil.which("chromium") or "chromium", help="the Chromium binary")
     args = parser.parse_args(argv)
 
@@ -121,6 +138,7 @@ def main(argv: list[str] | None = None) -> int:
         shutil.rmtree(profile, ignore_errors=True)
         viewer.close()
         server.stop()
+    png = small_png(png, args.colors)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.tmp")

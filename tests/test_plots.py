@@ -118,3 +118,18 @@ def test_comparison_figure_draws_the_paired_differences_and_their_bands():
     assert line.get_color() == curve_colour
     assert [t.get_text() for t in ax.get_xticklabels()] == ["2", "4", "6"]
     assert figure_png(fig) == figure_png(fig)  # same figure, same bytes
+
+
+def test_comparison_curves_read_an_aggregation():
+    from types import SimpleNamespace
+
+    from arm_nbv.plots import comparison_curves
+
+    stats = {"car": {"uncertainty": {2: (15.0, 1.0, 0.5, 0.1, 100, 3), 4: (17.0, 1.5, 0.6, 0.1, 100, 3)},
+                     "random": {2: (15.0, 1.0, 0.5, 0.1, 100, 3)}}}
+    comp = SimpleNamespace(planners=["uncertainty", "random"], points=[2, 4], stats=stats)
+    curves = comparison_curves(comp, "car")
+    psnr = {c.label: c for c in curves["PSNR [dB]"]}
+    assert psnr["uncertainty"].n_views == (2, 4) and np.allclose(psnr["uncertainty"].mean, [15.0, 17.0])
+    assert np.allclose(psnr["uncertainty"].std, [1.0, 1.5]) and psnr["random"].n_views == (2,)
+    assert np.allclose([c.mean for c in curves["SSIM"] if c.label == "uncertainty"][0], [0.5, 0.6])

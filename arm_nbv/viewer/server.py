@@ -66,6 +66,7 @@ def start_server(host: str = "127.0.0.1", port: int = 8080):
         raise PortInUseError(host, port)
     server.scene.set_up_direction("+z")
     server.scene.configure_fog(near=50.0, far=100.0, enabled=False)  # colours as they are, at any distance
+    server.scene.configure_environment_map("warehouse", environment_intensity=0.6)  # less washed-out colours
     return server
 
 
