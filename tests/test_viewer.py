@@ -5,6 +5,7 @@ through viser's own handles, then a clean stop."""
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import socket
 import subprocess
@@ -414,3 +415,23 @@ def test_view_command_prints_the_url_and_stops_on_ctrl_c(small_run):
             proc.kill()
     with socket.socket() as s:
         s.bind(("127.0.0.1", port))
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(shutil.which("chromium") is None, reason="needs Debian's chromium (apt-get install chromium)")
+def test_screenshot_script_photographs_the_viewer_in_headless_chromium(small_run, tmp_path):
+    pytest.importorskip("viser")
+    from PIL import Image
+
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / "viewer.png"
+    proc = subprocess.run([sys.executable, str(root / "benchmarks" / "viewer_screenshot.py"), str(small_run),
+                           "--out", str(out), "--size", "800", "500", "--wait", "30"],
+                          cwd=root, capture_output=True, text=True, timeout=400,
+                          env={**os.environ, "PYTHONPATH": str(root)})
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    report = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert report["png"] == str(out) and out.stat().st_size == report["bytes"]
+    im = np.asarray(Image.open(out).convert("RGB"))
+    assert im.shape == (500, 800, 3)
+    assert im.std() > 20  # a drawn page, not a blank one

@@ -151,6 +151,9 @@ class MissionScene:
         self._trajectories: dict[int, object] = {}
         self.texture = "image"
         self.vmax = 1e-3
+        """Top of the uncertainty colour scale: the largest 99th percentile of the run's maps."""
+        self._utility_vmax: float | None = None
+        self._shown_step: int | None = None
         self.current = (0, 1.0)
         self.add_new_steps(run.steps)
         if run.steps:
@@ -167,9 +170,11 @@ class MissionScene:
         with self._lock:
             scene = self.server.scene
             vmax = utility_range(self.run.steps)
-            rescale = vmax != getattr(self, "_utility_vmax", None)
+            rescale = vmax != self._utility_vmax
             self._utility_vmax = vmax
-            self.vmax = self._uncertainty_vmax()
+            u_max = self._uncertainty_vmax()
+            redraw = u_max != self.vmax and self.texture == "uncertainty"
+            self.vmax = u_max
             w, h = self.run.image_size
             for s in new_steps:
                 k = s.step
@@ -190,6 +195,9 @@ class MissionScene:
             if rescale:  # a new largest utility: every step's colours on the new scale
                 for k, s in enumerate(self.run.steps[: len(self.candidates)]):
                     self.candidates[k].colors = candidate_colors(s, vmax)
+            if redraw:  # the maps' colour scale grew
+                self.set_texture(self.texture)
+            self._shown_step = None  # new nodes: visibility to be set on the next show
 
     def _texture(self, k: int) -> np.ndarray:
         if self.texture == "uncertainty":
@@ -229,11 +237,13 @@ class MissionScene:
                     T = poses[link]
                     frame.wxyz = _wxyz(T[:3, :3])
                     frame.position = T[:3, 3]
-                for j in range(n):
-                    self.candidates[j].visible = j == k
-                    self.frustums[j].visible = j <= k
-                    self.frustums[j].color = CURRENT_VIEW_COLOR if j == k else VIEW_COLOR
-                    self.paths[j].visible = j <= k
+                if k != self._shown_step:  # along a motion only the arm moves
+                    for j in range(n):
+                        self.candidates[j].visible = j == k
+                        self.frustums[j].visible = j <= k
+                        self.frustums[j].color = CURRENT_VIEW_COLOR if j == k else VIEW_COLOR
+                        self.paths[j].visible = j <= k
+            self._shown_step = k
             self.current = (k, float(s))
 
     def set_walls(self, visible: bool) -> None:
@@ -241,13 +251,13 @@ class MissionScene:
             self.scene_nodes["walls"].visible = visible
 
 
-def _step_markdown(run: RunData, k: int, title: str = "") -> str:
+def _step_markdown(run: RunData, k: int) -> str:
     s = run.steps[k]
     u = "–" if math.isnan(s.utility) else f"{s.utility:.4f}"
     reasons = {}
     for r in s.candidate_reasons:
         reasons[r] = reasons.get(r, 0) + 1
-    lines = [f"**{title}step {k}** of {run.budget} · {s.kind} ({s.planner})",
+    lines = [f"**step {k}** of {run.budget} · {s.kind} ({s.planner})",
              f"utility **{u}** · {s.n_reachable} of {len(s.candidate_reasons)} candidates reachable"
              + "".join(f" · {name.lower().replace('_', ' ')} {c}" for name, c in reasons.items() if name != "REACHABLE"),
              f"motion {s.duration:.2f} s · camera {1000 * s.pose_error_m:.1f} mm from the view"
@@ -336,6 +346,9 @@ class _Timeline:
             self._playing.clear()
             self.play.label = "Play"
             return
+        if int(self.step.value) >= self.n_steps - 1 and float(self.motion.value) >= 100.0:  # at the end: again
+            self.step.value = 0
+            self.motion.value = 0
         self._playing.set()
         self.play.label = "Pause"
         if self._thread is None or not self._thread.is_alive():
