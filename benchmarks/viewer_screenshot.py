@@ -1,7 +1,7 @@
 """A screenshot of ``arm-nbv view`` in a real headless browser (Chromium, software WebGL).
 
-Starts the viewer on a free localhost port for a run directory, puts its timeline at a
-step, opens the page in ``chromium --headless`` through the DevTools protocol, waits for
+Starts the viewer on a free localhost port for a run directory (or an ``eval planners``
+output), puts its timeline at a step, opens the page in ``chromium --headless`` through the DevTools protocol, waits for
 the scene to arrive and draw, and saves the page as a PNG::
 
     python benchmarks/viewer_screenshot.py runs/demo --out docs/viewer.png --step 3 --motion 60
@@ -95,7 +95,7 @@ def small_png(png: bytes, colors: int) -> bytes:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("run_dir", help="a run directory of arm-nbv run")
+    parser.add_argument("folder", help="a run directory of arm-nbv run, or an eval planners output (--keep-runs)")
     parser.add_argument("--out", default="docs/viewer.png", help="PNG to write (default: docs/viewer.png)")
     parser.add_argument("--step", type=int, default=-1, help="step the timeline shows (default: the last)")
     parser.add_argument("--motion", type=int, default=100, help="percent of that step's motion (default: 100)")
@@ -105,14 +105,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--browser", default=shutil.which("chromium") or "chromium", help="the Chromium binary")
     args = parser.parse_args(argv)
 
-    from arm_nbv.viewer.run_data import RunData
-    from arm_nbv.viewer.server import MissionViewer, start_server
+    from arm_nbv.viewer.run_data import RunData, open_folder
+    from arm_nbv.viewer.server import EvalViewer, MissionViewer, start_server
 
     t0 = time.perf_counter()
-    run = RunData(args.run_dir)
+    data = open_folder(args.folder)
     server = start_server("127.0.0.1", 0)
-    viewer = MissionViewer(server, run)
-    n = len(run.steps)
+    if isinstance(data, RunData):
+        viewer = MissionViewer(server, data)
+        n = len(data.steps)
+    else:
+        viewer = EvalViewer(server, data)
+        n = max(len(r.steps) for r in viewer.runs)
     viewer.timeline.step.value = args.step % n if n else 0
     viewer.timeline.motion.value = args.motion
     t_viewer = time.perf_counter() - t0

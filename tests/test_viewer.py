@@ -354,7 +354,8 @@ def test_viewer_serves_the_scene_of_a_finished_run_and_stops_cleanly(small_run, 
             assert sum(n.startswith(f"/{planner}/views/") for n in nodes) == 3
             assert isinstance(nodes[f"/{planner}/robot/wrist_3_link"], viser.FrameHandle)
         offsets = [np.asarray(nodes[f"/{p}"].position) for p in ("uncertainty", "random")]
-        assert abs(offsets[0][1] - offsets[1][1]) > 3.0  # a room apart
+        assert abs(offsets[0][1] - offsets[1][1]) == pytest.approx(1.5)  # the 1 m tables side by side, 0.5 m apart
+        assert "/random/scene/walls" not in nodes and "/random/scene/furniture/table" in nodes  # no rooms overlap
         assert eval_viewer.plot.image.shape[2] == 3
         viewer.close()
         eval_viewer.close()

@@ -110,9 +110,14 @@ class MissionScene:
         root: Name of its root node.
         origin: Where [m] the run's world origin is put in the viewer's world.
         robot_visual: The arm's meshes (built from the run's robot when None).
+        room: Draw the room (walls, floor); without it missions side by side do not overlap.
     """
 
-    def __init__(self, server, run: RunData, root: str = "/mission", origin=(0.0, 0.0, 0.0), robot_visual=None):
+    ROOM = ("walls", "furniture/ground", "checker/floor_light", "checker/floor_dark")
+    """The scene meshes of the room."""
+
+    def __init__(self, server, run: RunData, root: str = "/mission", origin=(0.0, 0.0, 0.0), robot_visual=None,
+                 room: bool = True):
         from ..scene import load_scene
         from .robot_visual import RobotVisual
         from .scene_meshes import scene_meshes
@@ -130,6 +135,8 @@ class MissionScene:
             log.warning("%s: the scene cannot be loaded (%s); shown without it", run.root, exc)
             meshes = []
         for m in meshes:
+            if not room and m.name in self.ROOM:
+                continue
             name = f"{root}/scene/{m.name}"
             if m.textured is not None:
                 self.scene_nodes[m.name] = scene.add_mesh_trimesh(name, m.textured)
@@ -490,7 +497,8 @@ class EvalViewer:
         gui = server.gui
         m0 = self.missions[0]
         gui.add_markdown(f"**{m0.object}** · {m0.robot} · seed {m0.seed} · `{data.root}`")
-        spacing = 2.0 * (self.runs[0].scene_config.walls.half_size if self.runs[0].scene_config.walls else 1.0) + 0.4
+        table = self.runs[0].scene_config.table
+        spacing = (table.size[1] if table is not None else 1.0) + 0.5  # [m] tables side by side along y
         visual = RobotVisual(self.runs[0].robot_config)
         self.scenes = []
         for i, (m, run) in enumerate(zip(self.missions, self.runs)):
@@ -498,10 +506,14 @@ class EvalViewer:
             root = "/" + "".join(c if c.isalnum() else "_" for c in m.planner)
             same_robot = run.config["robot"] == self.runs[0].config["robot"]
             self.scenes.append(MissionScene(server, run, root=root, origin=origin,
-                                            robot_visual=visual if same_robot else None))
+                                            robot_visual=visual if same_robot else None, room=False))
             center, radius, _ = run.hemisphere
             server.scene.add_label(f"{root}/label", m.planner, position=center + np.array([0.0, 0.0, 1.4 * radius]),
                                    font_screen_scale=1.4)
+        floor_z = float(self.runs[0].scene_config.ground.z)
+        span = spacing * len(self.runs) + 1.0
+        server.scene.add_grid("/floor", width=3.0, height=span, position=(0.4, 0.0, floor_z), cell_size=0.25,
+                              section_size=1.0)
         n = max(len(r.steps) for r in self.runs)
         self.timeline = _Timeline(server, n, self._on_change, self._duration)
         with gui.add_folder("PSNR"):
@@ -509,15 +521,12 @@ class EvalViewer:
         with gui.add_folder("step"):
             self.info = gui.add_markdown(self._info(0))
         with gui.add_folder("display"):
-            walls = gui.add_checkbox("walls", initial_value=False)
-            walls.on_update(lambda _: [sc.set_walls(walls.value) for sc in self.scenes])
             gui.add_image(legend_image(max(utility_range(r.steps) for r in self.runs)), label="colours")
-        for sc in self.scenes:
-            sc.set_walls(False)
         center, radius, _ = self.runs[0].hemisphere
-        server.initial_camera.look_at = center
-        server.initial_camera.position = center + np.array([-2.2 * spacing * 0.5, -1.2 * spacing * len(self.runs) / 2,
-                                                            1.2 * spacing])
+        look = np.array([center[0], 0.0, center[2]])  # the middle of the row
+        direction = np.array([-1.0, -0.3, 0.7]) / np.linalg.norm([-1.0, -0.3, 0.7])
+        server.initial_camera.look_at = look
+        server.initial_camera.position = look + direction * (0.8 * spacing * (len(self.runs) - 1) + 1.5)
         server.initial_camera.up = (0.0, 0.0, 1.0)
 
     def _info(self, k: int) -> str:
