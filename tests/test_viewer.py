@@ -231,7 +231,12 @@ def test_a_port_in_use_is_a_clear_error(tmp_path, capsys):
         with pytest.raises(PortInUseError, match=f"port {port} on 127.0.0.1 is in use"):
             start_server("127.0.0.1", port)
         assert cli.main(["view", str(root), "--port", str(port)]) == 2
-    assert "is in use; pass another --port" in capsys.readouterr().err
+        # a mission with --viewer on that port stops before it writes anything
+        assert cli.main(["run", "--out", str(tmp_path / "mission"), "--viewer", "--viewer-port", str(port),
+                         "--no-progress"]) == 2
+    assert not (tmp_path / "mission").exists()
+    err = capsys.readouterr().err
+    assert err.count("is in use; pass another --port") == 2
 
 
 # ------------------------------------------------------------------ a real run, served

@@ -122,8 +122,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     from .run_data import RunData, open_folder
 
-    if not 0 <= args.port <= 65535:
-        raise ArmNbvError(f"--port must be between 0 and 65535, got {args.port}")
     data = open_folder(args.folder)  # bad folders fail before a server starts
     _require_viser()
     from .server import EvalViewer, MissionViewer, start_server

@@ -57,8 +57,12 @@ def start_server(host: str = "127.0.0.1", port: int = 8080):
 
     Raises:
         PortInUseError: ``port`` is taken (viser itself would move on to the next free one).
+        ArmNbvError: ``port`` is not a port number.
     """
     import viser
+
+    if not 0 <= int(port) <= 65535:
+        raise ArmNbvError(f"port must be between 0 and 65535, got {port}")
 
     server = viser.ViserServer(host=host, port=port, verbose=False)
     if port != 0 and server.get_port() != port:
