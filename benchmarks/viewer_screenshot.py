@@ -106,7 +106,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     from arm_nbv.viewer.run_data import RunData, open_folder
-    from arm_nbv.viewer.server import EvalViewer, MissionViewer, start_server
+    from arm_nbv.viewer.eval_viewer import EvalViewer
+    from arm_nbv.viewer.mission_viewer import MissionViewer
+    from arm_nbv.viewer.server import start_server
 
     t0 = time.perf_counter()
     data = open_folder(args.folder)

@@ -3,7 +3,6 @@ the planner comparison's figure with the paired differences."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np

@@ -293,7 +293,9 @@ def test_viewer_serves_the_scene_of_a_finished_run_and_stops_cleanly(small_run, 
     import viser
 
     from arm_nbv.robot import Robot
-    from arm_nbv.viewer.server import EvalViewer, MissionViewer, start_server
+    from arm_nbv.viewer.eval_viewer import EvalViewer
+    from arm_nbv.viewer.mission_viewer import MissionViewer
+    from arm_nbv.viewer.server import start_server
 
     raw = [json.loads(line) for line in (small_run / "steps.jsonl").read_text().splitlines()]
     assert len(raw) == 3
@@ -375,7 +377,8 @@ def test_viewer_serves_the_scene_of_a_finished_run_and_stops_cleanly(small_run, 
 @pytest.mark.slow
 def test_viewer_follows_a_run_as_its_steps_finish(small_run, tmp_path):
     pytest.importorskip("viser")
-    from arm_nbv.viewer.server import MissionViewer, start_server
+    from arm_nbv.viewer.mission_viewer import MissionViewer
+    from arm_nbv.viewer.server import start_server
 
     live = tmp_path / "live"
     shutil.copytree(small_run, live)

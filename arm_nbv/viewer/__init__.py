@@ -9,9 +9,10 @@ motion. For an ``arm-nbv eval planners`` output it shows one object and seed's m
 side by side, one per planner, with their PSNR curves.
 
 The modules that read the data (:mod:`.run_data`, :mod:`.colors`, :mod:`.robot_visual`,
-:mod:`.scene_meshes`) import neither viser nor the simulator; only :mod:`.server` imports
-viser (the ``viewer`` extra: ``pip install "arm-nbv[viewer]"``). The viewer only reads: it
-never writes into the folder it shows.
+:mod:`.scene_meshes`) import neither viser nor the simulator; viser (the ``viewer`` extra:
+``pip install "arm-nbv[viewer]"``) is imported when a server starts (:mod:`.server`) and
+draws (:mod:`.mission_scene`, :mod:`.mission_viewer`, :mod:`.eval_viewer`,
+:mod:`.timeline`). The viewer only reads: it never writes into the folder it shows.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Colours of the candidates: by reach verdict, and by utility for the reachable ones.
+"""Colours of the candidates (by reach verdict, and by utility for the reachable ones) and of the views.
 
 An unreachable candidate gets its verdict's colour (:data:`REASON_COLORS`). A reachable one
 the planner scored by utility is coloured on :data:`UTILITY_COLORMAP` from 0 to the
@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["REASON_COLORS", "REACHABLE_UNSCORED", "UNKNOWN_REASON", "UTILITY_COLORMAP", "candidate_colors",
-           "utility_range", "utility_colors"]
+__all__ = ["REASON_COLORS", "REACHABLE_UNSCORED", "UNKNOWN_REASON", "UTILITY_COLORMAP", "VIEW_COLOR",
+           "CURRENT_VIEW_COLOR", "PATH_COLOR", "candidate_colors", "utility_range", "utility_colors"]
 
 REASON_COLORS: dict[str, tuple[int, int, int]] = {
     "NO_IK": (175, 175, 175),                  # grey: out of reach
@@ -62,3 +62,10 @@ def candidate_colors(step, vmax: float) -> np.ndarray:
         if scored.any():
             out[scored] = utility_colors(step.candidate_scores[scored], vmax)
     return out
+
+VIEW_COLOR = (90, 90, 90)
+"""RGB of the views taken before the current one (frustums)."""
+CURRENT_VIEW_COLOR = (230, 30, 30)
+"""RGB of the current view's frustum."""
+PATH_COLOR = (40, 160, 60)
+"""RGB of the camera's path along the motions."""

@@ -77,7 +77,7 @@ class LiveViewer:
 
     def attach(self, run_dir: str | os.PathLike) -> None:
         from .run_data import RunData
-        from .server import MissionViewer
+        from .mission_viewer import MissionViewer
 
         self.viewer = MissionViewer(self.server, RunData(run_dir), follow=True)
         _announce(self.server, f"the mission in {run_dir}")
@@ -124,7 +124,9 @@ def main(args: argparse.Namespace) -> int:
 
     data = open_folder(args.folder)  # bad folders fail before a server starts
     _require_viser()
-    from .server import EvalViewer, MissionViewer, start_server
+    from .eval_viewer import EvalViewer
+    from .mission_viewer import MissionViewer
+    from .server import start_server
 
     server = start_server(args.host, args.port)
     try:
