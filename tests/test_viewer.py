@@ -444,3 +444,33 @@ def test_screenshot_script_photographs_the_viewer_in_headless_chromium(small_run
     im = np.asarray(Image.open(out).convert("RGB"))
     assert im.shape == (500, 800, 3)
     assert im.std() > 20  # a drawn page, not a blank one
+
+
+@pytest.mark.slow
+def test_run_with_viewer_serves_the_mission_as_it_runs_and_stays_up(tmp_path):
+    pytest.importorskip("viser")
+    import signal
+
+    (tmp_path / "small.yaml").write_text(SMALL)
+    port, out = _free_port(), tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "arm_nbv.cli", "run", "--robot", "ur5", "--object", "car",
+                             "--planner", str(tmp_path / "small.yaml"), "--out", str(out), "--no-progress", "--no-gif",
+                             "--no-summary", "--threads", "1", "--viewer", "--viewer-port", str(port)],
+                            cwd=Path(__file__).resolve().parents[1], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        err = []
+        for line in proc.stderr:  # the URL first, then (after the mission) that the viewer stays up
+            err.append(line)
+            if "the viewer stays up" in line:
+                break
+        text = "".join(err)
+        assert f"at http://localhost:{port}" in text and "the viewer stays up" in text, text
+        assert len((out / "steps.jsonl").read_text().splitlines()) == 3
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=10) as r:
+            assert r.status == 200
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=30) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
