@@ -305,6 +305,7 @@ def test_viewer_serves_the_scene_of_a_finished_run_and_stops_cleanly(small_run, 
     try:
         assert server.get_port() == port
         viewer = MissionViewer(server, RunData(small_run))
+        # viser lists the scene's nodes by name only in this mapping (it has no public listing)
         nodes = dict(server.scene._handle_from_node_name)
 
         # a node for each robot link, moved to Pinocchio's pose of that link
@@ -341,6 +342,12 @@ def test_viewer_serves_the_scene_of_a_finished_run_and_stops_cleanly(small_run, 
         assert scored == 1  # the one planned step; its colours spread over the colormap
         pc = nodes["/mission/candidates/002"]
         assert len({tuple(c) for c in pc.colors}) >= 4
+        # on each step's own scale the step's best candidate is the colormap's top
+        viewer.mission.set_utility_scale("step")
+        best = max(c["score"] for c in raw[2]["candidates"] if c["reason"] == "REACHABLE" and c.get("score") is not None)
+        assert np.array_equal(pc.colors, _expected_colors(raw[2], best))
+        viewer.mission.set_utility_scale("run")
+        assert np.array_equal(pc.colors, _expected_colors(raw[2], vmax))
 
         # the timeline shows one step's candidates and the views so far
         viewer.mission.show(1, 0.5)

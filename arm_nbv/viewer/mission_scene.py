@@ -111,6 +111,9 @@ class MissionScene:
         self.paths: list = []
         self._trajectories: dict[int, object] = {}
         self.texture = "image"
+        self.utility_scale = "run"
+        """Candidates' utility colours from 0 to the run's largest utility (``"run"``), or to
+        their own step's (``"step"``: the ranking within a step stands out)."""
         self.vmax = 1e-3
         """Top of the uncertainty colour scale: the largest 99th percentile of the run's maps."""
         self._utility_vmax: float | None = None
@@ -143,7 +146,7 @@ class MissionScene:
                     continue
                 pts = s.candidate_positions if len(s.candidate_positions) else np.zeros((0, 3))
                 self.candidates.append(scene.add_point_cloud(
-                    f"{self.root}/candidates/{k:03d}", pts.astype(np.float32), candidate_colors(s, vmax),
+                    f"{self.root}/candidates/{k:03d}", pts.astype(np.float32), candidate_colors(s, self.utility_top(s)),
                     point_size=0.012, point_shape="circle", precision="float32", visible=False))
                 T = s.camera_to_world
                 self.frustums.append(scene.add_camera_frustum(
@@ -153,12 +156,27 @@ class MissionScene:
                 segs = np.stack([path[:-1], path[1:]], axis=1) if len(path) > 1 else np.zeros((0, 2, 3))
                 self.paths.append(scene.add_line_segments(f"{self.root}/paths/{k:03d}", segs.astype(np.float32),
                                                           PATH_COLOR, thickness=0.003, visible=False))
-            if rescale:  # a new largest utility: every step's colours on the new scale
-                for k, s in enumerate(self.run.steps[: len(self.candidates)]):
-                    self.candidates[k].colors = candidate_colors(s, vmax)
+            if rescale and self.utility_scale == "run":  # a new largest utility: every step on the new scale
+                self._recolour()
             if redraw:  # the maps' colour scale grew
                 self.set_texture(self.texture)
             self._shown_step = None  # new nodes: visibility to be set on the next show
+
+    def utility_top(self, step) -> float:
+        """The utility drawn brightest for ``step``'s candidates (see :attr:`utility_scale`)."""
+        return utility_range([step]) if self.utility_scale == "step" else utility_range(self.run.steps)
+
+    def _recolour(self) -> None:
+        for k, s in enumerate(self.run.steps[: len(self.candidates)]):
+            self.candidates[k].colors = candidate_colors(s, self.utility_top(s))
+
+    def set_utility_scale(self, scale: str) -> None:
+        """Colour the candidates' utility on the ``"run"``'s scale or on each ``"step"``'s own."""
+        if scale not in ("run", "step"):
+            raise ValueError(f"utility scale must be 'run' or 'step', got {scale!r}")
+        with self._lock:
+            self.utility_scale = scale
+            self._recolour()
 
     def _texture(self, k: int) -> np.ndarray:
         if self.texture == "uncertainty":

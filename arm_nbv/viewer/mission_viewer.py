@@ -62,6 +62,8 @@ class MissionViewer:
             self.texture.on_update(lambda _: self.mission.set_texture(self.texture.value))
             self.walls = gui.add_checkbox("walls", initial_value=True)
             self.walls.on_update(lambda _: self.mission.set_walls(self.walls.value))
+            self.scale = gui.add_dropdown("utility colours", ("run scale", "step scale"), initial_value="run scale")
+            self.scale.on_update(lambda _: self._set_scale())
             self.legend = gui.add_image(legend_image(utility_range(run.steps)), label="colours")
         self._look_at_object()
 
@@ -70,6 +72,15 @@ class MissionViewer:
         self.server.initial_camera.look_at = center
         self.server.initial_camera.position = center + np.array([-0.45, -1.55, 1.0]) * radius * 1.6
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
+
+    def _set_scale(self) -> None:
+        self.mission.set_utility_scale(self.scale.value.split()[0])
+        self._update_legend()
+
+    def _update_legend(self) -> None:
+        k = self.mission.current[0]
+        if self.run.steps:
+            self.legend.image = legend_image(self.mission.utility_top(self.run.steps[min(k, len(self.run.steps) - 1)]))
 
     def _duration(self, k: int) -> float:
         return self.run.steps[k].duration if k < len(self.run.steps) else 1.0
@@ -99,13 +110,15 @@ class MissionViewer:
             self.info.content = self._info(k)
             self.image.image = self._image(k)
             self.uncertainty.image = self._uncertainty(k)
+            if self.mission.utility_scale == "step":
+                self._update_legend()
 
     def refresh(self) -> int:
         """Show the steps finished since the last call; returns how many."""
         new = self.run.refresh()
         if new:
             self.mission.add_new_steps(new)
-            self.legend.image = legend_image(utility_range(self.run.steps))
+            self._update_legend()
             self.timeline.set_steps(len(self.run.steps))
             self._on_change(int(self.timeline.step.value), float(self.timeline.motion.value) / 100.0)
         return len(new)
