@@ -141,7 +141,8 @@ def summary_figure(run_dir: str | Path, hemisphere_center, hemisphere_radius: fl
     handles += [_dot(rgb, name.lower().replace("_", " ")) for name, rgb in REASON_COLORS.items()]
     handles += [_dot((214, 39, 40), "views taken", edge=True), _line("camera path")]
     ax3.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(0.0, 1.02), frameon=False, ncol=2)
-    fig.suptitle(f"{n} views; beside each, the uncertainty predicted there before it was taken", fontsize=11)
+    fig.suptitle(f"{n} views" + ("; beside each, the uncertainty predicted there before it was taken" if maps else ""),
+                 fontsize=11)
     return fig
 
 
