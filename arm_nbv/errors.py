@@ -81,3 +81,31 @@ class TrajectoryRejected(ArmNbvError):
 
 class CheckpointError(ArmNbvError):
     """A model checkpoint is missing or does not hold what arm-nbv writes."""
+
+
+class InputError(ArmNbvError, ValueError):
+    """An argument given to arm-nbv (a command-line flag, a function argument) is wrong.
+
+    Attributes:
+        argument: The argument's name (``--seed``, ``candidate_poses``, ...).
+        message: What is wrong and, where it can be told, what would be right.
+    """
+
+    def __init__(self, argument: str, message: str):
+        self.argument = argument
+        self.message = message
+        super().__init__(f"{argument}: {message}")
+
+
+class RunDirectoryError(ArmNbvError):
+    """A run directory cannot be written, or what it holds is not a consistent run.
+
+    Attributes:
+        path: The directory or the file in it.
+        reason: What is wrong with it.
+    """
+
+    def __init__(self, path, reason: str):
+        self.path = str(path)
+        self.reason = reason
+        super().__init__(f"{path}: {reason}")

@@ -32,24 +32,18 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .camera import Intrinsics
-from .errors import ArmNbvError
+from .errors import ArmNbvError, InputError
 from .planners import Ranking
+from .validation import check_obstacles, check_score_inputs
 
 log = logging.getLogger(__name__)
 
 __all__ = ["ReachableViewScorer", "ScoredView", "ScoreResult", "ScorerInputError", "rank_by_utility"]
 
 
-class ScorerInputError(ArmNbvError, ValueError):
-    """An argument of :meth:`ReachableViewScorer.score` has the wrong shape, type or range.
-
-    Attributes:
-        argument: The argument's name.
-    """
-
-    def __init__(self, argument: str, message: str):
-        self.argument = argument
-        super().__init__(f"{argument}: {message}")
+ScorerInputError = InputError
+"""An argument of :class:`ReachableViewScorer` is wrong (its ``argument`` names it); the
+checks are :mod:`arm_nbv.validation`'s."""
 
 
 def rank_by_utility(renderer, images: np.ndarray, camera_to_world: np.ndarray, intrinsics: Intrinsics,
@@ -209,7 +203,7 @@ class ReachableViewScorer:
         from .robot import Robot
 
         self.robot = robot if isinstance(robot, Robot) else Robot(str(robot))
-        self.obstacles = tuple(obstacles)
+        self.obstacles = check_obstacles(obstacles)
         if (scene_center is None) != (scene_radius is None):
             raise ScorerInputError("scene_center" if scene_center is None else "scene_radius",
                                    "give scene_center and scene_radius together (or neither, to estimate both)")
@@ -265,8 +259,9 @@ class ReachableViewScorer:
         """
         from . import reach
 
-        images, poses, cands, q_now, intrinsics = self._check_inputs(images, camera_to_world_poses, candidate_poses,
-                                                                     q_now, intrinsics)
+        images, poses, cands, q_now, intrinsics = check_score_inputs(
+            self.robot, self.scene_center, images, camera_to_world_poses, candidate_poses, q_now,
+            self.intrinsics if intrinsics is None else intrinsics)
         rng = np.random.default_rng(0) if rng is None else rng
         t0 = time.perf_counter()
         verdicts = reach.filter(self.robot, cands, q_now, self.obstacles, self.reach_options, rng)
@@ -286,65 +281,6 @@ class ReachableViewScorer:
                                  None if ranking.uncertainty is None else ranking.uncertainty[k]))
         views += [_scored(r, float("nan"), -1, None) for r in verdicts if not r.reachable]
         return ScoreResult(tuple(views), reach_s, ranking.score_s)
-
-    def _check_inputs(self, images, poses, cands, q_now, intrinsics):
-        if intrinsics is None:
-            intrinsics = self.intrinsics
-        if intrinsics is None:
-            raise ScorerInputError("intrinsics", "the images' camera is needed: pass intrinsics to score() or to "
-                                   "the constructor (an arm_nbv.camera.Intrinsics or a 3×3 K)")
-        images = np.asarray(images)
-        if images.ndim != 4 or images.shape[-1] != 3:
-            raise ScorerInputError("images", f"expected (N, H, W, 3) RGB images, got shape {images.shape}")
-        intrinsics = _as_intrinsics(intrinsics, images.shape[2], images.shape[1])
-        if len(images) == 0:
-            raise ScorerInputError("images", "at least one image taken so far is needed")
-        if images.dtype != np.uint8:
-            images = images.astype(np.float32)
-            if not np.all(np.isfinite(images)) or images.min() < 0.0 or images.max() > 1.0:
-                raise ScorerInputError("images", "float images must lie in [0, 1] (or pass uint8 in 0..255)")
-        if images.shape[1:3] != (intrinsics.height, intrinsics.width):
-            raise ScorerInputError("images", f"images are {images.shape[2]}×{images.shape[1]} px but the intrinsics "
-                                   f"describe {intrinsics.width}×{intrinsics.height} px")
-        poses = _check_poses("camera_to_world_poses", poses)
-        if len(poses) != len(images):
-            raise ScorerInputError("camera_to_world_poses", f"one pose per image: got {len(poses)} poses for "
-                                   f"{len(images)} images")
-        cands = _check_poses("candidate_poses", cands)
-        q_now = np.asarray(q_now, dtype=float).reshape(-1)
-        if q_now.shape != (self.robot.nq,) or not np.all(np.isfinite(q_now)):
-            raise ScorerInputError("q_now", f"expected {self.robot.nq} finite joint values [rad] "
-                                   f"({', '.join(self.robot.joint_names)}), got shape {q_now.shape}")
-        return images, poses, cands, q_now, intrinsics
-
-
-def _as_intrinsics(intrinsics, width: int, height: int) -> Intrinsics:
-    """An :class:`Intrinsics`, or a 3×3 camera matrix ``K`` [px] of the ``width`` × ``height`` images."""
-    if isinstance(intrinsics, Intrinsics):
-        return intrinsics
-    K = np.asarray(intrinsics, dtype=float) if not isinstance(intrinsics, (str, bytes)) else np.zeros(0)
-    if K.shape == (3, 3) and np.all(np.isfinite(K)) and K[0, 0] > 0 and K[1, 1] > 0 \
-            and np.allclose(K[2], [0, 0, 1]) and K[1, 0] == 0 and K[0, 1] == 0:
-        return Intrinsics(int(width), int(height), float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]))
-    raise ScorerInputError("intrinsics", "expected an arm_nbv.camera.Intrinsics (e.g. Intrinsics.from_fov(w, h, fov_deg)) "
-                           "or a 3×3 pinhole matrix [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] in pixels")
-
-
-def _check_poses(name: str, poses) -> np.ndarray:
-    poses = np.asarray(poses, dtype=float)
-    if poses.ndim == 2 and poses.shape == (4, 4):
-        poses = poses[None]
-    if poses.ndim != 3 or poses.shape[1:] != (4, 4):
-        raise ScorerInputError(name, f"expected (N, 4, 4) camera_to_world matrices, got shape {poses.shape}")
-    if not np.all(np.isfinite(poses)):
-        raise ScorerInputError(name, "contains NaN or infinite values")
-    R = poses[:, :3, :3]
-    err = np.abs(np.swapaxes(R, 1, 2) @ R - np.eye(3)).max(axis=(1, 2))
-    if np.any(err > 1e-4) or np.any(np.linalg.det(R) < 0) or np.any(np.abs(poses[:, 3] - [0, 0, 0, 1]).max(1) > 1e-9):
-        bad = int(np.argmax(err))
-        raise ScorerInputError(name, f"matrix {bad} is not a rigid transform (rotation part not orthonormal, or last "
-                               "row not [0, 0, 0, 1])")
-    return poses
 
 
 def _scored(r, utility: float, rank: int, uncertainty) -> ScoredView:

@@ -4,6 +4,7 @@ network's utility, the same ranking the mission's uncertainty planner makes, no 
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -12,7 +13,8 @@ import numpy as np
 import pytest
 
 from arm_nbv import reach
-from arm_nbv.camera import Intrinsics
+from arm_nbv.camera import Intrinsics, look_at
+from arm_nbv.errors import ArmNbvError
 from arm_nbv.planners import Collection, PlannerConfig, UncertaintyPlanner
 from arm_nbv.robot import Robot
 from arm_nbv.scene import load_camera_config, load_scene
@@ -154,8 +156,7 @@ def test_bad_input_is_named(setup, bad, argument):
 
 def test_no_reachable_candidate_is_a_value_and_best_explains(setup):
     s = setup
-    far = np.eye(4)
-    far[:3, 3] = [3.0, 0.0, 0.5]  # 3 m away: beyond any UR5 configuration
+    far = look_at([3.0, 0.0, 0.5], s["hemi"].center)  # 3 m away, facing the scene: beyond any UR5 configuration
     res = s["scorer"].score(s["images"], s["poses"], far[None], s["q_now"], s["intr"])
     assert res.n_reachable == 0 and res.ranking == () and res.views[0].reason == reach.Reason.NO_IK
     with pytest.raises(Exception, match="none of the 1 candidates is reachable"):
@@ -168,7 +169,8 @@ def test_the_scorer_never_imports_the_simulator():
 import sys
 import numpy as np
 from arm_nbv import ReachableViewScorer
-from arm_nbv.camera import Intrinsics
+from arm_nbv.camera import Intrinsics, look_at
+from arm_nbv.errors import ArmNbvError
 from arm_nbv.geometry import Box, pose_matrix
 from arm_nbv.views import Hemisphere, sample_global, sample_local
 
@@ -232,3 +234,68 @@ def test_the_prescreen_ranks_the_finely_rescored_candidates_first(setup):
     rest = two.order[5:]
     np.testing.assert_allclose(two.scores[list(rest)], coarse.scores[list(rest)])  # the others keep the coarse one
     assert sorted(two.order) == list(range(len(poses)))
+
+
+# ------------------------------------------------------------ conventions
+def _in_millimetres(T):
+    T = T.copy()
+    T[..., :3, 3] *= 1000.0
+    return T
+
+
+@pytest.mark.parametrize("convert, argument, hint", [
+    (lambda T: T @ np.diag([1.0, -1, -1, 1]), "candidate_poses", "OpenGL axes: multiply by diag(1, −1, −1, 1)"),
+    (lambda T: np.linalg.inv(T), "candidate_poses", "world_to_camera matrices: pass their inverse"),
+    (lambda T: _in_millimetres(T), "candidate_poses", "millimetres: divide the translations by 1000"),
+    (lambda T: np.swapaxes(T, -1, -2), "candidate_poses", "transposed"),
+    (lambda T: T @ np.diag([1.0, 1, -1, 1]), "candidate_poses", "reflection"),
+])
+def test_candidates_in_another_convention_are_refused_with_the_fix(setup, convert, argument, hint):
+    s = setup
+    with pytest.raises(ScorerInputError) as err:
+        s["scorer"].score(s["images"], s["poses"], convert(s["candidates"][:4]), s["q_now"], s["intr"])
+    assert err.value.argument == argument and hint in str(err.value), str(err.value)
+    assert isinstance(err.value, ArmNbvError) and isinstance(err.value, ValueError)
+
+
+def test_references_in_opengl_axes_are_refused_with_and_without_a_scene_center(setup):
+    s = setup
+    gl = s["poses"] @ np.diag([1.0, -1, -1, 1])
+    with pytest.raises(ScorerInputError, match=r"OpenGL axes: multiply by diag\(1, −1, −1, 1\)") as err:
+        s["scorer"].score(s["images"], gl, s["candidates"][:4], s["q_now"], s["intr"])
+    assert err.value.argument == "camera_to_world_poses"
+    estimating = ReachableViewScorer(s["robot"], obstacles=s["scene"].obstacles, max_references=2, resolution=RES,
+                                     rays_per_view=RAYS, renderer=s["renderer"])  # no scene_center: axes must meet in front
+    with pytest.raises(ScorerInputError, match="meet behind them"):
+        estimating.score(s["images"], gl, s["candidates"][:4], s["q_now"], s["intr"])
+
+
+def test_a_candidate_looking_away_from_the_scene_is_refused(setup):
+    s = setup
+    away = s["candidates"][:3].copy()
+    turn = np.eye(4)
+    turn[:3, :3] = [[1, 0, 0], [0, 0, -1], [0, 1, 0]]  # 90° about the camera's x axis
+    away[1] = away[1] @ turn
+    with pytest.raises(ScorerInputError, match="camera 1 looks 90° away from scene_center"):
+        s["scorer"].score(s["images"], s["poses"], away, s["q_now"], s["intr"])
+
+
+@pytest.mark.parametrize("images, message", [
+    (lambda im: np.rint(im * 65535).astype(np.uint16), "uint16 images"),
+    (lambda im: np.rint(im * 255).astype(np.int64), "pass images.astype(np.uint8)"),
+    (lambda im: im * 255.0, "divide by 255"),
+    (lambda im: np.where(im > 0.5, np.nan, im), "NaN"),
+])
+def test_images_of_another_type_or_range_say_what_to_pass(setup, images, message):
+    s = setup
+    with pytest.raises(ScorerInputError, match=re.escape(message)) as err:
+        s["scorer"].score(images(s["images"]), s["poses"], s["candidates"][:3], s["q_now"], s["intr"])
+    assert err.value.argument == "images"
+
+
+def test_an_obstacle_that_is_not_a_geometry_is_named(setup):
+    s = setup
+    table = {"name": "table", "size": (0.8, 1.0, 0.04)}
+    with pytest.raises(ScorerInputError, match=r"obstacle 1 is a dict.*Box\(\*\*obstacle\)") as err:
+        ReachableViewScorer(s["robot"], obstacles=(s["scene"].obstacles[0], table), renderer=s["renderer"])
+    assert err.value.argument == "obstacles"
