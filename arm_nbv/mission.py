@@ -37,10 +37,11 @@ from typing import Literal
 import numpy as np
 
 from . import config as config_io
-from .errors import ArmNbvError, ConfigError
+from .errors import ArmNbvError, ConfigError, InputError, RunDirectoryError
 from .geometry import angle_between_rotations
 from .planners import Collection, PlannerConfig, RandomPlanner, Ranking, load_planner_config, make_planner
-from .recorder import RunRecorder, quantize, read_image
+from .recorder import RunRecorder, check_resumable, quantize, read_image
+from .validation import check_checkpoint_file, check_positive_int, check_seed
 from .sim import import_pybullet_quietly  # re-exported
 
 log = logging.getLogger(__name__)
@@ -103,6 +104,8 @@ class MissionConfig:
     """Write ``summary.png`` at the end."""
 
     def __post_init__(self):
+        if isinstance(self.seed, bool) or self.seed < 0:
+            raise ValueError(f"seed must be an integer >= 0, got {self.seed}")
         if self.noise_std is not None and not self.noise_std >= 0:
             raise ValueError(f"noise_std must be >= 0 (0-1 scale), got {self.noise_std}")
         if not (self.position_tolerance > 0 and self.orientation_tolerance > 0):
@@ -129,6 +132,9 @@ class MissionSummary:
     run_dir: Path
     steps: list[dict]
     wall_s: float
+    """Wall-clock time [s] of this call: the new steps and the pictures at the end."""
+    new_steps: int = -1
+    """Steps taken by this call (the others were on disk before a resume); -1: all of them."""
 
     @property
     def views(self) -> int:
@@ -150,6 +156,21 @@ class MissionSummary:
         return float(np.mean([bool(s["reached"]) for s in self.steps])) if self.steps else float("nan")
 
 
+def planning_obstacles(obstacles, execution: str, tracking_margin: float) -> tuple:
+    """The obstacles the mission plans and checks against.
+
+    Kinematic execution follows the checked trajectory exactly. Physics execution lets
+    the arm stray up to ``tracking_margin`` [m] from it (position control; execution
+    stops beyond, see ``sim.ExecutionSettings``), so the object's parts are kept
+    ``clearance + tracking_margin`` away: the simulated arm then never comes closer to the
+    object than its clearance."""
+    obstacles = tuple(obstacles)
+    if execution != "physics" or tracking_margin <= 0:
+        return obstacles
+    return tuple(dataclasses.replace(ob, clearance=ob.clearance + tracking_margin) if ob.name.startswith("object:")
+                 else ob for ob in obstacles)
+
+
 def _execution_ok(result) -> bool:
     ok = getattr(result, "ok", None)
     if ok is not None:
@@ -163,7 +184,8 @@ def _summarise_execution(result) -> dict:
     status = getattr(result, "status", None)
     if status is not None:
         out["status"] = getattr(status, "name", str(status))
-    for key in ("tracking_error", "goal_error", "simulated_time", "wall_time", "mode", "message"):
+    for key in ("tracking_error", "tracking_error_m", "object_distance", "goal_error", "simulated_time", "wall_time",
+                "mode", "message"):
         if hasattr(result, key):
             v = getattr(result, key)
             out[key] = float(v) if isinstance(v, (float, np.floating)) else v
@@ -251,7 +273,11 @@ class Mission:
         # Everything that can reject user input first, before a directory is written.
         self.robot = Robot(config.robot)
         self.scene = load_scene(config.object)
-        self.obstacles = tuple(self.scene.obstacles)
+        from .sim.world import load_execution_settings
+
+        self.execution_settings = load_execution_settings()
+        self.obstacles = planning_obstacles(self.scene.obstacles, config.execution,
+                                            self.execution_settings.tracking_margin)
         self.hemisphere = self.scene.hemisphere
         camera = load_camera_config()
         if config.noise_std is not None:
@@ -264,6 +290,9 @@ class Mission:
         if config.planner.strategy == "uncertainty" or config.planner.save_uncertainty:
             from .nn import Renderer, load_model
 
+            if config.model is not None:
+                check_checkpoint_file(config.model, "--model" if not resume else "model (config.yaml)")
+
             _check_device(device)
 
             self.renderer = Renderer(load_model(config.model, device=device), device=device)
@@ -275,7 +304,7 @@ class Mission:
         self.q_now = self.robot.home.copy()
         if gui:
             self._world()  # a missing display fails here, before anything is written
-        self.recorder = RunRecorder(run_dir)
+        self.recorder = RunRecorder(run_dir, create=not resume)
         self.run_dir = self.recorder.root
         self.collection = Collection(self.intrinsics)
         self.steps: list[dict] = []
@@ -324,7 +353,7 @@ class Mission:
     @staticmethod
     def config_of_run(run_dir: str | os.PathLike) -> MissionConfig:
         """The :class:`MissionConfig` saved in a run directory."""
-        rec = RunRecorder(run_dir)
+        rec = RunRecorder(run_dir, create=False)
         data = rec.read_config().get("mission")
         if not isinstance(data, dict):
             raise ConfigError(str(rec.root / "config.yaml"), "mission", "missing: this is not a run directory of arm-nbv run")
@@ -333,7 +362,15 @@ class Mission:
     def _load_finished_steps(self) -> None:
         steps = self.recorder.read_steps(repair=True)
         for s in steps:
-            self.collection.add(read_image(self.run_dir / s["image"]), np.asarray(s["camera_to_world"], float))
+            check_resumable(self.run_dir / "steps.jsonl", s)
+            image = read_image(self.run_dir / s["image"])
+            if image.shape != (self.intrinsics.height, self.intrinsics.width, 3):
+                raise RunDirectoryError(self.run_dir / s["image"], f"{image.shape[1]}×{image.shape[0]} px, but the "
+                                        f"run's camera is {self.intrinsics.width}×{self.intrinsics.height} px")
+            if len(s["q_final"]) != self.robot.nq:
+                raise RunDirectoryError(self.run_dir / "steps.jsonl", f"step {s['step']}: q_final has "
+                                        f"{len(s['q_final'])} joints, {self.robot.config.name} has {self.robot.nq}")
+            self.collection.add(image, np.asarray(s["camera_to_world"], float))
         if steps:
             self.q_now = np.asarray(steps[-1]["q_final"], float)
         self.steps = steps
@@ -346,7 +383,8 @@ class Mission:
             from .sim import World
 
             self.world = World(self.robot, self.scene, camera=self.camera, gui=self.gui,
-                               noise_std=self.camera.noise_std, seed=self.config.seed)
+                               noise_std=self.camera.noise_std, seed=self.config.seed,
+                               settings=self.execution_settings)
             self.world.set_configuration(self.q_now)
         return self.world
 
@@ -383,7 +421,7 @@ class Mission:
                 on_step(outcome)
         if len(self.steps) >= self.budget:
             self.finish()
-        return MissionSummary(self.run_dir, list(self.steps), time.perf_counter() - t0)
+        return MissionSummary(self.run_dir, list(self.steps), time.perf_counter() - t0, done)
 
     def finish(self) -> None:
         """The pictures and the NeRF export of the finished run."""
@@ -614,12 +652,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                      "  arm-nbv run --robot panda --object teddy --planner random --budget 10 --seed 3 --out runs/t\n"
                      "  arm-nbv run --resume runs/t            # continue an interrupted run\n"
                      "  arm-nbv run --resume runs/t --budget 30   # or extend a finished one")
-    parser.add_argument("--robot", default="ur5",
+    parser.add_argument("--robot", default=None,
                         help=f"robot preset ({', '.join(known_robots())}) or a robot YAML path (default: ur5)")
-    parser.add_argument("--object", default="car",
+    parser.add_argument("--object", default=None,
                         help=f"object preset ({', '.join(known_objects())}) or a path to an .obj, .stl or .urdf "
                              "(default: car)")
-    parser.add_argument("--planner", default="uncertainty",
+    parser.add_argument("--planner", default=None,
                         help=f"NBV planner preset ({', '.join(known_planners())}) or a planner YAML path "
                              "(default: uncertainty)")
     parser.add_argument("--budget", type=int, default=None,
@@ -628,12 +666,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="reachable candidates per planning step (default: the planner preset's, 50)")
     parser.add_argument("--initial-views", type=int, default=None,
                         help="random reachable views before planning (default: the planner preset's, 2)")
-    parser.add_argument("--seed", type=int, default=0, help="seeds every random choice: same seed, same views (default: 0)")
+    parser.add_argument("--seed", type=int, default=None, help="seeds every random choice: same seed, same views (default: 0)")
     parser.add_argument("--out", metavar="DIR", default=None,
                         help="run directory; must not hold another run (default: "
                              "runs/<time>_<robot>_<object>_<planner>_s<seed>)")
     parser.add_argument("--resume", metavar="DIR", default=None,
-                        help="continue the run in DIR with its own configuration; --budget may extend it")
+                        help="continue the run in DIR with its own configuration (flags that would change it are "
+                             "refused); --budget may extend it, --no-gif/--no-summary apply")
     parser.add_argument("--gui", action="store_true", help="show the PyBullet window (needs a display)")
     parser.add_argument("--device", default="cpu", help="torch device of the uncertainty network: cpu, cuda, cuda:N "
                                                         "(default: cpu)")
@@ -642,13 +681,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "1 avoids thread contention)")
     parser.add_argument("--model", metavar="PATH", default=None,
                         help="checkpoint of the uncertainty network (default: the shipped arm_nbv/models/default.pt)")
-    parser.add_argument("--execution", choices=("kinematic", "physics"), default="kinematic",
+    parser.add_argument("--execution", choices=("kinematic", "physics"), default=None,
                         help="kinematic: joint states set along the trajectory; physics: PyBullet's position "
                              "control at the simulation rate (default: kinematic)")
     parser.add_argument("--noise-std", type=float, default=None,
                         help="RGB noise of the wrist camera on the 0-1 scale, e.g. 0.0078 (2/255, the paper's "
                              "simulator) (default: sim/camera.yaml's)")
-    parser.add_argument("--motion", default="motion",
+    parser.add_argument("--motion", default=None,
                         help="motion settings preset (planners/motion.yaml) or a YAML path (default: motion)")
     parser.add_argument("--no-gif", action="store_true", help="do not write mission.gif")
     parser.add_argument("--no-summary", action="store_true", help="do not write summary.png")
@@ -661,22 +700,96 @@ def _default_out(cfg: MissionConfig) -> Path:
     return Path("runs") / f"{stamp}_{Path(cfg.robot).stem}_{obj}_{cfg.planner.name or cfg.planner.strategy}_s{cfg.seed}"
 
 
-def config_from_args(args: argparse.Namespace) -> MissionConfig:
-    planner = load_planner_config(args.planner, budget=args.budget, candidates=args.candidates,
-                                  initial_views=args.initial_views)
+RESUME_FLAGS = {"robot": "--robot", "object": "--object", "seed": "--seed", "motion": "--motion",
+                "execution": "--execution", "model": "--model", "noise_std": "--noise-std"}
+"""Flags that set a :class:`MissionConfig` field: a resumed run keeps its own."""
+DEFAULTS = {"robot": "ur5", "object": "car", "planner": "uncertainty", "seed": 0, "motion": "motion",
+            "execution": "kinematic"}
+
+
+def _planner_from_args(args: argparse.Namespace) -> PlannerConfig:
+    budget = check_positive_int(args.budget, "--budget")
+    candidates = check_positive_int(args.candidates, "--candidates")
+    initial = check_positive_int(args.initial_views, "--initial-views")
+    name = args.planner if args.planner is not None else DEFAULTS["planner"]
+    preset = load_planner_config(name)
+    first = initial if initial is not None else preset.initial_views
+    if budget is not None and budget < first:
+        where = "--initial-views" if initial is not None else f"the planner preset's initial_views ({preset.source})"
+        raise InputError("--budget", f"must be at least the {first} initial views ({where}), got {budget}")
     try:
-        return MissionConfig(robot=args.robot, object=args.object, planner=planner, seed=args.seed,
-                             motion=args.motion, execution=args.execution, model=args.model, noise_std=args.noise_std,
-                             gif=not args.no_gif, summary=not args.no_summary)
+        return load_planner_config(name, budget=budget, candidates=candidates, initial_views=initial)
+    except ConfigError as exc:
+        flag = next((f for k, f in (("budget", "--budget"), ("candidates", "--candidates"),
+                                    ("initial_views", "--initial-views")) if k in exc.message), None)
+        raise (InputError(flag, exc.message) if flag else exc) from None
+
+
+def config_from_args(args: argparse.Namespace) -> MissionConfig:
+    """The :class:`MissionConfig` the flags of a new run ask for."""
+    seed = check_seed(args.seed if args.seed is not None else DEFAULTS["seed"])
+    planner = _planner_from_args(args)
+    get = {k: getattr(args, k) if getattr(args, k) is not None else DEFAULTS[k] for k in
+           ("robot", "object", "motion", "execution")}
+    try:
+        return MissionConfig(planner=planner, seed=seed, model=args.model, noise_std=args.noise_std,
+                             gif=not args.no_gif, summary=not args.no_summary, **get)
     except ValueError as exc:
         raise ConfigError("command line", None, str(exc)) from None
 
 
+def resumed_config(run_dir: Path, args: argparse.Namespace) -> MissionConfig:
+    """The configuration of the run in ``run_dir``, with what the flags may change on
+    resume (``--budget``, ``--no-gif``, ``--no-summary``); a flag that would change
+    anything else is an :class:`InputError`."""
+    if run_dir.exists() and not run_dir.is_dir():
+        hint = f"; pass the run directory ({run_dir.parent})" if run_dir.name in ("steps.jsonl", "config.yaml") else ""
+        raise InputError("--resume", f"{run_dir} is a file, not a run directory{hint}")
+    if not run_dir.is_dir():
+        raise InputError("--resume", f"{run_dir}: no such run directory")
+    if not (run_dir / "config.yaml").is_file():
+        raise InputError("--resume", f"{run_dir} is not a run of arm-nbv run (it has no config.yaml)")
+    cfg = Mission.config_of_run(run_dir)
+    if args.out is not None and Path(args.out).resolve() != run_dir.resolve():
+        raise InputError("--out", f"a resumed run stays in its own directory ({run_dir}); drop --out")
+    for key, flag in RESUME_FLAGS.items():
+        given = getattr(args, key)
+        if given is not None and given != getattr(cfg, key):
+            raise InputError(flag, f"{given!r} conflicts with the run's config.yaml ({getattr(cfg, key)!r}): a "
+                             f"resumed run keeps its configuration; drop {flag}, or start a new run with --out")
+    if args.planner is not None and args.planner not in (cfg.planner.name, cfg.planner.source):
+        raise InputError("--planner", f"{args.planner!r} conflicts with the run's config.yaml ({cfg.planner.name!r}): "
+                         "a resumed run keeps its planner; drop --planner")
+    for key, flag in (("candidates", "--candidates"), ("initial_views", "--initial-views")):
+        given = getattr(args, key)
+        if given is not None and given != getattr(cfg.planner, key):
+            raise InputError(flag, f"{given} conflicts with the run's config.yaml ({getattr(cfg.planner, key)}); "
+                             f"drop {flag}")
+    if args.budget is not None:
+        budget = check_positive_int(args.budget, "--budget")
+        if budget < cfg.planner.initial_views:
+            raise InputError("--budget", f"must be at least the run's {cfg.planner.initial_views} initial views, "
+                             f"got {budget}")
+        cfg = dataclasses.replace(cfg, planner=dataclasses.replace(cfg.planner, budget=budget))
+    if args.no_gif:
+        cfg = dataclasses.replace(cfg, gif=False)
+    if args.no_summary:
+        cfg = dataclasses.replace(cfg, summary=False)
+    return cfg
+
+
 def _format_summary(summary: MissionSummary) -> str:
     med, tot = summary.stage_medians(), summary.stage_totals()
-    lines = [f"arm-nbv run: {summary.views} views taken in {summary.wall_s:.1f} s "
-             f"({summary.reached_fraction * 100:.0f}% of chosen views reached)",
-             f"  {'stage':<10}{'median/step [s]':>17}{'total [s]':>11}"]
+    new = summary.views if summary.new_steps < 0 else summary.new_steps
+    if new == summary.views:
+        head = f"{summary.views} views taken in {summary.wall_s:.1f} s"
+    elif new == 0:
+        head = (f"no new views: all {summary.views} were taken before this resume (its pictures redrawn in "
+                f"{summary.wall_s:.1f} s)")
+    else:
+        head = f"{new} new views taken in {summary.wall_s:.1f} s, {summary.views} in all"
+    lines = [f"arm-nbv run: {head} ({summary.reached_fraction * 100:.0f}% of chosen views reached)",
+             f"  {'stage':<10}{'median/step [s]':>17}{'total [s]':>11}   (every step of the run)"]
     for st in STAGES:
         lines.append(f"  {st:<10}{med[st]:>17.3f}{tot[st]:>11.2f}")
     lines.append(f"  {'plan_step':<10}{med['plan_step']:>17.3f}   (sample + reach + score + motion, planned views)")
@@ -696,16 +809,18 @@ def main(args: argparse.Namespace) -> int:
 
     if args.resume:
         run_dir = Path(args.resume)
-        cfg = Mission.config_of_run(run_dir)
-        if args.budget is not None:
-            cfg = dataclasses.replace(cfg, planner=dataclasses.replace(cfg.planner, budget=args.budget))
+        cfg = resumed_config(run_dir, args)
+        RunRecorder.check_writable(run_dir, "--resume")
         resume = True
     else:
         cfg = config_from_args(args)
         run_dir = Path(args.out) if args.out else _default_out(cfg)
-        if run_dir.exists() and any(run_dir.iterdir()):
-            raise ArmNbvError(f"{run_dir} exists and is not empty: pass --resume {run_dir} to continue that run, "
-                              "or another --out")
+        if run_dir.exists() and not run_dir.is_dir():
+            raise InputError("--out", f"{run_dir} is a file, not a directory; name a new or empty directory")
+        if run_dir.is_dir() and any(run_dir.iterdir()):
+            raise InputError("--out", f"{run_dir} exists and is not empty: pass --resume {run_dir} to continue that "
+                             "run, or another --out")
+        RunRecorder.check_writable(run_dir, "--out" if args.out else "run directory")
         resume = False
     mission = Mission(cfg, run_dir, gui=args.gui, device=args.device, resume=resume)
     bar = None
@@ -723,15 +838,24 @@ def main(args: argparse.Namespace) -> int:
                                 f"motion={t['motion_s']:.2f}s exec={t['execute_s']:.2f}s", refresh=False)
             bar.update(1)
 
-        summary = mission.run(on_step=tick)
+        try:
+            summary = mission.run(on_step=tick)
+        except OSError as exc:
+            what = f" {exc.filename}" if exc.filename else ""
+            raise RunDirectoryError(run_dir, f"cannot write{what} ({exc.strerror or exc}); the "
+                                    f"{len(mission.steps)} finished views are kept: make room, then "
+                                    f"arm-nbv run --resume {run_dir}") from None
         bar.close()
         bar = None
-    except MissionError:
+    except (MissionError, RunDirectoryError):
         if bar is not None:
             bar.close()
             bar = None
         if mission.steps:  # what was taken stays inspectable
-            mission.finish()
+            try:
+                mission.finish()
+            except OSError:
+                pass
         raise
     except KeyboardInterrupt:
         if bar is not None:

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from .errors import ArmNbvError
+from .errors import ArmNbvError, ConfigError, InputError, RunDirectoryError
 
 log = logging.getLogger(__name__)
 
@@ -44,12 +44,22 @@ STEPS = "steps.jsonl"
 CONFIG = "config.yaml"
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    """Write ``data`` to ``path`` through a temporary file and ``os.replace``."""
+    """Write ``data`` to ``path`` through a temporary file and ``os.replace``.
+
+    The file gets the permissions the umask gives a new file (``0o666 & ~umask``), as if
+    ``open`` had created it; the temporary file's private ``0o600`` does not stay."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
@@ -151,12 +161,63 @@ class RunRecorder:
     """Writes (and, on resume, reads back) one mission's run directory.
 
     Args:
-        directory: The run directory; created when missing.
+        directory: The run directory.
+        create: Create it when missing; ``False`` (reading a run, resuming one) refuses a
+            directory that does not exist.
+
+    Raises:
+        RunDirectoryError: ``directory`` is a file, cannot be created, or (``create`` False)
+            does not exist.
     """
 
-    def __init__(self, directory: str | os.PathLike):
+    def __init__(self, directory: str | os.PathLike, create: bool = True):
         self.root = Path(directory)
-        self.root.mkdir(parents=True, exist_ok=True)
+        if self.root.exists() and not self.root.is_dir():
+            raise RunDirectoryError(self.root, "is a file, not a run directory")
+        if not create:
+            if not self.root.is_dir():
+                raise RunDirectoryError(self.root, "no such run directory")
+            return
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise RunDirectoryError(self.root, f"cannot create the run directory ({exc.strerror})") from None
+
+    @staticmethod
+    def check_writable(directory: str | os.PathLike, argument: str = "--out") -> None:
+        """Refuse a ``directory`` a run cannot be written to, leaving no trace.
+
+        The missing part of the path is created, a small file written, synced and removed,
+        then what was created is removed again: a file in the way, a read-only or pseudo
+        file system (``/proc``, ``/sys``), a full disk, all fail here, before a run starts.
+
+        Raises:
+            InputError: naming ``argument``.
+        """
+        d = Path(directory)
+        if d.exists() and not d.is_dir():
+            raise InputError(argument, f"{d} is a file, not a directory; name a new or empty directory")
+        created: list[Path] = []
+        try:
+            missing = [a for a in [d, *d.parents] if not a.exists()]
+            for a in reversed(missing):
+                a.mkdir()
+                created.append(a)
+            probe = d / ".arm-nbv-write-test"
+            with open(probe, "wb") as f:
+                f.write(b"\0" * 4096)
+                f.flush()
+                os.fsync(f.fileno())
+            probe.unlink()
+        except OSError as exc:
+            where = f" ({exc.filename})" if exc.filename and str(exc.filename) != str(d) else ""
+            raise InputError(argument, f"{d} cannot be created or written: {exc.strerror or exc}{where}") from None
+        finally:
+            for a in reversed(created):
+                try:
+                    a.rmdir()
+                except OSError:
+                    pass
 
     @staticmethod
     def holds_run(directory: str | os.PathLike) -> bool:
@@ -172,8 +233,14 @@ class RunRecorder:
     def read_config(self) -> dict:
         path = self.root / CONFIG
         if not path.is_file():
-            raise ArmNbvError(f"{self.root} is not a run directory of arm-nbv: it has no {CONFIG}")
-        return yaml.safe_load(path.read_text()) or {}
+            raise RunDirectoryError(self.root, f"not a run directory of arm-nbv: it has no {CONFIG}")
+        try:
+            data = yaml.safe_load(path.read_text())
+        except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+            raise ConfigError(str(path), None, f"not a readable run configuration ({exc})") from None
+        if not isinstance(data, dict):
+            raise ConfigError(str(path), None, "not a run configuration: expected a mapping at the top level")
+        return data
 
     # ------------------------------------------------------------ step files
     def path(self, kind: str, step: int, ext: str) -> Path:
@@ -238,24 +305,73 @@ class RunRecorder:
             os.fsync(f.fileno())
 
     def read_steps(self, repair: bool = False) -> list[dict]:
-        """Finished steps, in order. A torn last line (a crash while appending) is
-        ignored, and with ``repair`` cut off the file so that appending continues cleanly."""
+        """Finished steps, in order.
+
+        A torn last line (a crash while appending: no newline at its end, or not JSON) is
+        ignored, and with ``repair`` cut off the file so that appending continues cleanly.
+        Anything else that is wrong is an error, never silently dropped: a garbled line
+        before the last, a line that is not a step record, step indices other than
+        0, 1, 2, … (a duplicated or missing line).
+
+        Raises:
+            RunDirectoryError: ``steps.jsonl`` is not a consistent record of steps.
+        """
         path = self.root / STEPS
         if not path.is_file():
             return []
         raw = path.read_bytes()
+        lines = raw.split(b"\n")
+        tail = lines.pop()  # what follows the last newline: empty unless torn
         steps, good = [], 0
-        for line in raw.splitlines(keepends=True):
-            if not line.endswith(b"\n"):
-                break
+        for i, line in enumerate(lines):
             try:
-                steps.append(json.loads(line))
-            except json.JSONDecodeError:
-                break
-            good += len(line)
-        if good < len(raw):
+                record = json.loads(line)
+            except (json.JSONDecodeError, UnicodeDecodeError):
+                if i == len(lines) - 1 and not tail:
+                    tail = line + b"\n"
+                    break
+                raise RunDirectoryError(path, f"line {i + 1} is not JSON, and finished steps follow it: the "
+                                        "file was damaged; restore it or start a new run") from None
+            steps.append(_check_step(path, i, record))
+            good += len(line) + 1
+        if tail:
             log.warning("%s: ignoring an unfinished last line (%d bytes)", path, len(raw) - good)
             if repair:
                 with open(path, "r+b") as f:
                     f.truncate(good)
         return steps
+
+
+STEP_KEYS = ("step", "kind", "image", "camera_to_world", "q_final")
+"""Keys every ``steps.jsonl`` record holds (what resume reads back)."""
+
+
+def _check_step(path: Path, i: int, record) -> dict:
+    if not isinstance(record, dict):
+        raise RunDirectoryError(path, f"line {i + 1} is a JSON {type(record).__name__}, not a step record")
+    if "step" not in record:
+        raise RunDirectoryError(path, f"line {i + 1} is not a step record (no 'step')")
+    k = record["step"]
+    if k != i or not isinstance(k, int) or isinstance(k, bool):
+        what = ("not a step index" if not isinstance(k, int) or isinstance(k, bool)
+                else "a duplicated or out-of-order line" if k < i else "a missing line")
+        raise RunDirectoryError(path, f"line {i + 1} holds step {k!r}, expected step {i}: {what}; steps must "
+                                "run 0, 1, 2, …")
+    return record
+
+
+def check_resumable(path: Path, record: dict) -> dict:
+    """A step record holds what resuming reads back: its image, pose and final joints."""
+    i = record.get("step")
+    missing = [k for k in STEP_KEYS if k not in record]
+    if missing:
+        raise RunDirectoryError(path, f"step {i}: the record has no {', '.join(missing)}")
+    try:
+        T = np.asarray(record["camera_to_world"], float)
+        q = np.asarray(record["q_final"], float)
+    except (TypeError, ValueError):
+        T, q = np.zeros(0), np.zeros(0)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)) or q.ndim != 1 or not np.all(np.isfinite(q)) \
+            or not isinstance(record["image"], str):
+        raise RunDirectoryError(path, f"step {i}: camera_to_world, q_final or image is malformed")
+    return record

@@ -330,3 +330,153 @@ def test_a_step_without_executable_path_says_why_each_attempt_failed():
     touched = {**planned, "check": {"ok": True, "summary": "", "failures": []},
                "execution": {"ok": False, "message": "contact: forearm_link touched table_top", "n_contacts": 1}}
     assert _attempt_failure(touched) == "candidate 3: execution failed (contact: forearm_link touched table_top)"
+
+
+# ------------------------------------------------------------ faults and bad input
+def _err(capsys) -> str:
+    err = capsys.readouterr().err.strip()
+    assert "Traceback" not in err and len(err.splitlines()) == 1, err
+    return err
+
+
+@pytest.mark.parametrize("out", ["a_file", "/proc/arm-nbv-test", "/sys/arm-nbv-test", "/dev/null"])
+def test_an_output_path_that_cannot_hold_a_run_is_refused_before_anything_is_written(tmp_path: Path, planner_yaml: Path,
+                                                                                    out: str, capsys):
+    if out == "a_file":
+        out = str(tmp_path / "a_file")
+        Path(out).write_text("not a directory")
+    before = sorted(tmp_path.rglob("*"))
+    assert cli.main(["run", "--planner", str(planner_yaml), "--out", out, "--no-progress"]) == 2
+    err = _err(capsys)
+    assert err.startswith("arm-nbv: error: --out: ") and out in err
+    assert sorted(tmp_path.rglob("*")) == before and not Path(out).is_dir()
+
+
+def test_a_negative_seed_is_refused_before_a_run_directory_exists(tmp_path: Path, planner_yaml: Path, capsys):
+    out = tmp_path / "neg"
+    assert cli.main(["run", "--planner", str(planner_yaml), "--seed", "-1", "--out", str(out), "--no-progress"]) == 2
+    assert _err(capsys) == "arm-nbv: error: --seed: a seed is an integer >= 0, got -1"
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--budget", "0"], "--budget: must be an integer >= 1, got 0"),
+    (["--budget", "1"], "--budget: must be at least the 2 initial views"),
+    (["--candidates", "0"], "--candidates: must be an integer >= 1, got 0"),
+    (["--initial-views", "-2"], "--initial-views: must be an integer >= 1, got -2"),
+])
+def test_counts_out_of_range_blame_the_flag(tmp_path: Path, planner_yaml: Path, flags, message, capsys):
+    assert cli.main(["run", "--planner", str(planner_yaml), *flags, "--out", str(tmp_path / "r"), "--no-progress"]) == 2
+    assert message in _err(capsys)
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_text_file_as_model_is_named_for_what_it_is(tmp_path: Path, planner_yaml: Path, capsys):
+    text = tmp_path / "text.pt"
+    text.write_text("hello\n")
+    assert cli.main(["run", "--planner", str(planner_yaml), "--model", str(text), "--out", str(tmp_path / "r"),
+                     "--no-progress"]) == 2
+    err = _err(capsys)
+    assert f"--model: {text} is not a torch checkpoint (it starts with text)" in err
+    assert not (tmp_path / "r").exists()
+
+
+def test_resume_refuses_what_is_not_a_run_and_creates_nothing(tmp_path: Path, full_run: Path, capsys):
+    missing = tmp_path / "no" / "such"
+    assert cli.main(["run", "--resume", str(missing), "--no-progress"]) == 2
+    assert "--resume" in _err(capsys) and not (tmp_path / "no").exists()
+    assert cli.main(["run", "--resume", str(full_run / "steps.jsonl"), "--no-progress"]) == 2
+    assert f"is a file, not a run directory; pass the run directory ({full_run})" in _err(capsys)
+    (tmp_path / "empty").mkdir()
+    assert cli.main(["run", "--resume", str(tmp_path / "empty"), "--no-progress"]) == 2
+    assert "has no config.yaml" in _err(capsys) and list((tmp_path / "empty").iterdir()) == []
+
+
+@pytest.mark.parametrize("flags, flag", [
+    (["--robot", "panda"], "--robot"), (["--object", "teddy"], "--object"), (["--seed", "4"], "--seed"),
+    (["--execution", "physics"], "--execution"), (["--planner", "random"], "--planner"),
+    (["--noise-std", "0.2"], "--noise-std"), (["--candidates", "3"], "--candidates"),
+])
+def test_resume_refuses_flags_that_conflict_with_the_run(full_run: Path, flags, flag, capsys):
+    before = (full_run / "config.yaml").read_bytes()
+    assert cli.main(["run", "--resume", str(full_run), *flags, "--no-progress"]) == 2
+    err = _err(capsys)
+    assert err.startswith(f"arm-nbv: error: {flag}: ") and "conflicts with the run's config.yaml" in err
+    assert (full_run / "config.yaml").read_bytes() == before
+
+
+def test_resuming_a_finished_run_says_so_and_honours_the_output_flags(tmp_path: Path, full_run: Path, capsys):
+    import shutil
+
+    import yaml
+
+    run = tmp_path / "copy"
+    shutil.copytree(full_run, run)
+    (run / "mission.gif").unlink()
+    (run / "summary.png").unlink()
+    # the same values as the run's own are no conflict
+    assert cli.main(["run", "--resume", str(run), "--robot", "ur5", "--seed", "3", "--no-gif", "--no-progress"]) == 0
+    out = capsys.readouterr()
+    assert "all 4 views already taken" in out.err
+    assert out.out.startswith("arm-nbv run: no new views: all 4 were taken before this resume")
+    assert (run / "summary.png").is_file() and not (run / "mission.gif").exists()
+    assert yaml.safe_load((run / "config.yaml").read_text())["mission"]["gif"] is False
+
+
+def test_resume_checks_the_step_indices(tmp_path: Path, full_run: Path, capsys):
+    import shutil
+
+    run = tmp_path / "copy"
+    shutil.copytree(full_run, run)
+    lines = (run / "steps.jsonl").read_text().splitlines(keepends=True)
+    (run / "steps.jsonl").write_text(lines[0] + lines[1] + lines[1])  # a duplicated line
+    assert cli.main(["run", "--resume", str(run), "--no-progress"]) == 2
+    assert "line 3 holds step 1, expected step 2: a duplicated or out-of-order line" in _err(capsys)
+    (run / "steps.jsonl").write_text(lines[0] + lines[2])  # a missing one
+    assert cli.main(["run", "--resume", str(run), "--no-progress"]) == 2
+    assert "line 2 holds step 2, expected step 1: a missing line" in _err(capsys)
+    (run / "steps.jsonl").write_text(lines[0] + '{"step": 1, "ki\n' + lines[2])  # garbled, with steps after it
+    assert cli.main(["run", "--resume", str(run), "--no-progress"]) == 2
+    assert "line 2 is not JSON, and finished steps follow it" in _err(capsys)
+    assert (run / "steps.jsonl").read_text() == lines[0] + '{"step": 1, "ki\n' + lines[2]  # nothing cut off
+
+
+def test_a_full_disk_ends_with_one_line_and_resume_continues(tmp_path: Path, planner_yaml: Path, monkeypatch, capsys):
+    import errno
+
+    from arm_nbv import recorder
+
+    real = recorder.atomic_write_bytes
+    writes = {"n": 0}
+
+    def full(path, data):
+        if Path(path).parent.name == "depth":  # the first step's depth image: the disk is full
+            writes["n"] += 1
+            raise OSError(errno.ENOSPC, "No space left on device", str(path))
+        return real(path, data)
+
+    monkeypatch.setattr(recorder, "atomic_write_bytes", full)
+    out = tmp_path / "full"
+    assert _run(out, "--budget", "2", "--no-gif", "--no-summary", planner=planner_yaml) == 2
+    err = _err(capsys)
+    assert "No space left on device" in err and f"arm-nbv run --resume {out}" in err and writes["n"] == 1
+    assert RunRecorder(out).read_steps() == [] and not list(out.rglob("*.tmp"))
+    monkeypatch.setattr(recorder, "atomic_write_bytes", real)
+    assert cli.main(["run", "--resume", str(out), "--no-progress"]) == 0
+    assert [s["step"] for s in _steps(out)] == [0, 1]
+
+
+@pytest.mark.parametrize("umask, mode", [(0o022, 0o644), (0o027, 0o640), (0o002, 0o664)])
+def test_run_files_follow_the_umask(tmp_path: Path, umask: int, mode: int):
+    old = os.umask(umask)
+    try:
+        rec = RunRecorder(tmp_path / "run")
+        rec.write_config({"mission": {"seed": 0}})
+        rec.write_image(0, np.zeros((4, 5, 3), np.float32))
+        rec.write_json("transforms.json", {"frames": []})
+        rec.append_step({"step": 0})
+        files = [p for p in (tmp_path / "run").rglob("*") if p.is_file()]
+        assert len(files) == 4
+        assert {p.name: oct(p.stat().st_mode & 0o777) for p in files} == {p.name: oct(mode) for p in files}
+    finally:
+        os.umask(old)
