@@ -8,3 +8,6 @@ velocity_gain: 1.0
 settle_time: 0.5                  # [s] longest hold at the goal after the trajectory ends
 gravity: 9.81                     # [m/s^2] physics mode
 stop_on_contact: true             # stop at the first contact
+tracking_margin: 0.01             # [m] physics mode: the object's clearance is widened by this in planning, and
+                                  #     execution stops where the arm strays farther from the commanded one
+distance_probe: 0.1               # [m] physics mode: object distances beyond this are reported as inf

@@ -480,3 +480,16 @@ def test_run_files_follow_the_umask(tmp_path: Path, umask: int, mode: int):
         assert {p.name: oct(p.stat().st_mode & 0o777) for p in files} == {p.name: oct(mode) for p in files}
     finally:
         os.umask(old)
+
+
+def test_physics_execution_plans_with_the_object_clearance_widened_by_the_tracking_margin():
+    from arm_nbv.mission import planning_obstacles
+    from arm_nbv.scene import load_scene
+
+    obstacles = load_scene("car").obstacles
+    assert planning_obstacles(obstacles, "kinematic", 0.01) == tuple(obstacles)
+    widened = planning_obstacles(obstacles, "physics", 0.01)
+    for a, b in zip(obstacles, widened):
+        assert a.name == b.name
+        assert b.clearance == pytest.approx(a.clearance + (0.01 if a.name.startswith("object:") else 0.0))
+    assert sum(o.name.startswith("object:") for o in widened) >= 1

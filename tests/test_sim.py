@@ -311,6 +311,42 @@ def test_planned_trajectory_ends_at_the_goal_touching_nothing(ur5_world, ur5, pl
                                                                                          else 1e-6)
 
 
+def test_physics_execution_measures_how_far_the_arm_strays_and_stops_outside_the_tube(ur5_world, ur5, planned):
+    """The stray [m] is the largest distance between a joint origin (or the camera) where PyBullet
+    has it and where the commanded configuration puts it: recomputed here from the final state
+    of a motion cut short. A weak position gain makes the arm lag; with a 1 mm tube it stops."""
+    traj, _ = planned
+    w = ur5_world
+    w.set_configuration(ur5.home)
+    ok = w.execute(traj, mode="physics")
+    assert ok.ok and 0 < ok.tracking_error_m < w.settings.tracking_margin
+    # the stray in metres is at most the joint error times the arm's reach (a crude bound)
+    from arm_nbv.validation import robot_reach
+
+    assert ok.tracking_error_m <= ok.tracking_error * 3 * robot_reach(ur5)
+    assert ok.object_distance > 0  # nothing closer than distance_probe: inf
+    settings = w.settings
+    w.settings = dataclasses.replace(settings, tracking_margin=0.001, position_gain=0.05)
+    try:
+        w.set_configuration(ur5.home)
+        cut = w.execute(traj, mode="physics")
+    finally:
+        w.settings = settings
+    assert cut.status is ExecutionStatus.LEFT_TUBE and not cut.ok and "strayed" in cut.message
+    assert 0.001 < cut.tracking_error_m < 0.01
+    assert cut.simulated_time < traj.duration  # it stopped where the arm left the tube
+    kin = w.execute(_back_home(w, ur5), mode="kinematic")
+    assert kin.tracking_error_m == 0.0 and np.isnan(kin.object_distance)
+
+
+def _back_home(w, ur5):
+    """A timed path from where the arm stands back home."""
+    settings = motion.load_motion_settings()
+    plan = motion.plan(ur5, w.configuration(), ur5.home, w.scene.obstacles, settings, np.random.default_rng(0))
+    assert plan.ok, plan.message
+    return motion.time_parametrize(plan.path, ur5, settings, w.scene.obstacles)
+
+
 def _into_the_table(robot, obstacles):
     """A straight joint-space line from home to a configuration where coal says the arm is in the table."""
     rng = np.random.default_rng(0)
@@ -334,7 +370,12 @@ def test_trajectory_through_the_table_is_a_reported_contact(ur5_world, ur5, mode
     w.set_configuration(ur5.home)
     with pytest.raises(TrajectoryRejected):
         w.execute(traj, mode=mode)
-    result = w.execute(traj, mode=mode, verify=False)
+    settings = w.settings
+    w.settings = dataclasses.replace(settings, tracking_margin=0.0)  # no tube: the arm goes on into the table
+    try:
+        result = w.execute(traj, mode=mode, verify=False)
+    finally:
+        w.settings = settings
     assert result.status is ExecutionStatus.CONTACT and not result.ok
     first = result.contacts[0]
     assert first.body == "table" and first.distance <= 0.0

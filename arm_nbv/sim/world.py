@@ -24,7 +24,7 @@ import logging
 import os
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -82,6 +82,15 @@ class ExecutionSettings:
     """Gravity [m/s²] along −z in physics mode."""
     stop_on_contact: bool = True
     """Stop executing at the first contact (the robot stays where it touched)."""
+    tracking_margin: float = 0.01
+    """[m] How far the simulated arm may stray from the commanded one in physics mode: the
+    mission plans ``--execution physics`` motions with the object's clearance widened by
+    this much, and execution stops (``ExecutionStatus.LEFT_TUBE``) when any joint origin
+    or the camera strays farther, so that the arm never uses up the clearance itself."""
+    distance_probe: float = 0.1
+    """[m] Physics mode: object distances beyond this are not resolved
+    (``ExecutionResult.object_distance`` is then ``inf``); each simulation step costs more
+    the more of the object lies within it."""
     source: str = ""
     """File it was read from."""
 
@@ -90,6 +99,9 @@ class ExecutionSettings:
             raise ValueError("time_step and goal tolerances must be positive")
         if self.settle_time < 0:
             raise ValueError(f"settle_time must be >= 0 [s], got {self.settle_time}")
+        if not 0.0 <= self.tracking_margin < 0.5 or not self.distance_probe > 0:
+            raise ValueError(f"need 0 <= tracking_margin < 0.5 and distance_probe > 0 [m], got "
+                             f"{self.tracking_margin} and {self.distance_probe}")
 
 
 def load_execution_settings(path: str | os.PathLike | None = None, **overrides) -> ExecutionSettings:
@@ -131,6 +143,9 @@ class ExecutionStatus(enum.Enum):
     """The robot touched the scene (see ``contacts``)."""
     GOAL_MISSED = "goal_missed"
     """Touched nothing but ended farther than the tolerance from the goal."""
+    LEFT_TUBE = "left_tube"
+    """Physics mode: the simulated arm strayed farther than ``tracking_margin`` from the
+    commanded one, out of what the pre-execution check covered; it stopped there."""
 
 
 @dataclass(frozen=True)
@@ -154,6 +169,18 @@ class Contact:
                 f"({x:.3f}, {y:.3f}, {z:.3f}) m, distance {self.distance * 1e3:.1f} mm")
 
 
+@dataclass
+class _Tracking:
+    """What an execution loop measured so far."""
+
+    contacts: list = field(default_factory=list)
+    tracking: float = 0.0  # [rad]
+    tracking_m: float = 0.0  # [m]
+    object_distance: float = float("inf")  # [m]
+    sim_time: float = 0.0  # [s]
+    left_at: float | None = None  # [s] trajectory time at which the arm left the tube
+
+
 @dataclass(frozen=True, eq=False)
 class ExecutionResult:
     """Outcome of :meth:`World.execute`.
@@ -163,6 +190,12 @@ class ExecutionResult:
         contacts: Contacts found (the samples where they happened; empty on success).
         tracking_error: Largest joint error [rad] between commanded and simulated
             configuration during the motion (0 in kinematic mode).
+        tracking_error_m: Largest distance [m] between where a joint origin or the camera
+            is and where the commanded configuration puts it (0 in kinematic mode).
+        object_distance: Physics mode: smallest distance [m] between the arm (camera
+            housing included) and the object during the motion, as PyBullet measures it;
+            ``inf`` beyond ``distance_probe``. NaN in kinematic mode (not measured: the
+            arm is where the checked trajectory puts it).
         goal_error: Largest joint error [rad] at the end with respect to the trajectory's end.
         q_final: ``(nq,)`` configuration [rad] the robot ended at.
         simulated_time: Simulated seconds (trajectory plus settling).
@@ -180,6 +213,8 @@ class ExecutionResult:
     wall_time: float
     mode: str
     message: str = ""
+    tracking_error_m: float = 0.0
+    object_distance: float = float("nan")
 
     @property
     def ok(self) -> bool:
@@ -590,12 +625,12 @@ class World:
                            f"(tolerance {s.goal_tolerance:g} rad); plan from World.configuration()")
         start = time.perf_counter()
         if mode == "kinematic":
-            result = self._execute_kinematic(t, q, qd)
+            track = self._execute_kinematic(t, q, qd)
             tol = s.kinematic_goal_tolerance
         else:
-            result = self._execute_physics(t, q, qd, q_goal)
+            track = self._execute_physics(t, q, qd, q_goal)
             tol = s.goal_tolerance
-        contacts, tracking, sim_time = result
+        contacts = track.contacts
         wall = time.perf_counter() - start
         q_final = self.configuration()
         goal_error = float(np.max(np.abs(q_final - q_goal)))
@@ -603,36 +638,88 @@ class World:
             status = ExecutionStatus.CONTACT
             first = contacts[0]
             message = f"contact: {first}" + (f" (+{len(contacts) - 1} more points)" if len(contacts) > 1 else "")
+        elif track.left_at is not None:
+            status = ExecutionStatus.LEFT_TUBE
+            message = (f"stopped at t={track.left_at:.3f} s: the arm strayed {track.tracking_m * 1e3:.1f} mm from the "
+                       f"commanded motion (tracking_margin {s.tracking_margin * 1e3:.1f} mm)")
         elif goal_error > tol:
             status = ExecutionStatus.GOAL_MISSED
             message = f"ended {goal_error:.4f} rad from the goal (tolerance {tol:g} rad)"
         else:
             status = ExecutionStatus.SUCCESS
-            message = f"reached the goal ({goal_error:.2e} rad), max tracking error {tracking:.2e} rad"
+            message = (f"reached the goal ({goal_error:.2e} rad), max tracking error {track.tracking:.2e} rad / "
+                       f"{track.tracking_m * 1e3:.2f} mm, closest to the object {track.object_distance * 1e3:.1f} mm")
         log.info("execute (%s): %s", mode, message)
-        return ExecutionResult(status, tuple(contacts), float(tracking), goal_error, q_final, float(sim_time), wall,
-                               mode, message)
+        return ExecutionResult(status, tuple(contacts), float(track.tracking), goal_error, q_final,
+                               float(track.sim_time), wall, mode, message, float(track.tracking_m),
+                               float(track.object_distance))
 
-    def _execute_kinematic(self, t, q, qd):
-        contacts: list[Contact] = []
+    def object_distance(self) -> float:
+        """Smallest distance [m] between the arm (camera housing included, its static base
+        links not) and the object's parts at the current state; ``inf`` when farther than
+        ``distance_probe``."""
+        cid, probe = self.client_id, self.settings.distance_probe
+        best = float("inf")
+        for body in self.bodies.part_bodies:
+            for c in p.getClosestPoints(self.robot_id, body, distance=probe, physicsClientId=cid):
+                if c[3] not in self.static_links:
+                    best = min(best, float(c[8]))
+            if self._housing_id is not None:
+                for c in p.getClosestPoints(self._housing_id, body, distance=probe, physicsClientId=cid):
+                    best = min(best, float(c[8]))
+        return best
+
+    def _key_points(self, q: np.ndarray) -> np.ndarray:
+        """``(njoints, 3)`` [m] world positions of every joint origin and of the camera at ``q``
+        (Pinocchio's model of the arm PyBullet simulates)."""
+        import pinocchio as pin
+
+        robot = self.robot
+        if not hasattr(self, "_track_data"):
+            self._track_data = robot.model.createData()
+        data = self._track_data
+        pin.forwardKinematics(robot.model, data, q)
+        pin.updateFramePlacement(robot.model, data, robot.camera_frame_id)
+        pts = [data.oMi[j].translation for j in range(1, robot.model.njoints)]
+        pts.append(data.oMf[robot.camera_frame_id].translation)
+        return np.asarray(pts, float)
+
+    def _execute_kinematic(self, t, q, qd) -> "_Tracking":
+        track = _Tracking(object_distance=float("nan"))
         for k in range(len(t)):
             self.set_configuration(q[k], qd[k])
             found = self.contacts(t[k])
             if found:
-                contacts.extend(found)
+                track.contacts.extend(found)
                 if self.settings.stop_on_contact:
                     break
         self.set_configuration(self.configuration())  # zero velocities: the robot stands still
-        return contacts, 0.0, float(t[-1]) if len(t) else 0.0
+        track.sim_time = float(t[-1]) if len(t) else 0.0
+        return track
 
-    def _execute_physics(self, t, q, qd, q_goal):
+    def _execute_physics(self, t, q, qd, q_goal) -> "_Tracking":
         cid, s, body, idx = self.client_id, self.settings, self.robot_id, self.joint_indices
         n = len(idx)
         p.setGravity(0, 0, -s.gravity, physicsClientId=cid)
         kp, kv = [s.position_gain] * n, [s.velocity_gain] * n
-        contacts: list[Contact] = []
-        tracking = 0.0
-        sim_time = 0.0
+        track = _Tracking()
+
+        def follow(k_time: float, q_cmd: np.ndarray) -> bool:
+            """One simulated step's bookkeeping; whether execution must stop."""
+            q_sim = self.configuration()
+            track.tracking = max(track.tracking, float(np.max(np.abs(q_sim - q_cmd))))
+            stray = float(np.max(np.linalg.norm(self._key_points(q_sim) - self._key_points(q_cmd), axis=1)))
+            track.tracking_m = max(track.tracking_m, stray)
+            track.object_distance = min(track.object_distance, self.object_distance())
+            found = self.contacts(k_time)
+            if found:
+                track.contacts.extend(found)
+                return s.stop_on_contact
+            if s.tracking_margin > 0 and stray > s.tracking_margin:
+                track.left_at = k_time
+                return True
+            return False
+
         try:
             self.set_configuration(q[0], qd[0])
             for k in range(1, len(t)):
@@ -641,13 +728,9 @@ class World:
                                             positionGains=kp, velocityGains=kv, physicsClientId=cid)
                 p.stepSimulation(physicsClientId=cid)
                 self._sync_housing()
-                sim_time += s.time_step
-                tracking = max(tracking, float(np.max(np.abs(self.configuration() - q[k]))))
-                found = self.contacts(t[k])
-                if found:
-                    contacts.extend(found)
-                    if s.stop_on_contact:
-                        return contacts, tracking, sim_time
+                track.sim_time += s.time_step
+                if follow(float(t[k]), q[k]):
+                    return track
             # hold the goal until the joints settle within tolerance (or settle_time runs out)
             zeros = [0.0] * n
             for _ in range(int(round(s.settle_time / s.time_step))):
@@ -658,12 +741,10 @@ class World:
                                             positionGains=kp, velocityGains=kv, physicsClientId=cid)
                 p.stepSimulation(physicsClientId=cid)
                 self._sync_housing()
-                sim_time += s.time_step
-                found = self.contacts(t[-1] + sim_time)
-                if found:
-                    contacts.extend(found)
+                track.sim_time += s.time_step
+                if follow(float(t[-1]) + track.sim_time, q_goal):
                     break
-            return contacts, tracking, sim_time
+            return track
         finally:
             p.setGravity(0, 0, 0, physicsClientId=cid)
             p.setJointMotorControlArray(body, idx, p.VELOCITY_CONTROL, forces=[0.0] * n, physicsClientId=cid)
