@@ -134,8 +134,10 @@ def from_dict(cls: type[T], data: dict[str, Any], source: str = "<config>", pref
             raise ConfigError(source, key, f"required key is missing ({_type_name(hints[name])})")
     try:
         return cls(**kwargs)
-    except ConfigError:
-        raise
+    except ConfigError as exc:
+        if exc.source == source:
+            raise
+        raise ConfigError(source, exc.key, exc.message) from None  # the file the values came from
     except (ValueError, TypeError) as exc:
         raise ConfigError(source, prefix.rstrip(".") or None, str(exc)) from None
 
