@@ -309,12 +309,15 @@ class Mission:
         self.collection = Collection(self.intrinsics)
         self.steps: list[dict] = []
         if resume:
+            self.recorder.discard_partial_files()
             self._load_finished_steps()
             if self.world is not None:
                 self.world.set_configuration(self.q_now)
             saved = self.recorder.read_config()
             if saved.get("mission") != config_io.to_dict(config):  # e.g. a budget extended with --budget
                 self.recorder.write_config({**self.resolved_config(), "created": saved.get("created")})
+            if self.steps:  # a run stopped between a step's line and its transforms.json
+                self._write_transforms()
         else:
             self.recorder.write_config(self.resolved_config())
 

@@ -242,6 +242,19 @@ class RunRecorder:
         d = Path(directory)
         return (d / CONFIG).is_file() or ((d / STEPS).is_file() and (d / STEPS).stat().st_size > 0)
 
+    def discard_partial_files(self) -> list[Path]:
+        """Remove the temporary files an interrupted write left (``.NAME.*.tmp``, never a
+        finished file: those are only ever moved into place whole). Returns what was removed."""
+        removed = []
+        for pattern in (".*.tmp", ".*.tmp.npz"):
+            for path in [*self.root.glob(pattern), *self.root.glob(f"*/{pattern}")]:
+                if path.is_file():
+                    path.unlink()
+                    removed.append(path)
+        if removed:
+            log.info("%s: removed %d files of an interrupted write", self.root, len(removed))
+        return removed
+
     # ---------------------------------------------------------------- config
     def write_config(self, resolved: dict) -> Path:
         """The resolved configuration as ``config.yaml``."""

@@ -493,3 +493,15 @@ def test_physics_execution_plans_with_the_object_clearance_widened_by_the_tracki
         assert a.name == b.name
         assert b.clearance == pytest.approx(a.clearance + (0.01 if a.name.startswith("object:") else 0.0))
     assert sum(o.name.startswith("object:") for o in widened) >= 1
+
+
+def test_a_run_whose_config_holds_a_negative_seed_is_refused_on_resume(tmp_path: Path, capsys):
+    import yaml
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.yaml").write_text(yaml.safe_dump({"mission": {"robot": "ur5", "object": "car", "seed": -1}}))
+    assert cli.main(["run", "--resume", str(run), "--no-progress"]) == 2
+    err = _err(capsys)
+    assert "config.yaml" in err and "seed must be an integer >= 0, got -1" in err
+    assert sorted(p.name for p in run.iterdir()) == ["config.yaml"]
