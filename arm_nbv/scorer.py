@@ -34,7 +34,7 @@ import numpy as np
 from .camera import Intrinsics
 from .errors import ArmNbvError, InputError
 from .planners import Ranking
-from .validation import check_obstacles, check_score_inputs
+from .validation import check_obstacles, check_scene, check_score_inputs
 
 log = logging.getLogger(__name__)
 
@@ -214,6 +214,7 @@ class ReachableViewScorer:
             if not (isinstance(scene_radius, (int, float, np.floating)) and np.isfinite(scene_radius)
                     and scene_radius > 0):
                 raise ScorerInputError("scene_radius", f"expected a positive distance [m], got {scene_radius!r}")
+            check_scene(self.robot, center, float(scene_radius))
             self.scene_center, self.scene_radius = center, float(scene_radius)
         else:
             self.scene_center, self.scene_radius = None, None

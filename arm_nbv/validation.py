@@ -329,3 +329,19 @@ def check_score_inputs(robot, scene_center, images, camera_to_world_poses, candi
     check_poses_look_at("candidate_poses", cands, scene_center)
     q_now = check_q("q_now", q_now, robot)
     return images, poses, cands, q_now, intrinsics
+
+
+def check_scene(robot, scene_center, scene_radius) -> None:
+    """``scene_center`` [m] within a plausible distance of ``robot``'s base and
+    ``scene_radius`` [m] within its reach (millimetres are caught here)."""
+    base = np.asarray(robot.base_to_world, float)[:3, 3]
+    limit = PLAUSIBLE_REACH_FACTOR * robot_reach(robot)
+    d = float(np.linalg.norm(np.asarray(scene_center, float) - base))
+    if d > limit:
+        hint = "; it looks like millimetres: divide by 1000" if d / 1000.0 <= limit else ""
+        raise InputError("scene_center", f"{d:.4g} m from the robot's base, which reaches about "
+                         f"{robot_reach(robot):.2f} m: give it in metres{hint}")
+    if scene_radius > limit:
+        raise InputError("scene_radius", f"{scene_radius:.4g} m, but the robot reaches about {robot_reach(robot):.2f} m: "
+                         "give it in metres" + ("; it looks like millimetres: divide by 1000"
+                                                if scene_radius / 1000.0 <= limit else ""))

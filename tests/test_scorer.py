@@ -299,3 +299,15 @@ def test_an_obstacle_that_is_not_a_geometry_is_named(setup):
     with pytest.raises(ScorerInputError, match=r"obstacle 1 is a dict.*Box\(\*\*obstacle\)") as err:
         ReachableViewScorer(s["robot"], obstacles=(s["scene"].obstacles[0], table), renderer=s["renderer"])
     assert err.value.argument == "obstacles"
+
+
+def test_a_scene_given_in_millimetres_is_refused_at_construction(setup):
+    s = setup
+    c = np.asarray(s["hemi"].center) * 1000.0
+    with pytest.raises(ScorerInputError, match="millimetres: divide by 1000") as err:
+        ReachableViewScorer(s["robot"], scene_center=c, scene_radius=s["hemi"].radius, renderer=s["renderer"])
+    assert err.value.argument == "scene_center"
+    with pytest.raises(ScorerInputError, match="millimetres") as err:
+        ReachableViewScorer(s["robot"], scene_center=s["hemi"].center, scene_radius=s["hemi"].radius * 1000,
+                            renderer=s["renderer"])
+    assert err.value.argument == "scene_radius"
