@@ -505,3 +505,45 @@ def test_a_run_whose_config_holds_a_negative_seed_is_refused_on_resume(tmp_path:
     err = _err(capsys)
     assert "config.yaml" in err and "seed must be an integer >= 0, got -1" in err
     assert sorted(p.name for p in run.iterdir()) == ["config.yaml"]
+
+
+@pytest.mark.slow
+def test_physics_execution_that_leaves_the_tube_stops_and_replans_from_where_the_arm_stopped(
+        tmp_path: Path, planner_yaml: Path, monkeypatch):
+    """Under --execution physics the third step's first motion is run with a 0.5 mm tube, so
+    it stops early; the step then plans its next attempt from where the arm stood."""
+    import dataclasses
+
+    from arm_nbv.sim.world import ExecutionStatus, World
+
+    real = World.execute
+    calls = {"n": 0}
+
+    def execute(self, trajectory, mode="kinematic", verify=True):
+        calls["n"] += 1
+        if calls["n"] != 3:
+            return real(self, trajectory, mode, verify)
+        settings = self.settings
+        self.settings = dataclasses.replace(settings, tracking_margin=0.0005)
+        try:
+            return real(self, trajectory, mode, verify)
+        finally:
+            self.settings = settings
+
+    monkeypatch.setattr(World, "execute", execute)
+    out = tmp_path / "run"
+    assert _run(out, "--budget", "3", "--execution", "physics", "--no-gif", "--no-summary", planner=planner_yaml) == 0
+    steps = _steps(out)
+    first, *rest = steps[2]["motion"]["attempts"]
+    assert first["execution"]["status"] == ExecutionStatus.LEFT_TUBE.name
+    assert first["execution"]["tracking_error_m"] > 0.0005
+    assert rest and rest[-1]["execution"]["ok"]
+    from arm_nbv.motion import Trajectory
+
+    stopped = np.asarray(steps[2]["q_start"])  # where the cut motion left the arm
+    assert np.abs(stopped - np.asarray(steps[1]["q_final"])).max() > 1e-3
+    np.testing.assert_allclose(Trajectory.load(out / steps[2]["trajectory"]).q_start, stopped, atol=1e-9)
+    for s in steps:
+        for a in s["motion"]["attempts"]:
+            if a.get("execution", {}).get("ok"):
+                assert a["execution"]["tracking_error_m"] <= 0.01  # within the widened clearance
