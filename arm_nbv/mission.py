@@ -731,6 +731,8 @@ def _planner_from_args(args: argparse.Namespace) -> PlannerConfig:
 def config_from_args(args: argparse.Namespace) -> MissionConfig:
     """The :class:`MissionConfig` the flags of a new run ask for."""
     seed = check_seed(args.seed if args.seed is not None else DEFAULTS["seed"])
+    if args.noise_std is not None and not (math.isfinite(args.noise_std) and args.noise_std >= 0):
+        raise InputError("--noise-std", f"a standard deviation on the 0-1 scale is >= 0, got {args.noise_std}")
     planner = _planner_from_args(args)
     get = {k: getattr(args, k) if getattr(args, k) is not None else DEFAULTS[k] for k in
            ("robot", "object", "motion", "execution")}

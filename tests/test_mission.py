@@ -364,6 +364,7 @@ def test_a_negative_seed_is_refused_before_a_run_directory_exists(tmp_path: Path
     (["--budget", "1"], "--budget: must be at least the 2 initial views"),
     (["--candidates", "0"], "--candidates: must be an integer >= 1, got 0"),
     (["--initial-views", "-2"], "--initial-views: must be an integer >= 1, got -2"),
+    (["--noise-std", "nan"], "--noise-std: a standard deviation on the 0-1 scale is >= 0, got nan"),
 ])
 def test_counts_out_of_range_blame_the_flag(tmp_path: Path, planner_yaml: Path, flags, message, capsys):
     assert cli.main(["run", "--planner", str(planner_yaml), *flags, "--out", str(tmp_path / "r"), "--no-progress"]) == 2
