@@ -12,7 +12,12 @@ table and object parts, the same geometry the planner's coal model checks).
   either kinematically (joint states set sample by sample at the simulation rate) or with
   physics (``POSITION_CONTROL`` motors stepped at the simulation rate, gravity on), and
   reports every contact between the robot and the scene with where and when it happened,
-  the tracking error, and whether it ended within the goal tolerance.
+  the tracking error, and whether it ended within the goal tolerance. Under physics it
+  also measures, at every simulation step, how far the arm strays from the commanded
+  one (joint origins and camera, by Pinocchio's forward kinematics of both
+  configurations: a rigid link's displacement is affine along it, so its points between
+  those stray no farther) and how close it comes to the object; it stops where the stray
+  exceeds ``tracking_margin``, the margin the mission added to the object's clearance.
 
 Execution settings are in ``sim/world.yaml`` (:class:`ExecutionSettings`).
 """
