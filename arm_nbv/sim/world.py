@@ -15,8 +15,9 @@ table and object parts, the same geometry the planner's coal model checks).
   the tracking error, and whether it ended within the goal tolerance. Under physics it
   also measures, at every simulation step, how far the arm strays from the commanded
   one (joint origins and camera, by Pinocchio's forward kinematics of both
-  configurations: a rigid link's displacement is affine along it, so its points between
-  those stray no farther) and how close it comes to the object; it stops where the stray
+  configurations; to first order a link's displacement is affine along it, so a point on
+  the segment between two of them strays no farther than they do, and the link's radius
+  adds only its rotation's share) and how close it comes to the object; it stops where the stray
   exceeds ``tracking_margin``, the margin the mission added to the object's clearance.
 
 Execution settings are in ``sim/world.yaml`` (:class:`ExecutionSettings`).
