@@ -24,7 +24,6 @@ a pose in another convention is still a valid-looking 4×4 matrix:
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -35,7 +34,7 @@ from .errors import InputError
 
 __all__ = ["PLAUSIBLE_REACH_FACTOR", "MAX_OFF_AXIS_DEG", "OPENGL_TO_OPENCV", "check_images", "check_poses",
            "check_poses_look_at", "check_obstacles", "check_q", "check_seed", "check_positive_int",
-           "check_checkpoint_file", "robot_reach"]
+           "check_checkpoint_file", "check_intrinsics", "check_scene", "check_score_inputs", "robot_reach"]
 
 PLAUSIBLE_REACH_FACTOR = 10.0
 """A camera farther than this many robot reaches from the base is taken for a unit error."""
@@ -280,14 +279,6 @@ def check_checkpoint_file(path, argument: str = "--model") -> Path:
         raise InputError(argument, f"{p} is not a torch checkpoint (it starts with {what}); pass a .pt file "
                          "written by `arm-nbv train`")
     return p
-
-
-def finite_float(value, argument: str) -> float:
-    """A finite number."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) \
-            or not math.isfinite(float(value)):
-        raise InputError(argument, f"expected a finite number, got {value!r}")
-    return float(value)
 
 
 # ------------------------------------------------------------------ scorer
