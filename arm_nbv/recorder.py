@@ -39,7 +39,7 @@ from .errors import ArmNbvError, AssetError, ConfigError, InputError, RunDirecto
 log = logging.getLogger(__name__)
 
 __all__ = ["RunRecorder", "atomic_write_bytes", "atomic_write_text", "image_to_uint8", "quantize", "read_image", "read_depth",
-           "read_trajectory", "check_resumable"]
+           "check_resumable"]
 
 STEPS = "steps.jsonl"
 CONFIG = "config.yaml"
@@ -118,22 +118,6 @@ def read_depth(path: str | os.PathLike) -> np.ndarray:
     if a is None:
         raise ArmNbvError(f"{path}: not a readable depth image")
     return a.astype(np.float32) / 1000.0
-
-
-def read_trajectory(path: str | os.PathLike):
-    """A ``trajectories/NNN.npz`` file as a :class:`arm_nbv.motion.Trajectory`.
-
-    Raises:
-        AssetError: the file is missing, truncated or garbled, whatever the decoder hit.
-    """
-    from .motion import Trajectory
-
-    try:
-        return Trajectory.load(path)
-    except ArmNbvError:
-        raise
-    except Exception as exc:  # zipfile, zlib, numpy and a missing key all say "damaged" in their own words
-        raise AssetError(str(path), f"not a readable trajectory file ({type(exc).__name__}: {exc})") from None
 
 
 def side_by_side(*images: np.ndarray) -> np.ndarray:

@@ -120,7 +120,8 @@ def _steps(run: Path) -> list[dict]:
 
 def _assert_whole(run: Path) -> None:
     """Every file a finished run lists reads back whole; nothing temporary is left."""
-    from arm_nbv.recorder import read_depth, read_image, read_trajectory
+    from arm_nbv.motion import Trajectory
+    from arm_nbv.recorder import read_depth, read_image
 
     assert not [p for p in run.rglob("*") if p.name.startswith(".")], "temporary files left"
     raw = (run / "steps.jsonl").read_bytes()
@@ -132,7 +133,7 @@ def _assert_whole(run: Path) -> None:
     for s in _steps(run):
         assert read_image(run / s["image"]).shape[2] == 3
         assert read_depth(run / s["depth"]).ndim == 2
-        assert read_trajectory(run / s["trajectory"]).duration > 0
+        assert Trajectory.load(run / s["trajectory"]).duration > 0
         if s.get("uncertainty"):
             assert np.load(run / s["uncertainty"]).ndim == 2
 

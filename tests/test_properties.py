@@ -236,30 +236,15 @@ def damaged(draw, raw: bytes) -> bytes:
 @given(data=st.data())
 def test_a_damaged_trajectory_file_reads_as_an_asset_error(trajectory_bytes, data, tmp_path_factory):
     from arm_nbv.motion import Trajectory
-    from arm_nbv.recorder import read_trajectory
 
     path = tmp_path_factory.mktemp("traj") / "d.npz"
     path.write_bytes(data.draw(damaged(trajectory_bytes)))
     try:
-        traj = read_trajectory(path)
+        traj = Trajectory.load(path)
     except AssetError as exc:
         assert exc.path == str(path)
         return
     assert isinstance(traj, Trajectory) and traj.nq == 6
-
-
-@pytest.mark.xfail(strict=True, reason="Trajectory.load lets zipfile's BadZipFile, EOFError and KeyError through; "
-                   "recorder.read_trajectory turns them into AssetError")
-@given(data=st.data())
-def test_trajectory_load_itself_raises_only_asset_errors(trajectory_bytes, data, tmp_path_factory):
-    from arm_nbv.motion import Trajectory
-
-    path = tmp_path_factory.mktemp("traj") / "d.npz"
-    path.write_bytes(trajectory_bytes[: data.draw(st.integers(0, len(trajectory_bytes) - 1))])
-    try:
-        Trajectory.load(path)
-    except AssetError:
-        pass
 
 
 # ------------------------------------------------------------------ steps.jsonl

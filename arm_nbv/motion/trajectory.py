@@ -17,6 +17,8 @@ from __future__ import annotations
 import logging
 import math
 import os
+import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -165,27 +167,47 @@ class Trajectory:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "Trajectory":
-        """Read a trajectory written by :meth:`save`."""
+        """Read a trajectory written by :meth:`save`.
+
+        Raises:
+            AssetError: the file is missing, not a trajectory, or truncated or garbled, in
+                whatever way the zip or npy decoder meets it.
+        """
         from ..errors import AssetError
 
         path = Path(path)
+
+        def damaged(why: str) -> AssetError:
+            return AssetError(str(path), f"not a readable trajectory file written by Trajectory.save ({why})")
+
         try:
-            data = np.load(path, allow_pickle=False)
-        except (OSError, ValueError) as exc:
-            raise AssetError(str(path), f"not a trajectory file written by Trajectory.save ({exc})") from None
-        with data:
-            if "format" not in data or str(data["format"]) != "arm-nbv trajectory 1":
-                raise AssetError(str(path), "not a trajectory file written by Trajectory.save (no format tag)")
-            joint = data["piece_joint"]
-            nq = len(data["velocity_limits"])
-            starts = [data["piece_start"][joint == i] for i in range(nq)]
-            coefs = [data["piece_coefficients"][joint == i] for i in range(nq)]
-            return cls(starts, coefs, float(data["duration"]), data["waypoints"], data["waypoint_times"],
-                       data["waypoint_velocities"], data["velocity_limits"], data["acceleration_limits"],
-                       data["jerk_limits"], tuple(str(n) for n in data["joint_names"]))
+            with np.load(path, allow_pickle=False) as data:
+                if "format" not in data or str(data["format"]) != "arm-nbv trajectory 1":
+                    raise damaged("no format tag")
+                arrays = {key: data[key] for key in _TRAJECTORY_KEYS}  # decoded now, inside the try
+        except AssetError:
+            raise
+        except (OSError, ValueError, KeyError, EOFError, TypeError, IndexError, NotImplementedError,
+                zipfile.BadZipFile, zlib.error) as exc:
+            raise damaged(f"{type(exc).__name__}: {exc}") from None
+        try:
+            joint = arrays["piece_joint"]
+            nq = len(arrays["velocity_limits"])
+            starts = [arrays["piece_start"][joint == i] for i in range(nq)]
+            coefs = [arrays["piece_coefficients"][joint == i] for i in range(nq)]
+            return cls(starts, coefs, float(arrays["duration"]), arrays["waypoints"], arrays["waypoint_times"],
+                       arrays["waypoint_velocities"], arrays["velocity_limits"], arrays["acceleration_limits"],
+                       arrays["jerk_limits"], tuple(str(n) for n in arrays["joint_names"]))
+        except (ValueError, TypeError, IndexError) as exc:
+            raise damaged(f"inconsistent arrays: {exc}") from None
 
     def __repr__(self) -> str:
         return f"Trajectory({self.duration:.3f} s, {len(self.waypoints)} waypoints, nq={self.nq})"
+
+
+_TRAJECTORY_KEYS = ("piece_joint", "piece_start", "piece_coefficients", "duration", "waypoints", "waypoint_times",
+                    "waypoint_velocities", "velocity_limits", "acceleration_limits", "jerk_limits", "joint_names")
+"""The arrays :meth:`Trajectory.save` writes beside its format tag."""
 
 
 def _as_path(path, robot) -> np.ndarray:
