@@ -20,8 +20,10 @@ Object sources:
 * ``pybullet_data:<relative path>`` — a file of pybullet_data (``racecar/racecar.urdf``);
 * ``random:NNN`` — pybullet_data's procedural ``random_urdfs/NNN/NNN.urdf`` (000–999),
   resolved from the template ``sim/objects/random.yaml``;
-* a path to a user's ``.obj``, ``.stl`` or ``.urdf`` (relative paths are taken from the
-  working directory, or from the YAML file that names them).
+* a path to a user's mesh (``.obj``, ``.stl``, ``.ply``, ``.off``, ``.glb``, ``.gltf``)
+  or ``.urdf`` (relative paths are taken from the working directory, or from the YAML file
+  that names them). Meshes are read through trimesh, every material its own part
+  (:mod:`arm_nbv.assets`).
 
 Frames: world = robot base at the origin, z up; the object stands in front of the robot
 (+x). Units: metres, degrees only in keys named ``*_deg``.
@@ -32,15 +34,16 @@ from __future__ import annotations
 import logging
 import os
 import re
-import struct
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field, replace
+from typing import Literal
 from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
 from . import config as config_io
+from .assets import MESH_SUFFIXES, Y_UP_SUFFIXES, mesh_pieces, mesh_vertices
 from .errors import AssetError, ConfigError, UnknownNameError
 from .geometry import Box, Mesh, Obstacle, pose_matrix
 from .presets import preset_dir, preset_names
@@ -63,10 +66,10 @@ __all__ = [
     "load_camera_config",
     "known_objects",
     "MESH_SUFFIXES",
+    "mesh_vertices",
 ]
 
-MESH_SUFFIXES = (".obj", ".stl")
-"""Mesh formats that both PyBullet and coal read (and this module can measure)."""
+UP_AXES = ("z", "y", "x")
 USER_SUFFIXES = MESH_SUFFIXES + (".urdf",)
 RANDOM_PATTERN = re.compile(r"^random:(\d{3})$")
 PYBULLET_PREFIX = "pybullet_data:"
@@ -80,14 +83,22 @@ class ObjectSpec:
     """One object of a scene: where its geometry comes from and how it is placed."""
 
     source: str
-    """``pybullet_data:<path>``, ``random:NNN``, or a path to an ``.obj``/``.stl``/``.urdf``."""
+    """``pybullet_data:<path>``, ``random:NNN``, or a path to a mesh (``.obj``, ``.stl``,
+    ``.ply``, ``.off``, ``.glb``, ``.gltf``) or ``.urdf``."""
     name: str = ""
     """Name of the object in the scene (body names, obstacle names); the source's stem when empty."""
+    up: Literal["z", "y", "x"] | None = None
+    """The source's axis that points up: ``y`` turns it +90 deg about x, ``x`` -90 deg
+    about y. Null: ``y`` for glTF (its specification's up), ``z`` for every other file."""
     rpy_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    """Orientation [deg] (URDF roll-pitch-yaw) applied to the source before normalising,
-    e.g. to stand a y-up mesh upright."""
+    """Orientation [deg] (URDF roll-pitch-yaw) applied after ``up``, before normalising."""
+    yaw_deg: float = 0.0
+    """Turn [deg] about the vertical, applied last."""
     radius: float | None = None
     """Bounding-sphere radius [m] after normalisation; the scene's ``object_radius`` when omitted."""
+    size: float | None = None
+    """Bounding-sphere diameter [m] after normalisation (``radius`` = size / 2); give
+    ``size`` or ``radius``, not both."""
     offset: tuple[float, float] = (0.0, 0.0)
     """Position [m] of the object's footprint centre relative to the scene's ``object_xy``."""
     color: tuple[float, float, float, float] | None = None
@@ -226,8 +237,13 @@ class SceneConfig:
         if h.radius <= 0 or not (-90.0 <= h.min_elevation_deg < h.max_elevation_deg <= 90.0):
             raise ValueError(f"hemisphere needs radius > 0 and -90 <= min_elevation_deg < max_elevation_deg <= 90, got {h}")
         for spec in self.objects:
+            what = f"object '{spec.name or spec.source}'"
             if spec.radius is not None and spec.radius <= 0:
-                raise ValueError(f"object '{spec.name or spec.source}' radius must be positive [m], got {spec.radius}")
+                raise ValueError(f"{what} radius must be positive [m], got {spec.radius}")
+            if spec.size is not None and not spec.size > 0:
+                raise ValueError(f"{what} size must be positive [m] (the bounding sphere's diameter), got {spec.size}")
+            if spec.size is not None and spec.radius is not None:
+                raise ValueError(f"{what} has both size ({spec.size} m) and radius ({spec.radius} m); give one")
 
 
 @dataclass(frozen=True)
@@ -438,11 +454,14 @@ def _deep_merge(base: dict, top: dict) -> dict:
     return out
 
 
-def load_scene_config(name_or_path: str | os.PathLike, **overrides) -> SceneConfig:
+def load_scene_config(name_or_path: str | os.PathLike, up: str | None = None, size: float | None = None,
+                      **overrides) -> SceneConfig:
     """The :class:`SceneConfig` for a catalogue name, ``random:NNN``, a scene YAML path,
-    or a user mesh path (``.obj``, ``.stl``, ``.urdf``), merged over ``sim/scene.yaml``.
+    or a user mesh or URDF path (:data:`USER_SUFFIXES`), merged over ``sim/scene.yaml``.
 
-    ``overrides`` are top-level keys of :class:`SceneConfig` (mappings merge deeply).
+    ``up`` and ``size`` set the :class:`ObjectSpec` keys of the scene's one object (the
+    CLI's ``--object-up`` and ``--object-size``); ``overrides`` are top-level keys of
+    :class:`SceneConfig` (mappings merge deeply).
 
     Raises:
         UnknownNameError: an unknown name (the message lists the known ones).
@@ -469,8 +488,8 @@ def load_scene_config(name_or_path: str | os.PathLike, **overrides) -> SceneConf
         sources.append(str(path))
     elif path.suffix.lower() in USER_SUFFIXES or os.sep in text or text.startswith("."):
         if not path.is_file():
-            raise AssetError(text, "no such file; give an existing .obj, .stl or .urdf, or one of the known objects: "
-                             + ", ".join(known_objects()))
+            raise AssetError(text, f"no such file; give an existing {', '.join(USER_SUFFIXES)} file, or one of the "
+                             f"known objects: {', '.join(known_objects())}")
         if path.suffix.lower() not in USER_SUFFIXES:
             raise AssetError(text, f"unsupported file type '{path.suffix}'; use one of {', '.join(USER_SUFFIXES)}")
         top = {"name": path.stem, "objects": [{"source": str(path.resolve()), "name": path.stem}],
@@ -479,11 +498,20 @@ def load_scene_config(name_or_path: str | os.PathLike, **overrides) -> SceneConf
     else:
         if text == "random" or text not in preset_names("sim", "objects"):
             raise UnknownNameError("object", text, known_objects(),
-                                   hint="or give a path to an .obj, .stl or .urdf file")
+                                   hint=f"or give a path to a {', '.join(USER_SUFFIXES)} file")
         p = preset_dir("sim") / "objects" / f"{text}.yaml"
         top = config_io.load_yaml(p)
         top.setdefault("name", text)
         sources.append(str(p))
+    if up is not None or size is not None:
+        objects = top.get("objects") or []
+        if len(objects) != 1 or not isinstance(objects[0], dict):
+            raise ConfigError(sources[-1], "objects", f"--object-up and --object-size set one object's keys; "
+                              f"this scene has {len(objects)}: give them in its YAML instead")
+        extra = {"up": up} if up is not None else {}
+        if size is not None:
+            extra.update(size=size, radius=None)
+        top = {**top, "objects": [{**objects[0], **extra}]}
     data = _deep_merge(data, top)
     data = _deep_merge(data, overrides)
     data["source"] = " + ".join(sources)
@@ -635,7 +663,7 @@ def resolve_source(source: str, origin: str = "") -> Path:
     path = Path(source).expanduser()
     if not path.is_file():
         raise AssetError(source, f"no such file (named in {origin or 'the scene'}); give an existing "
-                         f".obj, .stl or .urdf, or one of the known objects: {', '.join(known_objects())}")
+                         f"{', '.join(USER_SUFFIXES)} file, or one of the known objects: {', '.join(known_objects())}")
     return path.resolve()
 
 
@@ -646,16 +674,23 @@ def _raw_parts(source: str, origin: str = "", stamp: float | None = None) -> tup
     if suffix == ".urdf":
         parts = _urdf_parts(path)
     elif suffix in MESH_SUFFIXES:
-        rgba, textured = _mesh_material(path)
-        parts = [_RawPart("mesh", "mesh", str(path), (1.0, 1.0, 1.0), (0, 0, 0), np.eye(4), rgba, textured)]
+        parts = _mesh_parts("mesh", path, (1.0, 1.0, 1.0), np.eye(4))
     else:
         raise AssetError(str(path), f"unsupported file type '{path.suffix}'; use one of {', '.join(USER_SUFFIXES)}")
     if not parts:
         raise AssetError(str(path), "the URDF has no visual geometry (nothing to see)")
-    for p in parts:
-        if p.kind == "mesh":
-            mesh_vertices(p.path)  # fails early on an empty or unreadable mesh
     return tuple(parts)
+
+
+def _mesh_parts(link: str, path: Path, scale, pose: np.ndarray, rgba: Rgba | None = None) -> list[_RawPart]:
+    """A mesh file's parts: one per material (:func:`arm_nbv.assets.mesh_pieces`). A
+    colour ``rgba`` (a URDF's material) paints the whole mesh, as PyBullet does; an OBJ or
+    STL it paints stays one part, the file itself."""
+    pieces = mesh_pieces(path)
+    if rgba is not None and path.suffix.lower() in (".obj", ".stl"):
+        return [_RawPart(link, "mesh", str(path), tuple(scale), (0, 0, 0), pose, rgba, pieces[0].textured)]
+    return [_RawPart(link, "mesh", piece.path, tuple(scale), (0, 0, 0), pose, rgba or piece.rgba, piece.textured)
+            for piece in pieces]
 
 
 def _floats(text: str | None, n: int, default: tuple[float, ...], where: str) -> tuple[float, ...]:
@@ -736,8 +771,7 @@ def _urdf_parts(path: Path) -> list[_RawPart]:
                 if not mpath.is_file():
                     raise AssetError(str(mpath), f"mesh named by {path.name} (link '{lname}') does not exist")
                 scale = _floats(g.get("scale"), 3, (1.0, 1.0, 1.0), where)
-                mrgba, textured = _mesh_material(mpath)
-                parts.append(_RawPart(lname, "mesh", str(mpath), scale, (0, 0, 0), pose, rgba or mrgba, textured))
+                parts += _mesh_parts(lname, mpath, scale, pose, rgba)
             elif g.tag == "box":
                 size = _floats(g.get("size"), 3, (1.0, 1.0, 1.0), where)
                 parts.append(_RawPart(lname, "box", "", (1, 1, 1), size, pose, rgba, False))
@@ -767,114 +801,6 @@ def _mesh_path(urdf: Path, filename: str) -> Path:
         return candidates[0] if candidates else urdf.parent / rest
     p = Path(filename)
     return p if p.is_absolute() else (urdf.parent / p).resolve()
-
-
-def _mesh_material(path: Path) -> tuple[Rgba | None, bool]:
-    """(diffuse colour, has a texture) of an OBJ's first material; (None, False) otherwise."""
-    if path.suffix.lower() != ".obj":
-        return None, False
-    try:
-        with open(path, "r", errors="replace") as f:
-            mtllib = None
-            for line in f:
-                if line.startswith("mtllib"):
-                    mtllib = line.split(None, 1)[1].strip()
-                    break
-                if line.startswith(("v ", "f ")):
-                    break
-    except OSError as exc:
-        raise AssetError(str(path), f"cannot read the mesh ({exc.strerror})") from None
-    if not mtllib or not (path.parent / mtllib).is_file():
-        return None, False
-    kd = None
-    textured = False
-    for line in (path.parent / mtllib).read_text(errors="replace").splitlines():
-        words = line.split()
-        if not words:
-            continue
-        if words[0] == "Kd" and kd is None and len(words) >= 4:
-            try:
-                kd = tuple(float(v) for v in words[1:4])
-            except ValueError:
-                pass
-        elif words[0] == "map_Kd" and len(words) >= 2:
-            textured = (path.parent / words[-1]).is_file()
-    if textured:
-        return None, True  # the texture carries the colour
-    return ((*kd, 1.0) if kd is not None else None), False
-
-
-# ------------------------------------------------------------------- mesh measurement
-@lru_cache(maxsize=512)
-def _mesh_vertices_cached(path: str, mtime: float) -> np.ndarray:
-    p = Path(path)
-    suffix = p.suffix.lower()
-    try:
-        data = p.read_bytes()
-    except OSError as exc:
-        raise AssetError(path, f"cannot read the mesh ({exc.strerror})") from None
-    if suffix == ".obj":
-        verts = _obj_vertices(data, path)
-    elif suffix == ".stl":
-        verts = _stl_vertices(data, path)
-    else:
-        raise AssetError(path, f"unsupported mesh format '{p.suffix}'; use one of {', '.join(MESH_SUFFIXES)}")
-    if verts.shape[0] < 3 or not np.all(np.isfinite(verts)):
-        raise AssetError(path, "the mesh is empty (fewer than 3 finite vertices)")
-    extent = verts.max(0) - verts.min(0)
-    if np.count_nonzero(extent > 0) < 2:
-        raise AssetError(path, "the mesh is degenerate (all vertices on a line or a point)")
-    verts.setflags(write=False)
-    return verts
-
-
-def mesh_vertices(path: str | os.PathLike) -> np.ndarray:
-    """Vertices ``(V, 3)`` of an ``.obj`` or ``.stl`` file, in file units (read without pybullet).
-
-    Raises:
-        AssetError: the file is missing, unreadable, of another format, or empty.
-    """
-    path = str(path)
-    try:
-        mtime = os.path.getmtime(path)
-    except OSError:
-        raise AssetError(path, "mesh file does not exist") from None
-    return _mesh_vertices_cached(path, mtime)
-
-
-def _obj_vertices(data: bytes, path: str) -> np.ndarray:
-    rows = []
-    n_faces = 0
-    for line in data.decode("utf-8", errors="replace").splitlines():
-        if line.startswith("v "):
-            w = line.split()
-            try:
-                rows.append((float(w[1]), float(w[2]), float(w[3])))
-            except (ValueError, IndexError):
-                raise AssetError(path, f"malformed vertex line '{line.strip()}'") from None
-        elif line.startswith("f "):
-            n_faces += 1
-    if n_faces == 0:
-        raise AssetError(path, "the OBJ has no faces (an empty or point-cloud mesh)")
-    return np.asarray(rows, float).reshape(-1, 3)
-
-
-def _stl_vertices(data: bytes, path: str) -> np.ndarray:
-    if len(data) >= 84:
-        (n,) = struct.unpack_from("<I", data, 80)
-        if 84 + 50 * n == len(data):
-            if n == 0:
-                raise AssetError(path, "the STL has no triangles")
-            rec = np.frombuffer(data, dtype=np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")]),
-                                count=n, offset=84)
-            return rec["v"].reshape(-1, 3).astype(float)
-    text = data.decode("utf-8", errors="replace")
-    if not text.lstrip().startswith("solid"):
-        raise AssetError(path, "not a valid STL file (neither binary nor ASCII)")
-    rows = [tuple(float(v) for v in line.split()[1:4]) for line in text.splitlines() if line.strip().startswith("vertex")]
-    if not rows:
-        raise AssetError(path, "the STL has no triangles")
-    return np.asarray(rows, float)
 
 
 _PRIMITIVE_POINTS: dict[str, np.ndarray] = {}
@@ -931,10 +857,26 @@ def _bounding_sphere(points: np.ndarray) -> tuple[np.ndarray, float]:
     return center, radius
 
 
+_UP_ROTATIONS = {"z": (0.0, 0.0, 0.0), "y": (90.0, 0.0, 0.0), "x": (0.0, -90.0, 0.0)}  # rpy [deg] taking the axis to +z
+
+
+def source_rotation(spec: ObjectSpec) -> np.ndarray:
+    """The rotation (4×4) that stands ``spec``'s source upright: ``up`` first, then
+    ``rpy_deg``, then ``yaw_deg`` about the vertical."""
+    up = spec.up
+    if up is None:
+        src = spec.source.removeprefix(PYBULLET_PREFIX)
+        up = "y" if Path(src).suffix.lower() in Y_UP_SUFFIXES else "z"
+    R_up = pose_matrix((0, 0, 0), np.radians(_UP_ROTATIONS[up]))
+    R_rpy = pose_matrix((0, 0, 0), np.radians(spec.rpy_deg))
+    R_yaw = pose_matrix((0, 0, 0), (0.0, 0.0, np.radians(spec.yaw_deg)))
+    return R_yaw @ R_rpy @ R_up
+
+
 def _place(raw: tuple[_RawPart, ...], spec: ObjectSpec, obj_name: str, cfg: SceneConfig,
            support_z: float) -> list[ObjectPart]:
     """Orient, normalise to the bounding-sphere radius and stand the object on the support."""
-    R0 = pose_matrix((0, 0, 0), np.radians(spec.rpy_deg))
+    R0 = source_rotation(spec)
     pts = []
     for r in raw:
         T = R0 @ r.pose
@@ -944,7 +886,7 @@ def _place(raw: tuple[_RawPart, ...], spec: ObjectSpec, obj_name: str, cfg: Scen
     center, radius = _bounding_sphere(pts)
     if radius <= 1e-9:
         raise AssetError(spec.source, "the object has no extent (all its geometry is one point)")
-    target = spec.radius if spec.radius is not None else cfg.object_radius
+    target = spec.radius if spec.radius is not None else (spec.size / 2 if spec.size is not None else cfg.object_radius)
     s = target / radius
     lo, hi = pts.min(0), pts.max(0)
     # world = t + s * (R0 @ pose) @ (scale * v): footprint centre to object_xy + offset, bottom on the support

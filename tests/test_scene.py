@@ -166,7 +166,7 @@ def test_user_obj_is_normalised_by_its_bounding_sphere(tmp_path):
     r = s.config.object_radius
     # a cube of edge 2 has the bounding sphere √3: scale = r / √3
     np.testing.assert_allclose(part.scale, [r / np.sqrt(3.0)] * 3, rtol=1e-9)
-    assert part.rgba == (0.1, 0.6, 0.3, 1.0)  # the material's colour
+    np.testing.assert_allclose(part.rgba, (0.1, 0.6, 0.3, 1.0), atol=0.5 / 255)  # the material's colour (8 bit)
     pts = _world_points(s)
     assert pts[:, 2].min() == pytest.approx(s.config.table.top_z)
     assert s.object_radius == pytest.approx(r)
@@ -226,11 +226,14 @@ def test_bad_paths_and_meshes_are_clear_errors(tmp_path):
     with pytest.raises(AssetError):
         sc.load_scene(str(tmp_path / "points.obj"))
     (tmp_path / "bad.stl").write_bytes(b"\x01\x02garbage")
-    with pytest.raises(AssetError, match="STL"):
+    with pytest.raises(AssetError, match="bad.stl: the mesh has no faces: .* not a valid STL"):
         sc.load_scene(str(tmp_path / "bad.stl"))
     (tmp_path / "mesh.ply").write_text("ply\n")
-    with pytest.raises(AssetError, match="unsupported"):
+    with pytest.raises(AssetError, match="mesh.ply: trimesh cannot read it"):
         sc.load_scene(str(tmp_path / "mesh.ply"))
+    (tmp_path / "mesh.3ds").write_text("x")
+    with pytest.raises(AssetError, match="unsupported file type"):
+        sc.load_scene(str(tmp_path / "mesh.3ds"))
     (tmp_path / "broken.urdf").write_text("<robot><link name='a'>")
     with pytest.raises(AssetError, match="URDF"):
         sc.load_scene(str(tmp_path / "broken.urdf"))
