@@ -76,6 +76,10 @@ class MissionConfig:
     """Robot preset name (``robots/``) or YAML path."""
     object: str = "car"
     """Object or scene name (``sim/objects/``), ``random:NNN``, or a mesh/URDF path."""
+    object_up: Literal["z", "y", "x"] | None = None
+    """The object file's up axis (:attr:`arm_nbv.scene.ObjectSpec.up`); null keeps the scene's."""
+    object_size: float | None = None
+    """Bounding-sphere diameter [m] the object is scaled to; null keeps the scene's."""
     planner: PlannerConfig = field(default_factory=lambda: load_planner_config("uncertainty"))
     """The NBV planner preset, with any overrides applied."""
     seed: int = 0
@@ -250,7 +254,7 @@ class Mission:
         self.device = device
         # Everything that can reject user input first, before a directory is written.
         self.robot = Robot(config.robot)
-        self.scene = load_scene(config.object)
+        self.scene = load_scene(config.object, up=config.object_up, size=config.object_size)
         self.obstacles = tuple(self.scene.obstacles)
         self.hemisphere = self.scene.hemisphere
         camera = load_camera_config()
@@ -617,8 +621,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot", default="ur5",
                         help=f"robot preset ({', '.join(known_robots())}) or a robot YAML path (default: ur5)")
     parser.add_argument("--object", default="car",
-                        help=f"object preset ({', '.join(known_objects())}) or a path to an .obj, .stl or .urdf "
-                             "(default: car)")
+                        help=f"object preset ({', '.join(known_objects())}) or a path to a mesh (.obj, .stl, .ply, "
+                             ".off, .glb, .gltf) or .urdf (default: car)")
+    parser.add_argument("--object-up", choices=("z", "y", "x"), default=None,
+                        help="the object file's up axis (default: z; y for glTF)")
+    parser.add_argument("--object-size", type=float, default=None, metavar="M",
+                        help="scale the object to a bounding sphere of this diameter [m] (default: the scene's, 0.24)")
     parser.add_argument("--planner", default="uncertainty",
                         help=f"NBV planner preset ({', '.join(known_planners())}) or a planner YAML path "
                              "(default: uncertainty)")
@@ -665,7 +673,8 @@ def config_from_args(args: argparse.Namespace) -> MissionConfig:
     planner = load_planner_config(args.planner, budget=args.budget, candidates=args.candidates,
                                   initial_views=args.initial_views)
     try:
-        return MissionConfig(robot=args.robot, object=args.object, planner=planner, seed=args.seed,
+        return MissionConfig(robot=args.robot, object=args.object, object_up=args.object_up,
+                             object_size=args.object_size, planner=planner, seed=args.seed,
                              motion=args.motion, execution=args.execution, model=args.model, noise_std=args.noise_std,
                              gif=not args.no_gif, summary=not args.no_summary)
     except ValueError as exc:

@@ -13,6 +13,7 @@ Layout::
     steps.jsonl            one JSON object per finished step
     images/NNN.png         wrist-camera RGB, 8 bit
     depth/NNN.png          depth along the optical axis, 16-bit PNG in millimetres (0 = none)
+    masks/NNN.png          segmentation, 8-bit grey: 0 arm, 128 the rest, 255 object (nerfstudio's mask)
     uncertainty/NNN.npy    predicted per-pixel uncertainty (h, w) of the chosen view, before capture
     uncertainty/NNN.png    the same, colour-mapped (0 … 0.25)
     trajectories/NNN.npz   the executed joint trajectory (motion.Trajectory.save)
@@ -38,9 +39,13 @@ from .errors import ArmNbvError
 
 log = logging.getLogger(__name__)
 
-__all__ = ["RunRecorder", "atomic_write_bytes", "atomic_write_text", "image_to_uint8", "quantize", "read_image", "read_depth"]
+__all__ = ["RunRecorder", "atomic_write_bytes", "atomic_write_text", "image_to_uint8", "quantize", "read_image", "read_depth",
+           "read_mask", "MASK_ARM", "MASK_REST", "MASK_OBJECT"]
 
 STEPS = "steps.jsonl"
+MASK_ARM, MASK_REST, MASK_OBJECT = 0, 128, 255
+"""Values of ``masks/NNN.png``. nerfstudio trains on the pixels whose mask is not 0, so
+the same file is its ``mask_path``: everything but the arm."""
 CONFIG = "config.yaml"
 
 
@@ -107,6 +112,16 @@ def read_depth(path: str | os.PathLike) -> np.ndarray:
     if a is None:
         raise ArmNbvError(f"{path}: not a readable depth image")
     return a.astype(np.float32) / 1000.0
+
+
+def read_mask(path: str | os.PathLike) -> np.ndarray:
+    """A mask PNG written here as ``(H, W)`` uint8 (:data:`MASK_ARM`, :data:`MASK_REST`, :data:`MASK_OBJECT`)."""
+    import cv2
+
+    a = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if a is None:
+        raise ArmNbvError(f"{path}: not a readable mask image")
+    return a
 
 
 def side_by_side(*images: np.ndarray) -> np.ndarray:
@@ -189,6 +204,15 @@ class RunRecorder:
         d = np.nan_to_num(np.asarray(depth, float), nan=0.0, posinf=0.0, neginf=0.0)
         mm = np.clip(np.rint(d * 1000.0), 0, 65535).astype(np.uint16)
         p = atomic_write_bytes(self.path("depth", step, "png"), _png_bytes(mm))
+        return str(p.relative_to(self.root))
+
+    def write_mask(self, step: int, object_mask: np.ndarray, arm_mask: np.ndarray) -> str:
+        """Segmentation ``(H, W)`` bools of the object and the arm as ``masks/NNN.png``
+        (one label a pixel: the segmentation names one body a pixel)."""
+        m = np.full(np.shape(object_mask), MASK_REST, np.uint8)
+        m[np.asarray(object_mask, bool)] = MASK_OBJECT
+        m[np.asarray(arm_mask, bool)] = MASK_ARM
+        p = atomic_write_bytes(self.path("masks", step, "png"), _png_bytes(m))
         return str(p.relative_to(self.root))
 
     def write_uncertainty(self, step: int, uncertainty: np.ndarray) -> str:

@@ -112,6 +112,8 @@ class Capture:
         camera_to_world: 4×4, OpenCV axes, from the simulator's link state.
         intrinsics: The camera's intrinsics.
         q: ``(nq,)`` joint configuration [rad] of the robot at the capture.
+        arm_mask: ``(H, W)`` bool, pixels showing the arm or its camera housing
+            (segmentation; all false when :meth:`World.robot_in_view` ruled the arm out).
     """
 
     rgb: np.ndarray
@@ -120,6 +122,12 @@ class Capture:
     camera_to_world: np.ndarray
     intrinsics: Intrinsics
     q: np.ndarray
+    arm_mask: np.ndarray | None = None
+
+    @property
+    def arm_fraction(self) -> float:
+        """Share of the image's pixels that show the arm."""
+        return float(np.mean(self.arm_mask)) if self.arm_mask is not None else 0.0
 
 
 class ExecutionStatus(enum.Enum):
@@ -538,7 +546,10 @@ class World:
         if self.noise_std > 0:
             rgb = np.clip(rgb + self.rng.normal(0.0, self.noise_std, rgb.shape), 0.0, 1.0).astype(np.float32)
         mask = np.isin(seg, bodies.object_ids)
-        return Capture(rgb, depth, mask, camera_to_world, self.intrinsics, self.configuration())
+        arm = (seg == self.robot_id) if client == self.client_id else np.zeros(seg.shape, bool)
+        if client == self.client_id and self._housing_id is not None:
+            arm |= seg == self._housing_id
+        return Capture(rgb, depth, mask, camera_to_world, self.intrinsics, self.configuration(), arm)
 
     def third_person_image(self, width: int = 480, height: int = 360, fov_deg: float = 50.0) -> np.ndarray:
         """An ``(height, width, 3)`` float32 image from a fixed camera beside the scene that

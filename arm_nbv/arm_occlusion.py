@@ -1,0 +1,253 @@
+"""How much of the object the arm hides from its wrist camera, without rendering.
+
+A wrist camera sometimes sees its own arm: a link passes in front of the lens at a low
+view, or the object sits behind the forearm. Such an image shows less of the object and
+teaches a NeRF the arm. :class:`ArmOcclusion` measures, for a configuration ``q`` and the
+camera pose it gives, two shares on a coarse pixel grid (the camera's image scaled to
+``resolution``):
+
+* ``arm_fraction``: of the image, the pixels the arm covers;
+* ``hidden_fraction``: of the pixels the object covers, those where the arm is in front.
+
+The arm is the robot's collision geometry (the URDF's collision meshes as Pinocchio places
+them, the camera's own housing left out), posed by forward kinematics; each triangle in front
+of the near plane is clipped by it and rasterised with perspective-correct depth
+(barycentric interpolation of 1/z). The object is a fixed set of points on its surface
+(about one per ``spacing`` [m] squared of area), projected with the nearest depth kept per
+pixel. No image is rendered, so the planner can ask it of every candidate.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from .camera import Intrinsics
+
+__all__ = ["ArmOcclusion", "Occlusion"]
+
+
+@dataclass(frozen=True)
+class Occlusion:
+    """The arm in one view."""
+
+    arm_fraction: float
+    """Share of the image's pixels covered by the arm."""
+    hidden_fraction: float
+    """Share of the object's pixels the arm covers in front of it (0 when the object is
+    not in view)."""
+
+
+def _arm_triangles(robot) -> list[tuple[int, np.ndarray]]:
+    """Every collision geometry of the arm as triangles ``(T, 3, 3)`` in its joint's frame."""
+    from scipy.spatial import ConvexHull
+
+    from .assets import MESH_SUFFIXES, _read, _stamp
+
+    geom = robot.geom_model
+    unit = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], float)
+    box_tris = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1], [2, 3, 7], [2, 7, 6],
+                         [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    out = []
+    for i in range(robot.n_robot_geoms):
+        ob = geom.geometryObjects[i]
+        if ob.name.startswith("camera"):
+            continue  # the camera's housing surrounds the lens
+        g = ob.geometry
+        mesh_path = getattr(ob, "meshPath", "") or ""
+        if os.path.isfile(mesh_path) and mesh_path.lower().endswith(MESH_SUFFIXES):
+            # the link's own collision mesh: the planner checks its convex hull, which a
+            # long link (a UR5's upper arm) fills out well beyond what the camera sees
+            meshes = _read(mesh_path, _stamp(mesh_path))
+            verts = np.concatenate([np.asarray(m.vertices, float) for m in meshes]) * np.asarray(ob.meshScale, float)
+            offsets = np.cumsum([0] + [len(m.vertices) for m in meshes])
+            tris = np.concatenate([np.asarray(m.faces, int) + o for m, o in zip(meshes, offsets)])
+        elif hasattr(g, "vertices") and hasattr(g, "num_tris") and g.num_tris > 0:
+            verts = np.asarray(g.vertices(), float)
+            tris = np.array([[t[0], t[1], t[2]] for t in (g.tri_indices(k) for k in range(g.num_tris))], int)
+        elif hasattr(g, "points") and getattr(g, "num_points", 0) >= 4:  # a link's convex hull
+            verts = np.asarray(g.points(), float)
+            tris = ConvexHull(verts).simplices
+        else:  # a primitive: its bounding box
+            if hasattr(g, "halfSide"):
+                half = np.asarray(g.halfSide, float)
+            elif hasattr(g, "radius"):
+                r = float(g.radius)
+                half = np.array([r, r, float(getattr(g, "halfLength", r))])
+            else:
+                continue
+            verts, tris = unit * half, box_tris
+        M = ob.placement.homogeneous
+        verts = verts @ M[:3, :3].T + M[:3, 3]
+        out.append((int(ob.parentJoint), verts[tris]))
+    return out
+
+
+def _object_points(scene, spacing: float) -> np.ndarray:
+    """Points ``(P, 3)`` [m] on the surface of every object part, world frame."""
+    import trimesh
+
+    from .assets import _read, _stamp
+
+    rng = np.random.default_rng(0)  # a fixed point set of the surface, not a random choice of the scene
+    pts = []
+    for part in scene.parts:
+        if part.kind == "mesh":
+            meshes = _read(part.path, _stamp(part.path))
+            offsets = np.cumsum([0] + [len(m.vertices) for m in meshes])
+            verts = np.concatenate([np.asarray(m.vertices, float) for m in meshes]) * np.asarray(part.scale, float)
+            faces = np.concatenate([np.asarray(m.faces) + o for m, o in zip(meshes, offsets)])
+            mesh = trimesh.Trimesh(verts, faces, process=False)
+        elif part.kind == "box":
+            mesh = trimesh.creation.box(part.size)
+        elif part.kind == "cylinder":
+            mesh = trimesh.creation.cylinder(radius=part.size[0], height=part.size[2])
+        else:
+            mesh = trimesh.creation.icosphere(radius=part.size[0])
+        n = int(np.clip(mesh.area / spacing**2, 200, 50_000))
+        areas = np.asarray(mesh.area_faces, float)
+        face = rng.choice(len(areas), size=n, p=areas / areas.sum())
+        a, b = rng.random((2, n))
+        flip = a + b > 1
+        a[flip], b[flip] = 1 - a[flip], 1 - b[flip]
+        tri = np.asarray(mesh.vertices, float)[np.asarray(mesh.faces)[face]]
+        local = tri[:, 0] + a[:, None] * (tri[:, 1] - tri[:, 0]) + b[:, None] * (tri[:, 2] - tri[:, 0])
+        T = part.pose
+        pts.append(local @ T[:3, :3].T + T[:3, 3])
+    return np.concatenate(pts)
+
+
+class ArmOcclusion:
+    """The arm's share of a wrist-camera view, by forward kinematics and projection.
+
+    Args:
+        robot: The :class:`arm_nbv.robot.Robot`.
+        scene: The :class:`arm_nbv.scene.Scene` (its object parts).
+        intrinsics: The wrist camera.
+        near: The camera's near plane [m].
+        resolution: ``(h, w)`` [px] of the grid the shares are counted on.
+        spacing: About one object point per ``spacing``² of surface [m].
+    """
+
+    def __init__(self, robot, scene, intrinsics: Intrinsics, near: float = 0.02,
+                 resolution: tuple[int, int] = (50, 50), spacing: float = 0.003):
+        self.robot = robot
+        self.near = float(near)
+        self.h, self.w = int(resolution[0]), int(resolution[1])
+        sx, sy = self.w / intrinsics.width, self.h / intrinsics.height
+        self.fx, self.fy = intrinsics.fx * sx, intrinsics.fy * sy
+        self.cx, self.cy = intrinsics.cx * sx, intrinsics.cy * sy
+        self._triangles = _arm_triangles(robot)
+        unit = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], float)
+        self._corners = [t.reshape(-1, 3).min(0) + unit * np.ptp(t.reshape(-1, 3), 0) for _, t in self._triangles]
+        self._object_world = _object_points(scene, spacing)
+        self._data = robot.model.createData()
+        v, u = np.mgrid[0:self.h, 0:self.w]
+        self._pixels = np.stack([u.ravel() + 0.5, v.ravel() + 0.5], -1)  # (P, 2) pixel centres
+
+    # ---------------------------------------------------------------- pieces
+    def _camera_triangles(self, q: np.ndarray, camera_to_world: np.ndarray) -> np.ndarray:
+        """The arm's triangles ``(T, 3, 3)`` in the camera frame, clipped by the near plane."""
+        import pinocchio as pin
+
+        pin.forwardKinematics(self.robot.model, self._data, np.asarray(q, float))
+        world_to_camera = np.linalg.inv(np.asarray(camera_to_world, float)) @ self.robot.base_to_world
+        tris = []
+        W, H = self.w, self.h
+        for (joint, t), corners in zip(self._triangles, self._corners):
+            M = world_to_camera @ self._data.oMi[joint].homogeneous
+            x, y, z = (corners @ M[:3, :3].T + M[:3, 3]).T
+            # the bounding box wholly behind the near plane or beside the view: nothing to draw
+            if (np.all(z < self.near) or np.all(x < -self.cx * z / self.fx) or np.all(x > (W - self.cx) * z / self.fx)
+                    or np.all(y < -self.cy * z / self.fy) or np.all(y > (H - self.cy) * z / self.fy)):
+                continue
+            tris.append(t @ M[:3, :3].T + M[:3, 3])
+        P = np.concatenate(tris) if tris else np.zeros((0, 3, 3))
+        front = P[..., 2] >= self.near
+        n_front = front.sum(1)
+        whole = P[n_front == 3]
+        out = [whole]
+        for tri, f in zip(P[(n_front > 0) & (n_front < 3)], front[(n_front > 0) & (n_front < 3)]):
+            poly = []  # Sutherland-Hodgman against z = near
+            for i in range(3):
+                a, b = tri[i], tri[(i + 1) % 3]
+                fa, fb = f[i], f[(i + 1) % 3]
+                if fa:
+                    poly.append(a)
+                if fa != fb:
+                    s = (self.near - a[2]) / (b[2] - a[2])
+                    poly.append(a + s * (b - a))
+            out += [np.stack([poly[0], poly[k], poly[k + 1]])[None] for k in range(1, len(poly) - 1)]
+        return np.concatenate(out) if len(out) > 1 else whole
+
+    def _arm_depth(self, tris: np.ndarray) -> np.ndarray:
+        """Nearest arm depth [m] at each grid pixel ``(h·w,)`` (inf where none)."""
+        depth = np.full(self.h * self.w, np.inf)
+        if len(tris) == 0:
+            return depth
+        z = tris[..., 2]
+        uv = np.stack([self.fx * tris[..., 0] / z + self.cx, self.fy * tris[..., 1] / z + self.cy], -1)  # (T, 3, 2)
+        lo, hi = uv.min(1), uv.max(1)
+        keep = (hi[:, 0] >= 0) & (lo[:, 0] <= self.w) & (hi[:, 1] >= 0) & (lo[:, 1] <= self.h)
+        uv, z = uv[keep], z[keep]
+        a, b, c = uv[:, 0], uv[:, 1], uv[:, 2]
+        area = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+        ok = np.abs(area) > 1e-12
+        a, b, c, z, area = a[ok], b[ok], c[ok], z[ok], area[ok]
+        inv_z = 1.0 / z
+        for s in range(0, len(a), 256):  # (P, 256) at a time, P the pixels in the chunk's bounding box
+            sl = slice(s, s + 256)
+            u0, v0 = np.floor(np.minimum(np.minimum(a[sl], b[sl]), c[sl]).min(0)).astype(int)
+            u1, v1 = np.ceil(np.maximum(np.maximum(a[sl], b[sl]), c[sl]).max(0)).astype(int)
+            u0, v0, u1, v1 = max(u0, 0), max(v0, 0), min(u1, self.w), min(v1, self.h)
+            if u0 >= u1 or v0 >= v1:
+                continue
+            index = (np.arange(v0, v1)[:, None] * self.w + np.arange(u0, u1)[None, :]).ravel()
+            px = self._pixels[index]
+
+            def edge(p0, p1):
+                return ((p1[None, :, 0] - p0[None, :, 0]) * (px[:, None, 1] - p0[None, :, 1])
+                        - (p1[None, :, 1] - p0[None, :, 1]) * (px[:, None, 0] - p0[None, :, 0]))
+            w0 = edge(b[sl], c[sl]) / area[None, sl]
+            w1 = edge(c[sl], a[sl]) / area[None, sl]
+            w2 = 1.0 - w0 - w1
+            inside = (w0 >= 0) & (w1 >= 0) & (w2 >= 0)
+            if not inside.any():
+                continue
+            iz = w0 * inv_z[None, sl, 0] + w1 * inv_z[None, sl, 1] + w2 * inv_z[None, sl, 2]
+            d = np.where(inside, 1.0 / np.maximum(iz, 1e-12), np.inf).min(1)
+            depth[index] = np.minimum(depth[index], d)
+        return depth
+
+    def _object_depth(self, camera_to_world: np.ndarray) -> np.ndarray:
+        """Nearest object depth [m] at each grid pixel ``(h·w,)`` (inf where none)."""
+        T = np.linalg.inv(np.asarray(camera_to_world, float))
+        P = self._object_world @ T[:3, :3].T + T[:3, 3]
+        P = P[P[:, 2] >= self.near]
+        u = np.floor(self.fx * P[:, 0] / P[:, 2] + self.cx).astype(int)
+        v = np.floor(self.fy * P[:, 1] / P[:, 2] + self.cy).astype(int)
+        ok = (u >= 0) & (u < self.w) & (v >= 0) & (v < self.h)
+        depth = np.full(self.h * self.w, np.inf)
+        np.minimum.at(depth, v[ok] * self.w + u[ok], P[ok, 2])
+        return depth
+
+    # ------------------------------------------------------------------ verbs
+    def masks(self, q: np.ndarray, camera_to_world: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(arm, object)`` bool masks ``(h, w)``: pixels the arm covers, and the object's
+        pixels the arm does not hide. ``camera_to_world`` defaults to the FK pose at ``q``."""
+        T = self.robot.camera_pose(q) if camera_to_world is None else np.asarray(camera_to_world, float)
+        arm = self._arm_depth(self._camera_triangles(q, T))
+        obj = self._object_depth(T)
+        shape = (self.h, self.w)
+        return np.isfinite(arm).reshape(shape), (np.isfinite(obj) & ~(arm < obj)).reshape(shape)
+
+    def measure(self, q: np.ndarray, camera_to_world: np.ndarray | None = None) -> Occlusion:
+        """The arm's shares of the view from ``q`` (``camera_to_world`` defaults to its FK pose)."""
+        T = self.robot.camera_pose(q) if camera_to_world is None else np.asarray(camera_to_world, float)
+        arm = self._arm_depth(self._camera_triangles(q, T))
+        obj = self._object_depth(T)
+        seen = np.isfinite(obj)
+        hidden = float(np.mean(arm[seen] < obj[seen])) if seen.any() else 0.0
+        return Occlusion(float(np.mean(np.isfinite(arm))), hidden)
