@@ -26,7 +26,7 @@ import numpy as np
 
 from .camera import Intrinsics
 
-__all__ = ["ArmOcclusion", "Occlusion"]
+__all__ = ["ArmOcclusion", "Occlusion", "drop_occluded"]
 
 
 @dataclass(frozen=True)
@@ -251,3 +251,14 @@ class ArmOcclusion:
         seen = np.isfinite(obj)
         hidden = float(np.mean(arm[seen] < obj[seen])) if seen.any() else 0.0
         return Occlusion(float(np.mean(np.isfinite(arm))), hidden)
+
+
+def drop_occluded(candidates: list, occlusion: ArmOcclusion, max_hidden: float) -> tuple[list, dict[int, float]]:
+    """The reachable ``candidates`` (:class:`arm_nbv.reach.ReachResult`) where the arm
+    hides at most ``max_hidden`` of the object, and every candidate's hidden share by its
+    ``index``. When none qualifies, the least hidden one alone (a step always has a view)."""
+    hidden = {c.index: occlusion.measure(c.q, c.camera_to_world).hidden_fraction for c in candidates}
+    kept = [c for c in candidates if hidden[c.index] <= max_hidden]
+    if not kept and candidates:
+        kept = [min(candidates, key=lambda c: hidden[c.index])]
+    return kept, hidden

@@ -8,9 +8,11 @@ The file follows the convention instant-ngp and nerfstudio both read (the origin
   and units are arm-nbv's: robot base at the origin, z up, metres.
 - Intrinsics at the top level: ``fl_x``, ``fl_y``, ``cx``, ``cy`` [px], ``w``, ``h`` [px],
   ``camera_angle_x``/``camera_angle_y`` [rad], ``camera_model: OPENCV`` with zero distortion.
-- ``frames[i]``: ``file_path`` (relative to the file), ``transform_matrix``, and
+- ``frames[i]``: ``file_path`` (relative to the file), ``transform_matrix``,
   ``depth_file_path`` (16-bit PNG in millimetres; nerfstudio's default
-  ``depth_unit_scale_factor`` of 1e-3 reads it as metres).
+  ``depth_unit_scale_factor`` of 1e-3 reads it as metres), and ``mask_path``, nerfstudio's
+  mask: an 8-bit grey PNG, 0 on the arm (pixels nerfstudio leaves out of training),
+  non-zero elsewhere (128 the rest of the scene, 255 the object).
 - For instant-ngp, which expects the object inside the unit cube around (0.5, 0.5, 0.5):
   ``scale`` and ``offset`` map the object's bounding sphere (centre, radius) to a sphere of
   radius 0.4 about that point, and ``aabb_scale: 1``. nerfstudio ignores these keys and
@@ -43,7 +45,7 @@ def transforms_json(intrinsics: Intrinsics, frames: Sequence[dict], object_cente
     Args:
         intrinsics: The camera of every frame.
         frames: One mapping per image with ``file_path``, ``camera_to_world`` (4×4,
-            OpenCV axes) and optionally ``depth_file_path``.
+            OpenCV axes) and optionally ``depth_file_path`` and ``mask_path``.
         object_center: Centre [m] of the object's bounding sphere (for instant-ngp's
             ``scale``/``offset``).
         object_radius: Its radius [m].
@@ -75,6 +77,8 @@ def transforms_json(intrinsics: Intrinsics, frames: Sequence[dict], object_cente
         }
         if f.get("depth_file_path"):
             entry["depth_file_path"] = f["depth_file_path"]
+        if f.get("mask_path"):
+            entry["mask_path"] = f["mask_path"]
         out.append(entry)
     doc["frames"] = out
     return doc

@@ -203,6 +203,19 @@ def _summarise_check(report) -> dict:
     return out
 
 
+def _mean_off_arm(u_map: np.ndarray, arm_mask: np.ndarray | None) -> float | None:
+    """Mean of an uncertainty map ``(h, w)`` over the pixels no arm pixel of the capture's
+    ``arm_mask (H, W)`` falls in; None when the arm covers them all."""
+    u = np.asarray(u_map, float)
+    if arm_mask is None or not np.any(arm_mask):
+        return float(u.mean())
+    import cv2
+
+    h, w = u.shape
+    covered = cv2.resize(np.asarray(arm_mask, np.float32), (w, h), interpolation=cv2.INTER_AREA) > 0
+    return float(u[~covered].mean()) if (~covered).any() else None
+
+
 def _file_sha1(path: str) -> str | None:
     import hashlib
 
@@ -276,6 +289,7 @@ class Mission:
             raise ArmNbvError(f"{run_dir} already holds a run: resume it (arm-nbv run --resume {run_dir}) "
                               "or write elsewhere")
         self.world = None
+        self._occlusion = None  # ArmOcclusion, built on first use (max_arm_fraction)
         self.q_now = self.robot.home.copy()
         if gui:
             self._world()  # a missing display fails here, before anything is written
@@ -459,6 +473,15 @@ class Mission:
             counts = Counter(v.reason.name for v in verdicts)
             raise MissionError(k, str(self.run_dir), f"none of {len(verdicts)} sampled candidates is reachable "
                                f"({dict(counts)}); widen the hemisphere's elevation band or max_angle_deg")
+        arm_hidden: dict[int, float] = {}
+        if cfg.max_arm_fraction is not None:
+            from .arm_occlusion import ArmOcclusion, drop_occluded
+
+            t = time.perf_counter()
+            if self._occlusion is None:
+                self._occlusion = ArmOcclusion(self.robot, self.scene, self.intrinsics, self.camera.near)
+            reachable, arm_hidden = drop_occluded(reachable, self._occlusion, cfg.max_arm_fraction)
+            timings["reach_s"] += time.perf_counter() - t
 
         t = time.perf_counter()
         if kind == "initial":
@@ -538,7 +561,7 @@ class Mission:
             log.warning("step %d: camera %.4f m / %.4f rad from the chosen view", k, pos_err, ang_err)
         rec = self.recorder
         files = {"image": rec.write_image(k, cap.rgb), "depth": rec.write_depth(k, cap.depth),
-                 "trajectory": rec.write_trajectory(k, trajectory)}
+                 "mask": rec.write_mask(k, cap.mask, cap.arm_mask), "trajectory": rec.write_trajectory(k, trajectory)}
         if u_map is not None:
             files["uncertainty"] = rec.write_uncertainty(k, u_map)
         if third is not None:
@@ -547,19 +570,23 @@ class Mission:
             files["motion_frames"] = frames
         score = float(ranking.scores[pos])
         utility = score if ranking.score_name == "utility" else (float(u_map.mean()) if u_map is not None else None)
+        utility_without_arm = _mean_off_arm(u_map, cap.arm_mask) if u_map is not None else None
         record = {
             "step": k, "kind": kind, "planner": cfg.strategy if kind == "planned" else "random",
             "n_sampled": len(poses), "n_reachable": sum(v.reachable for v in verdicts),
             "reasons": dict(Counter(v.reason.name for v in verdicts)),
-            "candidates": [self._candidate_record(v, ranking, reachable) for v in verdicts],
+            "candidates": [{**self._candidate_record(v, ranking, reachable),
+                            **({"arm_hidden": arm_hidden[v.index]} if v.index in arm_hidden else {})} for v in verdicts],
             "score_name": ranking.score_name,
             "ranking": [reachable[i].index for i in ranking.order],
             "choice": {"candidate": cand.index, "rank": rank, "score": score, "utility": utility,
+                       "utility_without_arm": utility_without_arm,
                        "camera_to_world": cand.camera_to_world, "q": cand.q, "roll": cand.roll},
             "motion": {"attempts": attempts, "duration_s": float(trajectory.duration)},
             "q_start": self.q_now, "q_final": q_final,
             "camera_to_world": cap.camera_to_world,
             "pose_error_m": pos_err, "pose_error_rad": ang_err, "reached": bool(reached),
+            "arm_fraction": cap.arm_fraction,
             "camera_path": self._camera_path(trajectory),
             **files,
         }
@@ -595,8 +622,8 @@ class Mission:
         from .export import transforms_json
 
         steps = self.steps + ([extra] if extra is not None else [])
-        frames = [{"file_path": s["image"], "depth_file_path": s.get("depth"), "camera_to_world": s["camera_to_world"]}
-                  for s in steps]
+        frames = [{"file_path": s["image"], "depth_file_path": s.get("depth"), "mask_path": s.get("mask"),
+                   "camera_to_world": s["camera_to_world"]} for s in steps]
         self.recorder.write_json("transforms.json", transforms_json(
             self.intrinsics, frames, self.scene.object_center, self.scene.object_radius))
 
@@ -690,7 +717,7 @@ def _format_summary(summary: MissionSummary) -> str:
         lines.append(f"  {st:<10}{med[st]:>17.3f}{tot[st]:>11.2f}")
     lines.append(f"  {'plan_step':<10}{med['plan_step']:>17.3f}   (sample + reach + score + motion, planned views)")
     root = summary.run_dir
-    lines.append(f"results in {root}/: images/, depth/, uncertainty/, trajectories/, steps.jsonl, transforms.json"
+    lines.append(f"results in {root}/: images/, depth/, masks/, uncertainty/, trajectories/, steps.jsonl, transforms.json"
                  + (", summary.png" if (root / "summary.png").exists() else "")
                  + (", mission.gif" if (root / "mission.gif").exists() else ""))
     return "\n".join(lines)

@@ -91,6 +91,10 @@ class PlannerConfig:
     """Cap on candidates sampled per step while fewer than ``candidates`` are reachable."""
     motion_attempts: int = 5
     """Ranked candidates tried in turn when motion planning finds no path to the best one."""
+    max_arm_fraction: float | None = None
+    """Drop the candidates where the arm would hide more than this share of the object's
+    pixels (:class:`arm_nbv.arm_occlusion.ArmOcclusion`, by FK and projection, before
+    scoring); when every candidate would, only the least hidden stays. null keeps all."""
     save_uncertainty: bool = True
     """Render and save the uncertainty map of each chosen view (the ``uncertainty`` strategy
     has it anyway; the others pay one extra rendering per step)."""
@@ -122,6 +126,8 @@ class PlannerConfig:
             raise ValueError(f"max_samples ({self.max_samples}) must be at least candidates ({self.candidates})")
         if self.motion_attempts < 1:
             raise ValueError(f"motion_attempts must be at least 1, got {self.motion_attempts}")
+        if self.max_arm_fraction is not None and not 0.0 <= self.max_arm_fraction <= 1.0:
+            raise ValueError(f"max_arm_fraction must be in [0, 1] (or null), got {self.max_arm_fraction}")
 
 
 def known_planners() -> list[str]:

@@ -14,7 +14,7 @@ import pytest
 from arm_nbv import cli
 from arm_nbv.export import OPENCV_TO_OPENGL, transforms_json
 from arm_nbv.camera import Intrinsics
-from arm_nbv.recorder import RunRecorder, quantize, read_image
+from arm_nbv.recorder import MASK_ARM, MASK_OBJECT, MASK_REST, RunRecorder, quantize, read_image, read_mask
 
 BUDGET = 4
 MODEL: str | None = os.environ.get("ARM_NBV_TEST_MODEL")  # None: the shipped model
@@ -74,8 +74,11 @@ def test_run_writes_every_artefact(full_run: Path):
     assert [s["step"] for s in steps] == list(range(BUDGET))
     assert [s["kind"] for s in steps] == ["initial", "initial", "planned", "planned"]
     for k, s in enumerate(steps):
-        for key in ("image", "depth", "trajectory", "third_person"):
+        for key in ("image", "depth", "mask", "trajectory", "third_person"):
             assert (d / s[key]).is_file(), key
+        mask = read_mask(d / s["mask"])  # 0 arm, 128 the rest, 255 object
+        assert mask.shape == (cfg["camera"]["height"], cfg["camera"]["width"]) and set(np.unique(mask)) <= {0, 128, 255}
+        assert (mask == 255).mean() > 0.02 and s["arm_fraction"] == pytest.approx((mask == 0).mean())
         img = read_image(d / s["image"])
         assert img.shape == (cfg["camera"]["height"], cfg["camera"]["width"], 3) and img.std() > 0.01
         assert set(s["timings"]) >= {"sample_s", "reach_s", "score_s", "motion_s", "execute_s", "plan_step_s"}
@@ -98,6 +101,7 @@ def test_run_writes_every_artefact(full_run: Path):
     assert len(tj["frames"]) == BUDGET and tj["w"] == cfg["camera"]["width"]
     for f, s in zip(tj["frames"], steps):
         assert f["file_path"] == s["image"] and (d / f["file_path"]).is_file()
+        assert f["mask_path"] == s["mask"] and (d / f["mask_path"]).is_file()
         np.testing.assert_allclose(f["transform_matrix"], np.asarray(s["camera_to_world"]) @ OPENCV_TO_OPENGL)
     assert imageio.imread(d / "summary.png").ndim == 3
     gif = imageio.mimread(d / "mission.gif")
@@ -222,6 +226,26 @@ def test_transforms_json_uses_opengl_axes_and_centres_the_object_for_instant_ngp
     assert 0.1 * doc["scale"] == pytest.approx(0.4)
 
 
+def test_masks_are_nerfstudio_masks_zero_on_the_arm(tmp_path: Path):
+    obj = np.zeros((6, 8), bool)
+    arm = np.zeros((6, 8), bool)
+    obj[1:3, 1:4] = True
+    arm[4:, 5:] = True
+    rel = RunRecorder(tmp_path).write_mask(7, obj, arm)
+    assert rel == "masks/007.png"
+    m = read_mask(tmp_path / rel)
+    assert m.dtype == np.uint8 and m.ndim == 2  # one channel, as nerfstudio wants
+    np.testing.assert_array_equal(m == MASK_ARM, arm)
+    np.testing.assert_array_equal(m == MASK_OBJECT, obj)
+    assert ((m == MASK_REST) == (~obj & ~arm)).all()
+    # nerfstudio trains on mask != 0: everything but the arm
+    np.testing.assert_array_equal(m.astype(bool), ~arm)
+    K = Intrinsics.from_fov(8, 6, 50.0)
+    doc = transforms_json(K, [{"file_path": "images/007.png", "mask_path": rel, "camera_to_world": np.eye(4)},
+                              {"file_path": "images/008.png", "camera_to_world": np.eye(4)}])
+    assert doc["frames"][0]["mask_path"] == rel and "mask_path" not in doc["frames"][1]
+
+
 def test_recorder_repairs_a_torn_last_line_and_images_round_trip(tmp_path: Path):
     rec = RunRecorder(tmp_path)
     rng = np.random.default_rng(0)
@@ -261,6 +285,20 @@ def test_the_readme_scorer_example_runs_on_a_run_directory(full_run: Path, capsy
     result = namespace["result"]
     assert result.n_reachable > 0 and len(result.views) == 50
     assert result.best.reachable and "reachable" in capsys.readouterr().out
+
+
+def test_max_arm_fraction_drops_the_views_where_the_arm_hides_the_object(tmp_path: Path):
+    planner = tmp_path / "masked.yaml"
+    planner.write_text(SMALL.replace("budget: 4", "budget: 3") + "max_arm_fraction: 0.0\n")
+    out = tmp_path / "run"
+    assert _run(out, "--no-gif", "--no-summary", planner=planner) == 0
+    for s in _steps(out):
+        hidden = {c["index"]: c["arm_hidden"] for c in s["candidates"] if "arm_hidden" in c}
+        assert hidden and set(hidden) <= {c["index"] for c in s["candidates"] if c["reason"] == "REACHABLE"}
+        kept = [i for i, h in hidden.items() if h <= 0.0]
+        # the choice is among the unhidden, or the least hidden one when none is
+        assert s["choice"]["candidate"] in (kept or [min(hidden, key=hidden.get)])
+        assert s["ranking"] and set(s["ranking"]) <= set(kept or [min(hidden, key=hidden.get)])
 
 
 def test_a_step_that_cannot_take_a_view_fails_clearly_and_keeps_the_run(tmp_path: Path, planner_yaml: Path, capsys):

@@ -52,6 +52,7 @@ def test_test_views_are_reachable_captured_where_the_arm_puts_the_camera_and_see
         assert float(to_center @ T[:3, 2]) > 0.999  # looking at the centre
     b = capture_test_views(robot, scene, camera, seed=3, count=4, resolution=(12, 16))
     assert b.digest == a.digest and np.array_equal(a.rgb, b.rgb)
+    assert a.arm_mask.shape == (4, 12, 16) and a.arm_mask.dtype == bool  # arm pixels, left out of the metrics
     assert capture_test_views(robot, scene, camera, seed=4, count=4, resolution=(12, 16)).digest != a.digest
 
 

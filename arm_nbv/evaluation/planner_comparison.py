@@ -90,6 +90,9 @@ class TestViews:
     """``(T, nq)`` configurations [rad] they were captured at."""
     sampled: int
     """Hemisphere views drawn to find the ``T`` reachable ones."""
+    arm_mask: np.ndarray | None = None
+    """``(T, h, w)`` bool, the pixels the arm reaches into (any of its full-resolution
+    pixels), left out of PSNR and SSIM."""
 
     @property
     def digest(self) -> str:
@@ -123,7 +126,7 @@ def capture_test_views(robot, scene, camera, seed: int, count: int, resolution: 
                           f"{robot.config.name}; ask for fewer test views (--test-views) or widen the hemisphere")
     chosen = chosen[:count]
     h, w = resolution
-    rgb, poses, qs = [], [], []
+    rgb, poses, qs, arm = [], [], [], []
     with World(robot, scene, camera=camera, noise_std=0.0, seed=int(seed)) as world:
         for v in chosen:
             world.set_configuration(v.q)
@@ -131,7 +134,8 @@ def capture_test_views(robot, scene, camera, seed: int, count: int, resolution: 
             rgb.append(resize_images(cap.rgb[None], h, w)[0])
             poses.append(cap.camera_to_world)
             qs.append(np.asarray(v.q, float))
-    return TestViews(np.stack(poses), np.stack(rgb).astype(np.float32), np.stack(qs), sampled)
+            arm.append(resize_images(np.repeat(cap.arm_mask[None, ..., None], 3, -1).astype(np.float32), h, w)[0, ..., 0] > 0)
+    return TestViews(np.stack(poses), np.stack(rgb).astype(np.float32), np.stack(qs), sampled, np.stack(arm))
 
 
 def evaluation_points(budget: int, every: int, initial: int = 2) -> list[int]:
@@ -163,7 +167,7 @@ def evaluate_collection(renderer, images: np.ndarray, camera_to_world: np.ndarra
         idx = nearest_references(camera_to_world[:n], test.camera_to_world, center, max_references)
         res = renderer.render(encoded, test.camera_to_world, (h, w), reference_indices=[list(r) for r in idx],
                               seed=seed)
-        p, s = psnr_ssim_batch(res.rgb, test.rgb)
+        p, s = psnr_ssim_batch(res.rgb, test.rgb, None if test.arm_mask is None else ~test.arm_mask)
         out["n_views"].append(int(n))
         out["psnr"].append([round(float(x), 4) for x in p])
         out["ssim"].append([round(float(x), 5) for x in s])
