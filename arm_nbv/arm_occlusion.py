@@ -253,12 +253,20 @@ class ArmOcclusion:
         return Occlusion(float(np.mean(np.isfinite(arm))), hidden)
 
 
-def drop_occluded(candidates: list, occlusion: ArmOcclusion, max_hidden: float) -> tuple[list, dict[int, float]]:
+def drop_occluded(candidates: list, occlusion: ArmOcclusion, max_hidden: float | None = None,
+                  max_image: float | None = None) -> tuple[list, dict[int, Occlusion]]:
     """The reachable ``candidates`` (:class:`arm_nbv.reach.ReachResult`) where the arm
-    hides at most ``max_hidden`` of the object, and every candidate's hidden share by its
-    ``index``. When none qualifies, the least hidden one alone (a step always has a view)."""
-    hidden = {c.index: occlusion.measure(c.q, c.camera_to_world).hidden_fraction for c in candidates}
-    kept = [c for c in candidates if hidden[c.index] <= max_hidden]
+    hides at most ``max_hidden`` of the object and covers at most ``max_image`` of the
+    image (None: no bound), and every candidate's :class:`Occlusion` by its ``index``.
+    When none qualifies, the one the arm covers least (hidden share, then image share)
+    alone: a step always has a view."""
+    found = {c.index: occlusion.measure(c.q, c.camera_to_world) for c in candidates}
+
+    def ok(o: Occlusion) -> bool:
+        return ((max_hidden is None or o.hidden_fraction <= max_hidden)
+                and (max_image is None or o.arm_fraction <= max_image))
+
+    kept = [c for c in candidates if ok(found[c.index])]
     if not kept and candidates:
-        kept = [min(candidates, key=lambda c: hidden[c.index])]
-    return kept, hidden
+        kept = [min(candidates, key=lambda c: (found[c.index].hidden_fraction, found[c.index].arm_fraction))]
+    return kept, found

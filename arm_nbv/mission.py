@@ -473,14 +473,15 @@ class Mission:
             counts = Counter(v.reason.name for v in verdicts)
             raise MissionError(k, str(self.run_dir), f"none of {len(verdicts)} sampled candidates is reachable "
                                f"({dict(counts)}); widen the hemisphere's elevation band or max_angle_deg")
-        arm_hidden: dict[int, float] = {}
-        if cfg.max_arm_fraction is not None:
+        arm_seen: dict = {}
+        if cfg.max_arm_fraction is not None or cfg.max_arm_image_fraction is not None:
             from .arm_occlusion import ArmOcclusion, drop_occluded
 
             t = time.perf_counter()
             if self._occlusion is None:
                 self._occlusion = ArmOcclusion(self.robot, self.scene, self.intrinsics, self.camera.near)
-            reachable, arm_hidden = drop_occluded(reachable, self._occlusion, cfg.max_arm_fraction)
+            reachable, arm_seen = drop_occluded(reachable, self._occlusion, cfg.max_arm_fraction,
+                                                cfg.max_arm_image_fraction)
             timings["reach_s"] += time.perf_counter() - t
 
         t = time.perf_counter()
@@ -576,7 +577,9 @@ class Mission:
             "n_sampled": len(poses), "n_reachable": sum(v.reachable for v in verdicts),
             "reasons": dict(Counter(v.reason.name for v in verdicts)),
             "candidates": [{**self._candidate_record(v, ranking, reachable),
-                            **({"arm_hidden": arm_hidden[v.index]} if v.index in arm_hidden else {})} for v in verdicts],
+                            **({"arm_hidden": arm_seen[v.index].hidden_fraction,
+                                "arm_in_image": arm_seen[v.index].arm_fraction} if v.index in arm_seen else {})}
+                           for v in verdicts],
             "score_name": ranking.score_name,
             "ranking": [reachable[i].index for i in ranking.order],
             "choice": {"candidate": cand.index, "rank": rank, "score": score, "utility": utility,
@@ -663,6 +666,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="reachable candidates per planning step (default: the planner preset's, 50)")
     parser.add_argument("--initial-views", type=int, default=None,
                         help="random reachable views before planning (default: the planner preset's, 2)")
+    parser.add_argument("--max-arm-fraction", type=float, default=None, metavar="F",
+                        help="drop candidate views where the arm would hide more than this share of the object "
+                             "(default: the planner preset's, none)")
+    parser.add_argument("--max-arm-image-fraction", type=float, default=None, metavar="F",
+                        help="drop candidate views where the arm would cover more than this share of the image; "
+                             "0: views without the arm (default: the planner preset's, none)")
     parser.add_argument("--seed", type=int, default=0, help="seeds every random choice: same seed, same views (default: 0)")
     parser.add_argument("--out", metavar="DIR", default=None,
                         help="run directory; must not hold another run (default: "
@@ -698,7 +707,8 @@ def _default_out(cfg: MissionConfig) -> Path:
 
 def config_from_args(args: argparse.Namespace) -> MissionConfig:
     planner = load_planner_config(args.planner, budget=args.budget, candidates=args.candidates,
-                                  initial_views=args.initial_views)
+                                  initial_views=args.initial_views, max_arm_fraction=args.max_arm_fraction,
+                                  max_arm_image_fraction=args.max_arm_image_fraction)
     try:
         return MissionConfig(robot=args.robot, object=args.object, object_up=args.object_up,
                              object_size=args.object_size, planner=planner, seed=args.seed,

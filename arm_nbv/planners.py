@@ -95,6 +95,9 @@ class PlannerConfig:
     """Drop the candidates where the arm would hide more than this share of the object's
     pixels (:class:`arm_nbv.arm_occlusion.ArmOcclusion`, by FK and projection, before
     scoring); when every candidate would, only the least hidden stays. null keeps all."""
+    max_arm_image_fraction: float | None = None
+    """The same for the share of the image the arm would cover, wherever it falls (0 asks
+    for views without the arm); null keeps all."""
     save_uncertainty: bool = True
     """Render and save the uncertainty map of each chosen view (the ``uncertainty`` strategy
     has it anyway; the others pay one extra rendering per step)."""
@@ -126,8 +129,10 @@ class PlannerConfig:
             raise ValueError(f"max_samples ({self.max_samples}) must be at least candidates ({self.candidates})")
         if self.motion_attempts < 1:
             raise ValueError(f"motion_attempts must be at least 1, got {self.motion_attempts}")
-        if self.max_arm_fraction is not None and not 0.0 <= self.max_arm_fraction <= 1.0:
-            raise ValueError(f"max_arm_fraction must be in [0, 1] (or null), got {self.max_arm_fraction}")
+        for key in ("max_arm_fraction", "max_arm_image_fraction"):
+            value = getattr(self, key)
+            if value is not None and not 0.0 <= value <= 1.0:
+                raise ValueError(f"{key} must be in [0, 1] (or null), got {value}")
 
 
 def known_planners() -> list[str]:

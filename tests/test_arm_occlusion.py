@@ -78,17 +78,20 @@ class _Candidate:
 
 
 class _FixedOcclusion:
-    def __init__(self, hidden):
-        self.hidden = hidden
+    def __init__(self, hidden, image):
+        self.hidden, self.image = hidden, image
 
     def measure(self, q, camera_to_world=None):
-        return Occlusion(0.0, self.hidden[int(q[0])])
+        return Occlusion(self.image[int(q[0])], self.hidden[int(q[0])])
 
 
-def test_drop_occluded_keeps_the_candidates_within_the_share():
+def test_drop_occluded_keeps_the_candidates_within_the_shares():
     cands = [_Candidate(i, np.array([i]), np.eye(4)) for i in range(4)]
-    occ = _FixedOcclusion({0: 0.5, 1: 0.0, 2: 0.2, 3: 0.21})
-    kept, hidden = drop_occluded(cands, occ, 0.2)
-    assert [c.index for c in kept] == [1, 2] and hidden == {0: 0.5, 1: 0.0, 2: 0.2, 3: 0.21}
+    occ = _FixedOcclusion({0: 0.5, 1: 0.0, 2: 0.2, 3: 0.21}, {0: 0.3, 1: 0.1, 2: 0.0, 3: 0.0})
+    kept, found = drop_occluded(cands, occ, 0.2)
+    assert [c.index for c in kept] == [1, 2] and found[0] == Occlusion(0.3, 0.5)
+    assert [c.index for c in drop_occluded(cands, occ, max_image=0.0)[0]] == [2, 3]
+    assert [c.index for c in drop_occluded(cands, occ, 0.2, 0.0)[0]] == [2]
+    assert drop_occluded(cands, occ)[0] == cands  # no bound: every candidate
     kept, _ = drop_occluded(cands[:1] + cands[3:], occ, 0.1)  # none qualifies: the least hidden alone
     assert [c.index for c in kept] == [3]

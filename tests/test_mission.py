@@ -291,14 +291,16 @@ def test_max_arm_fraction_drops_the_views_where_the_arm_hides_the_object(tmp_pat
     planner = tmp_path / "masked.yaml"
     planner.write_text(SMALL.replace("budget: 4", "budget: 3") + "max_arm_fraction: 0.0\n")
     out = tmp_path / "run"
-    assert _run(out, "--no-gif", "--no-summary", planner=planner) == 0
+    assert _run(out, "--no-gif", "--no-summary", "--max-arm-image-fraction", "0.0", planner=planner) == 0
     for s in _steps(out):
-        hidden = {c["index"]: c["arm_hidden"] for c in s["candidates"] if "arm_hidden" in c}
-        assert hidden and set(hidden) <= {c["index"] for c in s["candidates"] if c["reason"] == "REACHABLE"}
-        kept = [i for i, h in hidden.items() if h <= 0.0]
-        # the choice is among the unhidden, or the least hidden one when none is
-        assert s["choice"]["candidate"] in (kept or [min(hidden, key=hidden.get)])
-        assert s["ranking"] and set(s["ranking"]) <= set(kept or [min(hidden, key=hidden.get)])
+        seen = {c["index"]: (c["arm_hidden"], c["arm_in_image"]) for c in s["candidates"] if "arm_hidden" in c}
+        assert seen and set(seen) <= {c["index"] for c in s["candidates"] if c["reason"] == "REACHABLE"}
+        free = [i for i, (h, a) in seen.items() if h <= 0.0 and a <= 0.0]
+        kept = free or [min(seen, key=seen.get)]
+        # the choice is among the views without the arm, or the least covered one when none is
+        assert s["choice"]["candidate"] in kept and set(s["ranking"]) <= set(kept)
+        if free:  # the estimate held: (next to) no arm in the captured image
+            assert s["arm_fraction"] <= 0.01
 
 
 def test_a_step_that_cannot_take_a_view_fails_clearly_and_keeps_the_run(tmp_path: Path, planner_yaml: Path, capsys):
