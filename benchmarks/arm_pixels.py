@@ -14,6 +14,10 @@ run's ≤ 5 nearest images with the run's model, and prints
   predicted uncertainty and its mean squared error, over every pixel and over the pixels
   off the arm (the calibration protocol's view ranking, on a mission's references).
 
+With ``--arm-free-references`` the run's images are first cleaned of the arm: each of
+their arm pixels (``masks/``) is replaced by the simulator's render of the scene alone
+from the same pose, so the figures tell what references without the arm would give.
+
 The last line is JSON.
 
     python benchmarks/arm_pixels.py --run runs/ur5_car --test-views 50 --resolution 32
@@ -35,6 +39,8 @@ def main(argv=None) -> int:
     ap.add_argument("--resolution", type=int, default=32)
     ap.add_argument("--seed", type=int, default=0, help="seed of the test views (eval planners: the mission's)")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--arm-free-references", action="store_true",
+                    help="replace the references' arm pixels by the scene rendered without the arm")
     args = ap.parse_args(argv)
 
     import dataclasses
@@ -63,6 +69,20 @@ def main(argv=None) -> int:
     test = capture_test_views(robot, scene, camera, args.seed, args.test_views, (r, r))
     images = np.stack([read_image(rec.root / s["image"]) for s in steps])
     poses = np.stack([np.asarray(s["camera_to_world"], float) for s in steps])
+    cleaned = 0
+    if args.arm_free_references:
+        from arm_nbv.recorder import MASK_ARM, read_mask
+        from arm_nbv.sim import World
+        from arm_nbv.sim.render import render_view
+
+        with World(robot, scene, camera=camera, noise_std=0.0) as world:
+            for i, s in enumerate(steps):
+                arm = read_mask(rec.root / s["mask"]) == MASK_ARM
+                if arm.any():
+                    alone, _, _ = render_view(world._view_client, poses[i], camera.intrinsics, camera.near, camera.far,
+                                              world.lighting)
+                    images[i][arm] = alone[arm]
+                    cleaned += 1
     renderer = Renderer(load_model(cfg.model))
     h = scene.hemisphere
     encoded = renderer.encode(images, poses, camera.intrinsics, scene_center=h.center, scene_radius=h.radius)
@@ -78,7 +98,8 @@ def main(argv=None) -> int:
     e_m = np.array([e[k].mean() for e, k in zip(err[some], keep[some])])
     with_arm = test.arm_mask.any((1, 2))
     out = {
-        "run": str(args.run), "views": len(steps), "test_views": len(test.rgb), "resolution": r,
+        "run": str(args.run), "views": len(steps), "references_cleaned": cleaned, "test_views": len(test.rgb),
+        "resolution": r,
         "views_with_arm": int(with_arm.sum()),
         "arm_share": float(test.arm_mask[with_arm].mean()) if with_arm.any() else 0.0,
         "psnr_all": float(np.mean(p_all[np.isfinite(p_all)])), "psnr_masked": float(np.nanmean(p_m[np.isfinite(p_m)])),
