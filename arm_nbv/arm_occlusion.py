@@ -124,7 +124,8 @@ class ArmOcclusion:
 
     Args:
         robot: The :class:`arm_nbv.robot.Robot`.
-        scene: The :class:`arm_nbv.scene.Scene` (its object parts).
+        scene: The :class:`arm_nbv.scene.Scene` (its object parts); None for the arm's
+            masks alone (:meth:`arm_masks`).
         intrinsics: The wrist camera.
         near: The camera's near plane [m].
         resolution: ``(h, w)`` [px] of the grid the shares are counted on.
@@ -135,33 +136,36 @@ class ArmOcclusion:
                  resolution: tuple[int, int] = (50, 50), spacing: float = 0.003):
         self.robot = robot
         self.near = float(near)
-        self.h, self.w = int(resolution[0]), int(resolution[1])
-        sx, sy = self.w / intrinsics.width, self.h / intrinsics.height
-        self.fx, self.fy = intrinsics.fx * sx, intrinsics.fy * sy
-        self.cx, self.cy = intrinsics.cx * sx, intrinsics.cy * sy
+        self.intrinsics = intrinsics
+        self.resolution = (int(resolution[0]), int(resolution[1]))
+        self._grids: dict[tuple[int, int], _Grid] = {}
         self._triangles = _arm_triangles(robot)
         unit = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], float)
         self._corners = [t.reshape(-1, 3).min(0) + unit * np.ptp(t.reshape(-1, 3), 0) for _, t in self._triangles]
-        self._object_world = _object_points(scene, spacing)
+        self._object_world = _object_points(scene, spacing) if scene is not None else np.zeros((0, 3))
         self._data = robot.model.createData()
-        v, u = np.mgrid[0:self.h, 0:self.w]
-        self._pixels = np.stack([u.ravel() + 0.5, v.ravel() + 0.5], -1)  # (P, 2) pixel centres
+
+    def _grid(self, resolution: tuple[int, int]) -> "_Grid":
+        resolution = (int(resolution[0]), int(resolution[1]))
+        if resolution not in self._grids:
+            self._grids[resolution] = _Grid.of(self.intrinsics, resolution)
+        return self._grids[resolution]
 
     # ---------------------------------------------------------------- pieces
-    def _camera_triangles(self, q: np.ndarray, camera_to_world: np.ndarray) -> np.ndarray:
-        """The arm's triangles ``(T, 3, 3)`` in the camera frame, clipped by the near plane."""
+    def _camera_triangles(self, q: np.ndarray, camera_to_world: np.ndarray, g: "_Grid") -> np.ndarray:
+        """The arm's triangles ``(T, 3, 3)`` in the camera frame, clipped by the near plane
+        (the links whose bounding box lies beside grid ``g``'s view left out)."""
         import pinocchio as pin
 
         pin.forwardKinematics(self.robot.model, self._data, np.asarray(q, float))
         world_to_camera = np.linalg.inv(np.asarray(camera_to_world, float)) @ self.robot.base_to_world
         tris = []
-        W, H = self.w, self.h
         for (joint, t), corners in zip(self._triangles, self._corners):
             M = world_to_camera @ self._data.oMi[joint].homogeneous
             x, y, z = (corners @ M[:3, :3].T + M[:3, 3]).T
             # the bounding box wholly behind the near plane or beside the view: nothing to draw
-            if (np.all(z < self.near) or np.all(x < -self.cx * z / self.fx) or np.all(x > (W - self.cx) * z / self.fx)
-                    or np.all(y < -self.cy * z / self.fy) or np.all(y > (H - self.cy) * z / self.fy)):
+            if (np.all(z < self.near) or np.all(x < -g.cx * z / g.fx) or np.all(x > (g.w - g.cx) * z / g.fx)
+                    or np.all(y < -g.cy * z / g.fy) or np.all(y > (g.h - g.cy) * z / g.fy)):
                 continue
             tris.append(t @ M[:3, :3].T + M[:3, 3])
         P = np.concatenate(tris) if tris else np.zeros((0, 3, 3))
@@ -169,7 +173,8 @@ class ArmOcclusion:
         n_front = front.sum(1)
         whole = P[n_front == 3]
         out = [whole]
-        for tri, f in zip(P[(n_front > 0) & (n_front < 3)], front[(n_front > 0) & (n_front < 3)]):
+        crossing = (n_front > 0) & (n_front < 3)
+        for tri, f in zip(P[crossing], front[crossing]):
             poly = []  # Sutherland-Hodgman against z = near
             for i in range(3):
                 a, b = tri[i], tri[(i + 1) % 3]
@@ -182,15 +187,16 @@ class ArmOcclusion:
             out += [np.stack([poly[0], poly[k], poly[k + 1]])[None] for k in range(1, len(poly) - 1)]
         return np.concatenate(out) if len(out) > 1 else whole
 
-    def _arm_depth(self, tris: np.ndarray) -> np.ndarray:
-        """Nearest arm depth [m] at each grid pixel ``(h·w,)`` (inf where none)."""
-        depth = np.full(self.h * self.w, np.inf)
+    @staticmethod
+    def _arm_depth(tris: np.ndarray, g: "_Grid") -> np.ndarray:
+        """Nearest arm depth [m] at each pixel of grid ``g`` ``(h·w,)`` (inf where none)."""
+        depth = np.full(g.h * g.w, np.inf)
         if len(tris) == 0:
             return depth
         z = tris[..., 2]
-        uv = np.stack([self.fx * tris[..., 0] / z + self.cx, self.fy * tris[..., 1] / z + self.cy], -1)  # (T, 3, 2)
+        uv = np.stack([g.fx * tris[..., 0] / z + g.cx, g.fy * tris[..., 1] / z + g.cy], -1)  # (T, 3, 2)
         lo, hi = uv.min(1), uv.max(1)
-        keep = (hi[:, 0] >= 0) & (lo[:, 0] <= self.w) & (hi[:, 1] >= 0) & (lo[:, 1] <= self.h)
+        keep = (hi[:, 0] >= 0) & (lo[:, 0] <= g.w) & (hi[:, 1] >= 0) & (lo[:, 1] <= g.h)
         uv, z = uv[keep], z[keep]
         a, b, c = uv[:, 0], uv[:, 1], uv[:, 2]
         area = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
@@ -201,11 +207,11 @@ class ArmOcclusion:
             sl = slice(s, s + 256)
             u0, v0 = np.floor(np.minimum(np.minimum(a[sl], b[sl]), c[sl]).min(0)).astype(int)
             u1, v1 = np.ceil(np.maximum(np.maximum(a[sl], b[sl]), c[sl]).max(0)).astype(int)
-            u0, v0, u1, v1 = max(u0, 0), max(v0, 0), min(u1, self.w), min(v1, self.h)
+            u0, v0, u1, v1 = max(u0, 0), max(v0, 0), min(u1, g.w), min(v1, g.h)
             if u0 >= u1 or v0 >= v1:
                 continue
-            index = (np.arange(v0, v1)[:, None] * self.w + np.arange(u0, u1)[None, :]).ravel()
-            px = self._pixels[index]
+            index = (np.arange(v0, v1)[:, None] * g.w + np.arange(u0, u1)[None, :]).ravel()
+            px = g.pixels[index]
 
             def edge(p0, p1):
                 return ((p1[None, :, 0] - p0[None, :, 0]) * (px[:, None, 1] - p0[None, :, 1])
@@ -221,36 +227,69 @@ class ArmOcclusion:
             depth[index] = np.minimum(depth[index], d)
         return depth
 
-    def _object_depth(self, camera_to_world: np.ndarray) -> np.ndarray:
-        """Nearest object depth [m] at each grid pixel ``(h·w,)`` (inf where none)."""
+    def _object_depth(self, camera_to_world: np.ndarray, g: "_Grid") -> np.ndarray:
+        """Nearest object depth [m] at each pixel of grid ``g`` ``(h·w,)`` (inf where none)."""
         T = np.linalg.inv(np.asarray(camera_to_world, float))
         P = self._object_world @ T[:3, :3].T + T[:3, 3]
         P = P[P[:, 2] >= self.near]
-        u = np.floor(self.fx * P[:, 0] / P[:, 2] + self.cx).astype(int)
-        v = np.floor(self.fy * P[:, 1] / P[:, 2] + self.cy).astype(int)
-        ok = (u >= 0) & (u < self.w) & (v >= 0) & (v < self.h)
-        depth = np.full(self.h * self.w, np.inf)
-        np.minimum.at(depth, v[ok] * self.w + u[ok], P[ok, 2])
+        u = np.floor(g.fx * P[:, 0] / P[:, 2] + g.cx).astype(int)
+        v = np.floor(g.fy * P[:, 1] / P[:, 2] + g.cy).astype(int)
+        ok = (u >= 0) & (u < g.w) & (v >= 0) & (v < g.h)
+        depth = np.full(g.h * g.w, np.inf)
+        np.minimum.at(depth, v[ok] * g.w + u[ok], P[ok, 2])
         return depth
 
     # ------------------------------------------------------------------ verbs
+    def arm_masks(self, q: np.ndarray, camera_to_world: np.ndarray, resolution: tuple[int, int]) -> np.ndarray:
+        """``(M, h, w)`` bool: the pixels of a ``resolution`` grid (the camera's image
+        scaled to it, tested at pixel centres) the arm covers, for configurations
+        ``q (M, nq)`` at camera poses ``camera_to_world (M, 4, 4)``."""
+        q = np.atleast_2d(np.asarray(q, float))
+        T = np.asarray(camera_to_world, float).reshape(-1, 4, 4)
+        g = self._grid(resolution)
+        if len(q) == 0:
+            return np.zeros((0, g.h, g.w), bool)
+        return np.stack([np.isfinite(self._arm_depth(self._camera_triangles(qi, Ti, g), g)).reshape(g.h, g.w)
+                         for qi, Ti in zip(q, T)])
+
     def masks(self, q: np.ndarray, camera_to_world: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """``(arm, object)`` bool masks ``(h, w)``: pixels the arm covers, and the object's
         pixels the arm does not hide. ``camera_to_world`` defaults to the FK pose at ``q``."""
         T = self.robot.camera_pose(q) if camera_to_world is None else np.asarray(camera_to_world, float)
-        arm = self._arm_depth(self._camera_triangles(q, T))
-        obj = self._object_depth(T)
-        shape = (self.h, self.w)
-        return np.isfinite(arm).reshape(shape), (np.isfinite(obj) & ~(arm < obj)).reshape(shape)
+        g = self._grid(self.resolution)
+        arm = self._arm_depth(self._camera_triangles(q, T, g), g)
+        obj = self._object_depth(T, g)
+        return np.isfinite(arm).reshape(g.h, g.w), (np.isfinite(obj) & ~(arm < obj)).reshape(g.h, g.w)
 
     def measure(self, q: np.ndarray, camera_to_world: np.ndarray | None = None) -> Occlusion:
         """The arm's shares of the view from ``q`` (``camera_to_world`` defaults to its FK pose)."""
         T = self.robot.camera_pose(q) if camera_to_world is None else np.asarray(camera_to_world, float)
-        arm = self._arm_depth(self._camera_triangles(q, T))
-        obj = self._object_depth(T)
+        g = self._grid(self.resolution)
+        arm = self._arm_depth(self._camera_triangles(q, T, g), g)
+        obj = self._object_depth(T, g)
         seen = np.isfinite(obj)
         hidden = float(np.mean(arm[seen] < obj[seen])) if seen.any() else 0.0
         return Occlusion(float(np.mean(np.isfinite(arm))), hidden)
+
+
+@dataclass(frozen=True, eq=False)
+class _Grid:
+    """A pixel grid ``(h, w)``: the camera's intrinsics scaled to it, and its pixel centres ``(h·w, 2)``."""
+
+    h: int
+    w: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    pixels: np.ndarray
+
+    @classmethod
+    def of(cls, K: Intrinsics, resolution: tuple[int, int]) -> "_Grid":
+        h, w = resolution
+        sx, sy = w / K.width, h / K.height
+        v, u = np.mgrid[0:h, 0:w]
+        return cls(h, w, K.fx * sx, K.fy * sy, K.cx * sx, K.cy * sy, np.stack([u.ravel() + 0.5, v.ravel() + 0.5], -1))
 
 
 def drop_occluded(candidates: list, occlusion: ArmOcclusion, max_hidden: float | None = None,

@@ -284,12 +284,18 @@ class Mission:
             _check_device(device)
 
             self.renderer = Renderer(load_model(config.model, device=device), device=device)
-        self.planner = make_planner(config.planner, self.hemisphere, self.renderer)
+        self._occlusion = None  # ArmOcclusion: the arm's share of a candidate view, built when a key asks for it
+        p = config.planner
+        if (p.strategy == "uncertainty" and p.utility_without_arm) or p.max_arm_fraction is not None \
+                or p.max_arm_image_fraction is not None:
+            from .arm_occlusion import ArmOcclusion
+
+            self._occlusion = ArmOcclusion(self.robot, self.scene, self.intrinsics, self.camera.near)
+        self.planner = make_planner(config.planner, self.hemisphere, self.renderer, self._occlusion)
         if not resume and RunRecorder.holds_run(run_dir):
             raise ArmNbvError(f"{run_dir} already holds a run: resume it (arm-nbv run --resume {run_dir}) "
                               "or write elsewhere")
         self.world = None
-        self._occlusion = None  # ArmOcclusion, built on first use (max_arm_fraction)
         self.q_now = self.robot.home.copy()
         if gui:
             self._world()  # a missing display fails here, before anything is written
@@ -475,11 +481,9 @@ class Mission:
                                f"({dict(counts)}); widen the hemisphere's elevation band or max_angle_deg")
         arm_seen: dict = {}
         if cfg.max_arm_fraction is not None or cfg.max_arm_image_fraction is not None:
-            from .arm_occlusion import ArmOcclusion, drop_occluded
+            from .arm_occlusion import drop_occluded
 
             t = time.perf_counter()
-            if self._occlusion is None:
-                self._occlusion = ArmOcclusion(self.robot, self.scene, self.intrinsics, self.camera.near)
             reachable, arm_seen = drop_occluded(reachable, self._occlusion, cfg.max_arm_fraction,
                                                 cfg.max_arm_image_fraction)
             timings["reach_s"] += time.perf_counter() - t

@@ -98,6 +98,9 @@ class PlannerConfig:
     max_arm_image_fraction: float | None = None
     """The same for the share of the image the arm would cover, wherever it falls (0 asks
     for views without the arm); null keeps all."""
+    utility_without_arm: bool = True
+    """``uncertainty``: leave the rays the arm would cover (by FK and projection) out of
+    each candidate's utility; false averages over every ray, the arm's too."""
     save_uncertainty: bool = True
     """Render and save the uncertainty map of each chosen view (the ``uncertainty`` strategy
     has it anyway; the others pay one extra rendering per step)."""
@@ -279,18 +282,30 @@ class UncertaintyPlanner:
         hemisphere: The scene's :class:`~arm_nbv.views.Hemisphere`; its centre and radius
             normalise the network's frame.
         config: The planner preset (``max_references``, ``resolution``).
+        occlusion: An :class:`arm_nbv.arm_occlusion.ArmOcclusion` of the arm; with
+            ``config.utility_without_arm`` the rays it covers at a candidate are left out
+            of the candidate's utility. None counts every ray.
     """
 
     name = "uncertainty"
 
-    def __init__(self, renderer, hemisphere, config: PlannerConfig):
+    def __init__(self, renderer, hemisphere, config: PlannerConfig, occlusion=None):
         self.renderer = renderer
         self.hemisphere = hemisphere
         self.config = config
+        self.occlusion = occlusion if config.utility_without_arm else None
 
     def select(self, candidates: Sequence, collection: Collection, rng: np.random.Generator,
                return_maps: bool = False) -> Ranking:
         from .scorer import rank_by_utility
+
+        arm_masks = None
+        if self.occlusion is not None and len(candidates):
+            qs = np.stack([np.asarray(c.q, float) for c in candidates])
+            poses = _poses_of(candidates)
+
+            def arm_masks(positions, grid):
+                return self.occlusion.arm_masks(qs[positions], poses[positions], grid)
 
         return rank_by_utility(
             self.renderer, collection.image_array, collection.pose_array, collection.intrinsics,
@@ -298,11 +313,13 @@ class UncertaintyPlanner:
             scene_radius=float(self.hemisphere.radius), max_references=self.config.max_references,
             resolution=self.config.resolution, rays_per_view=self.config.rays_per_view, steps=self.config.steps,
             return_maps=return_maps, prescreen_rays=self.config.prescreen_rays, refine_top=self.config.refine_top,
+            arm_masks=arm_masks,
         )
 
 
-def make_planner(config: PlannerConfig, hemisphere, renderer=None):
-    """The strategy object of ``config``; ``uncertainty`` needs a ``renderer``."""
+def make_planner(config: PlannerConfig, hemisphere, renderer=None, occlusion=None):
+    """The strategy object of ``config``; ``uncertainty`` needs a ``renderer`` (and takes
+    the arm's ``occlusion``, :class:`UncertaintyPlanner`)."""
     if config.strategy == "random":
         return RandomPlanner()
     if config.strategy == "max-view-distance":
@@ -310,5 +327,5 @@ def make_planner(config: PlannerConfig, hemisphere, renderer=None):
     if config.strategy == "uncertainty":
         if renderer is None:
             raise ArmNbvError("the 'uncertainty' planner needs the renderer (arm_nbv.nn.Renderer)")
-        return UncertaintyPlanner(renderer, hemisphere, config)
+        return UncertaintyPlanner(renderer, hemisphere, config, occlusion)
     raise ArmNbvError(f"unknown strategy '{config.strategy}'; known: {', '.join(STRATEGIES)}")

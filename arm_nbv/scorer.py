@@ -25,6 +25,7 @@ this class uses, so both make the same choice on the same inputs.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -56,7 +57,7 @@ def rank_by_utility(renderer, images: np.ndarray, camera_to_world: np.ndarray, i
                     candidate_poses: np.ndarray, *, scene_center: np.ndarray | None, scene_radius: float | None,
                     max_references: int = 5, resolution: tuple[int, int] = (60, 60), rays_per_view: int | None = 144,
                     steps: int | None = None, return_maps: bool = False, prescreen_rays: int | None = None,
-                    refine_top: int = 10) -> Ranking:
+                    refine_top: int = 10, arm_masks=None) -> Ranking:
     """Rank ``candidate_poses (M, 4, 4)`` by utility, highest first.
 
     The references ``images (N, H, W, 3)`` at ``camera_to_world (N, 4, 4)`` are encoded
@@ -71,31 +72,53 @@ def rank_by_utility(renderer, images: np.ndarray, camera_to_world: np.ndarray, i
     the ``refine_top`` best of that coarse pass are scored again with ``rays_per_view``;
     those come first in the ranking (by their fine utility), the others follow by their
     coarse one. The winner is thus always chosen on the fine estimate.
+
+    ``arm_masks(positions, (h, w))`` (None: no arm), given positions in
+    ``candidate_poses`` and the size of the ray grid, returns ``(len(positions), h, w)``
+    bool, the rays the arm would cover in each candidate's image
+    (:meth:`arm_nbv.arm_occlusion.ArmOcclusion.arm_masks`): those rays are left out of the
+    candidate's mean (a candidate the arm covers wholly scores 0).
     """
     t0 = time.perf_counter()
     M = len(candidate_poses)
     if M == 0:
         return Ranking((), np.zeros(0), "utility", None, 0.0)
     encoded = renderer.encode(images, camera_to_world, intrinsics, scene_center=scene_center, scene_radius=scene_radius)
-    def utilities(poses, rays):
-        return np.asarray(renderer.utility(encoded, poses, max_references=max_references, rays_per_view=rays,
-                                           resolution=tuple(resolution), steps=steps), dtype=float)
+    def utilities(positions, rays):
+        poses = candidate_poses[positions]
+        if arm_masks is None:
+            return np.asarray(renderer.utility(encoded, poses, max_references=max_references, rays_per_view=rays,
+                                               resolution=tuple(resolution), steps=steps), dtype=float)
+        grid = _ray_grid(rays, resolution)
+        unc = renderer.render(encoded, poses, grid, max_references=max_references, steps=steps).uncertainty
+        off_arm = ~np.asarray(arm_masks(positions, grid), bool)
+        return np.array([float(u[k].mean()) if k.any() else 0.0 for u, k in zip(unc, off_arm)])
 
     refined = np.ones(M, dtype=bool)
     if prescreen_rays is not None and M > refine_top:
-        utility = utilities(candidate_poses, prescreen_rays)
+        utility = utilities(np.arange(M), prescreen_rays)
         top = np.lexsort((np.arange(M), -utility))[:refine_top]
-        utility[top] = utilities(candidate_poses[top], rays_per_view)
+        utility[top] = utilities(top, rays_per_view)
         refined[:] = False
         refined[top] = True
     else:
-        utility = utilities(candidate_poses, rays_per_view)
+        utility = utilities(np.arange(M), rays_per_view)
     maps = None
     if return_maps:
         maps = renderer.render(encoded, candidate_poses, tuple(resolution), max_references=max_references,
                                steps=steps).uncertainty
     order = tuple(int(i) for i in np.lexsort((np.arange(M), -utility, ~refined)))  # refined first, then by utility
     return Ranking(order, utility, "utility", maps, time.perf_counter() - t0)
+
+
+def _ray_grid(rays_per_view: int | None, resolution: tuple[int, int]) -> tuple[int, int]:
+    """The ``(h, w)`` grid of about ``rays_per_view`` rays that
+    :meth:`arm_nbv.nn.Renderer.utility` averages over a ``resolution`` view (all of it for None)."""
+    h, w = int(resolution[0]), int(resolution[1])
+    if rays_per_view is None:
+        return h, w
+    w_s = max(1, min(w, round(math.sqrt(rays_per_view * w / h))))
+    return max(1, min(h, round(rays_per_view / w_s))), w_s
 
 
 @dataclass(frozen=True)

@@ -95,3 +95,47 @@ def test_drop_occluded_keeps_the_candidates_within_the_shares():
     assert drop_occluded(cands, occ)[0] == cands  # no bound: every candidate
     kept, _ = drop_occluded(cands[:1] + cands[3:], occ, 0.1)  # none qualifies: the least hidden alone
     assert [c.index for c in kept] == [3]
+
+
+def test_utility_leaves_the_arms_rays_out():
+    """rank_by_utility with arm masks: nothing masked is the plain utility (the same ray
+    grid); half the grid masked is the mean over the other half of the rendered grid."""
+    from arm_nbv.camera import Intrinsics
+    from arm_nbv.nn import Renderer, load_model
+    from arm_nbv.scorer import _ray_grid, rank_by_utility
+    from arm_nbv.views import Hemisphere, sample_global
+
+    hemi = Hemisphere(center=np.array([0.45, 0.0, 0.1]), radius=0.4, min_elevation_deg=15.0, max_elevation_deg=90.0)
+    rng = np.random.default_rng(3)
+    refs = sample_global(hemi, 3, rng)
+    cands = sample_global(hemi, 5, rng)
+    K = Intrinsics.from_fov(32, 32, 50.0)
+    v, u = np.mgrid[0:32, 0:32] / 32.0
+    images = np.stack([np.stack([u, v, 0.5 * (u + v) * (k + 1) / 3], -1) for k in range(3)]).astype(np.float32)
+    renderer = Renderer(load_model(None))
+    args = dict(scene_center=hemi.center, scene_radius=hemi.radius, max_references=2, resolution=(12, 12),
+                rays_per_view=36, prescreen_rays=None)
+    plain = rank_by_utility(renderer, images, refs, K, cands, **args)
+    grid = _ray_grid(36, (12, 12))
+    assert grid == (6, 6)
+    calls = []
+
+    def nothing(positions, shape):
+        calls.append((tuple(positions), shape))
+        return np.zeros((len(positions), *shape), bool)
+
+    none_masked = rank_by_utility(renderer, images, refs, K, cands, arm_masks=nothing, **args)
+    np.testing.assert_allclose(none_masked.scores, plain.scores, rtol=1e-5, atol=1e-7)
+    assert calls == [(tuple(range(5)), (6, 6))]
+
+    def left_half(positions, shape):
+        m = np.zeros((len(positions), *shape), bool)
+        m[:, :, : shape[1] // 2] = True
+        m[-1] = True  # the arm fills the last candidate's view
+        return m
+
+    halved = rank_by_utility(renderer, images, refs, K, cands, arm_masks=left_half, **args)
+    unc = renderer.render(renderer.encode(images, refs, K, scene_center=hemi.center, scene_radius=hemi.radius),
+                          cands, grid, max_references=2).uncertainty
+    np.testing.assert_allclose(halved.scores[:-1], unc[:-1, :, 3:].reshape(4, -1).mean(1), rtol=1e-5, atol=1e-7)
+    assert halved.scores[-1] == 0.0 and halved.order[-1] == 4
