@@ -139,7 +139,14 @@ class ArmOcclusion:
         self.intrinsics = intrinsics
         self.resolution = (int(resolution[0]), int(resolution[1]))
         self._grids: dict[tuple[int, int], _Grid] = {}
-        self._triangles = _arm_triangles(robot)
+        triangles = _arm_triangles(robot)
+        # geometry on the camera's own joint is rigid with it: the same triangles in every view
+        cam_frame = robot.model.frames[robot.camera_frame_id]
+        joint_to_camera = np.linalg.inv(cam_frame.placement.homogeneous)
+        rigid = [t for j, t in triangles if j == cam_frame.parentJoint]
+        self._rigid = self._clip(np.concatenate(rigid) @ joint_to_camera[:3, :3].T + joint_to_camera[:3, 3]) \
+            if rigid else np.zeros((0, 3, 3))
+        self._triangles = [(j, t) for j, t in triangles if j != cam_frame.parentJoint]
         unit = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], float)
         self._corners = [t.reshape(-1, 3).min(0) + unit * np.ptp(t.reshape(-1, 3), 0) for _, t in self._triangles]
         self._object_world = _object_points(scene, spacing) if scene is not None else np.zeros((0, 3))
@@ -168,7 +175,12 @@ class ArmOcclusion:
                     or np.all(y < -g.cy * z / g.fy) or np.all(y > (g.h - g.cy) * z / g.fy)):
                 continue
             tris.append(t @ M[:3, :3].T + M[:3, 3])
-        P = np.concatenate(tris) if tris else np.zeros((0, 3, 3))
+        moving = self._clip(np.concatenate(tris)) if tris else np.zeros((0, 3, 3))
+        return np.concatenate([self._rigid, moving]) if len(self._rigid) else moving
+
+    def _clip(self, P: np.ndarray) -> np.ndarray:
+        """Triangles ``(T, 3, 3)`` in the camera frame cut by the near plane: those wholly
+        in front kept, those across it clipped (into one or two triangles)."""
         front = P[..., 2] >= self.near
         n_front = front.sum(1)
         whole = P[n_front == 3]
