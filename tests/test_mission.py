@@ -202,7 +202,8 @@ def test_help_names_every_option(capsys):
         cli.main(["run", "--help"])
     text = capsys.readouterr().out
     for opt in ("--robot", "--object", "--planner", "--budget", "--candidates", "--seed", "--out", "--gui", "--device",
-                "--resume", "--model", "--execution"):
+                "--resume", "--model", "--execution", "--object-up", "--object-size", "--max-arm-fraction",
+                "--max-arm-image-fraction"):
         assert opt in text
 
 

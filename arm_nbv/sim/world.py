@@ -8,6 +8,7 @@ table and object parts, the same geometry the planner's coal model checks).
 * :meth:`World.capture` renders the wrist camera. Its pose is computed from PyBullet's
   link state of the tool frame times the YAML's ``tool_to_camera``; the image is rendered
   synchronously from that pose, so the image and the pose returned with it always agree.
+  The segmentation comes with it: the object's pixels and the arm's.
 * :meth:`World.execute` follows a trajectory that :func:`arm_nbv.motion.check` accepted,
   either kinematically (joint states set sample by sample at the simulation rate) or with
   physics (``POSITION_CONTROL`` motors stepped at the simulation rate, gravity on), and
