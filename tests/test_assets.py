@@ -205,3 +205,20 @@ def test_unreadable_and_faceless_meshes_name_file_and_reason(tmp_path):
     trimesh.PointCloud(np.random.default_rng(1).random((50, 3))).export(cloud)
     with pytest.raises(AssetError, match=r"cloud\.ply: the mesh has no faces \(trimesh read a PointCloud\)"):
         sc.load_scene(str(cloud))
+
+
+@pytest.mark.parametrize("ext", ["obj", "glb"])
+def test_texture_coordinates_keep_their_orientation(tmp_path, client, ext):
+    """A texture red above, blue below, sampled near its top (v = 0.9, OBJ's convention):
+    the mesh must come out red from either format (glTF counts v from the top)."""
+    image = np.zeros((16, 16, 3), np.uint8)
+    image[:8], image[8:] = RED_TEXTURE, BLUE
+    m = trimesh.creation.box((1.0, 1.0, 1.0))
+    m.visual = trimesh.visual.TextureVisuals(uv=np.tile([0.5, 0.9], (len(m.vertices), 1)),
+                                             material=trimesh.visual.material.SimpleMaterial(image=Image.fromarray(image)))
+    path = tmp_path / f"box.{ext}"
+    m.export(path)
+    s = sc.load_scene(str(path), up="z")
+    (colour, n), = _render_parts(client, s)
+    assert n > 300
+    np.testing.assert_allclose(_chroma(colour), _chroma(RED_TEXTURE), atol=0.03)
