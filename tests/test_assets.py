@@ -112,9 +112,13 @@ def test_pieces_together_are_the_source_triangles_and_collide(tmp_path, client):
     bodies = load_into(client, s, furniture=False)
     for body in bodies.part_bodies:  # the collision shape is the piece's own mesh
         assert p.getCollisionShapeData(body, -1, physicsClientId=client)[0][2] == p.GEOM_MESH
-    # the planner's obstacles are the same files
+    # the planner's obstacles are the same files, and coal reads them
     obstacles = s.obstacles[len(s.static_boxes):]
     assert [o.path for o in obstacles] == [part.path for part in s.parts]
+    from arm_nbv.robot import Robot
+
+    robot = Robot("ur5")
+    assert robot.collision_checker(s.obstacles).is_free(robot.home)
     # written once: a second load reads the cache
     assert assets._convert(str(path), assets._read(str(path), assets._stamp(str(path)))) == pieces
 
