@@ -77,6 +77,10 @@ class MissionConfig:
     """Robot preset name (``robots/``) or YAML path."""
     object: str = "car"
     """Object or scene name (``sim/objects/``), ``random:NNN``, or a mesh/URDF path."""
+    object_up: Literal["z", "y", "x"] | None = None
+    """The object file's up axis (:attr:`arm_nbv.scene.ObjectSpec.up`); null keeps the scene's."""
+    object_size: float | None = None
+    """Bounding-sphere diameter [m] the object is scaled to; null keeps the scene's."""
     planner: PlannerConfig = field(default_factory=lambda: load_planner_config("uncertainty"))
     """The NBV planner preset, with any overrides applied."""
     seed: int = 0
@@ -221,6 +225,19 @@ def _summarise_check(report) -> dict:
     return out
 
 
+def _mean_off_arm(u_map: np.ndarray, arm_mask: np.ndarray | None) -> float | None:
+    """Mean of an uncertainty map ``(h, w)`` over the pixels no arm pixel of the capture's
+    ``arm_mask (H, W)`` falls in; None when the arm covers them all."""
+    u = np.asarray(u_map, float)
+    if arm_mask is None or not np.any(arm_mask):
+        return float(u.mean())
+    import cv2
+
+    h, w = u.shape
+    covered = cv2.resize(np.asarray(arm_mask, np.float32), (w, h), interpolation=cv2.INTER_AREA) > 0
+    return float(u[~covered].mean()) if (~covered).any() else None
+
+
 def _file_sha1(path: str) -> str | None:
     import hashlib
 
@@ -272,7 +289,7 @@ class Mission:
         self.device = device
         # Everything that can reject user input first, before a directory is written.
         self.robot = Robot(config.robot)
-        self.scene = load_scene(config.object)
+        self.scene = load_scene(config.object, up=config.object_up, size=config.object_size)
         from .sim.world import load_execution_settings
 
         self.execution_settings = load_execution_settings()
@@ -296,7 +313,14 @@ class Mission:
             _check_device(device)
 
             self.renderer = Renderer(load_model(config.model, device=device), device=device)
-        self.planner = make_planner(config.planner, self.hemisphere, self.renderer)
+        self._occlusion = None  # ArmOcclusion: the arm's share of a candidate view, built when a key asks for it
+        p = config.planner
+        if (p.strategy == "uncertainty" and p.utility_without_arm) or p.max_arm_fraction is not None \
+                or p.max_arm_image_fraction is not None:
+            from .arm_occlusion import ArmOcclusion
+
+            self._occlusion = ArmOcclusion(self.robot, self.scene, self.intrinsics, self.camera.near)
+        self.planner = make_planner(config.planner, self.hemisphere, self.renderer, self._occlusion)
         if not resume and RunRecorder.holds_run(run_dir):
             raise ArmNbvError(f"{run_dir} already holds a run: resume it (arm-nbv run --resume {run_dir}) "
                               "or write elsewhere")
@@ -496,6 +520,14 @@ class Mission:
             counts = Counter(v.reason.name for v in verdicts)
             raise MissionError(k, str(self.run_dir), f"none of {len(verdicts)} sampled candidates is reachable "
                                f"({dict(counts)}); widen the hemisphere's elevation band or max_angle_deg")
+        arm_seen: dict = {}
+        if cfg.max_arm_fraction is not None or cfg.max_arm_image_fraction is not None:
+            from .arm_occlusion import drop_occluded
+
+            t = time.perf_counter()
+            reachable, arm_seen = drop_occluded(reachable, self._occlusion, cfg.max_arm_fraction,
+                                                cfg.max_arm_image_fraction)
+            timings["reach_s"] += time.perf_counter() - t
 
         t = time.perf_counter()
         if kind == "initial":
@@ -575,7 +607,7 @@ class Mission:
             log.warning("step %d: camera %.4f m / %.4f rad from the chosen view", k, pos_err, ang_err)
         rec = self.recorder
         files = {"image": rec.write_image(k, cap.rgb), "depth": rec.write_depth(k, cap.depth),
-                 "trajectory": rec.write_trajectory(k, trajectory)}
+                 "mask": rec.write_mask(k, cap.mask, cap.arm_mask), "trajectory": rec.write_trajectory(k, trajectory)}
         if u_map is not None:
             files["uncertainty"] = rec.write_uncertainty(k, u_map)
         if third is not None:
@@ -584,19 +616,25 @@ class Mission:
             files["motion_frames"] = frames
         score = float(ranking.scores[pos])
         utility = score if ranking.score_name == "utility" else (float(u_map.mean()) if u_map is not None else None)
+        utility_without_arm = _mean_off_arm(u_map, cap.arm_mask) if u_map is not None else None
         record = {
             "step": k, "kind": kind, "planner": cfg.strategy if kind == "planned" else "random",
             "n_sampled": len(poses), "n_reachable": sum(v.reachable for v in verdicts),
             "reasons": dict(Counter(v.reason.name for v in verdicts)),
-            "candidates": [self._candidate_record(v, ranking, reachable) for v in verdicts],
+            "candidates": [{**self._candidate_record(v, ranking, reachable),
+                            **({"arm_hidden": arm_seen[v.index].hidden_fraction,
+                                "arm_in_image": arm_seen[v.index].arm_fraction} if v.index in arm_seen else {})}
+                           for v in verdicts],
             "score_name": ranking.score_name,
             "ranking": [reachable[i].index for i in ranking.order],
             "choice": {"candidate": cand.index, "rank": rank, "score": score, "utility": utility,
+                       "utility_without_arm": utility_without_arm,
                        "camera_to_world": cand.camera_to_world, "q": cand.q, "roll": cand.roll},
             "motion": {"attempts": attempts, "duration_s": float(trajectory.duration)},
             "q_start": self.q_now, "q_final": q_final,
             "camera_to_world": cap.camera_to_world,
             "pose_error_m": pos_err, "pose_error_rad": ang_err, "reached": bool(reached),
+            "arm_fraction": cap.arm_fraction,
             "camera_path": self._camera_path(trajectory),
             **files,
         }
@@ -632,8 +670,8 @@ class Mission:
         from .export import transforms_json
 
         steps = self.steps + ([extra] if extra is not None else [])
-        frames = [{"file_path": s["image"], "depth_file_path": s.get("depth"), "camera_to_world": s["camera_to_world"]}
-                  for s in steps]
+        frames = [{"file_path": s["image"], "depth_file_path": s.get("depth"), "mask_path": s.get("mask"),
+                   "camera_to_world": s["camera_to_world"]} for s in steps]
         self.recorder.write_json("transforms.json", transforms_json(
             self.intrinsics, frames, self.scene.object_center, self.scene.object_radius))
 
@@ -658,8 +696,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot", default=None,
                         help=f"robot preset ({', '.join(known_robots())}) or a robot YAML path (default: ur5)")
     parser.add_argument("--object", default=None,
-                        help=f"object preset ({', '.join(known_objects())}) or a path to an .obj, .stl or .urdf "
-                             "(default: car)")
+                        help=f"object preset ({', '.join(known_objects())}) or a path to a mesh (.obj, .stl, .ply, "
+                             ".off, .glb, .gltf) or .urdf (default: car)")
+    parser.add_argument("--object-up", choices=("z", "y", "x"), default=None,
+                        help="the object file's up axis (default: z; y for glTF)")
+    parser.add_argument("--object-size", type=float, default=None, metavar="M",
+                        help="scale the object to a bounding sphere of this diameter [m] (default: the scene's, 0.24)")
     parser.add_argument("--planner", default=None,
                         help=f"NBV planner preset ({', '.join(known_planners())}) or a planner YAML path "
                              "(default: uncertainty)")
@@ -669,6 +711,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="reachable candidates per planning step (default: the planner preset's, 50)")
     parser.add_argument("--initial-views", type=int, default=None,
                         help="random reachable views before planning (default: the planner preset's, 2)")
+    parser.add_argument("--max-arm-fraction", type=float, default=None, metavar="F",
+                        help="drop candidate views where the arm would hide more than this share of the object "
+                             "(default: the planner preset's, none)")
+    parser.add_argument("--max-arm-image-fraction", type=float, default=None, metavar="F",
+                        help="drop candidate views where the arm would cover more than this share of the image; "
+                             "0: views without the arm (default: the planner preset's, none)")
     parser.add_argument("--seed", type=int, default=None, help="seeds every random choice: same seed, same views (default: 0)")
     parser.add_argument("--out", metavar="DIR", default=None,
                         help="run directory; must not hold another run (default: "
@@ -707,7 +755,8 @@ def _default_out(cfg: MissionConfig) -> Path:
 
 
 RESUME_FLAGS = {"robot": "--robot", "object": "--object", "seed": "--seed", "motion": "--motion",
-                "execution": "--execution", "model": "--model", "noise_std": "--noise-std"}
+                "execution": "--execution", "model": "--model", "noise_std": "--noise-std",
+                "object_up": "--object-up", "object_size": "--object-size"}
 """Flags that set a :class:`MissionConfig` field: a resumed run keeps its own."""
 DEFAULTS = {"robot": "ur5", "object": "car", "planner": "uncertainty", "seed": 0, "motion": "motion",
             "execution": "kinematic"}
@@ -724,7 +773,9 @@ def _planner_from_args(args: argparse.Namespace) -> PlannerConfig:
         where = "--initial-views" if initial is not None else f"the planner preset's initial_views ({preset.source})"
         raise InputError("--budget", f"must be at least the {first} initial views ({where}), got {budget}")
     try:
-        return load_planner_config(name, budget=budget, candidates=candidates, initial_views=initial)
+        return load_planner_config(name, budget=budget, candidates=candidates, initial_views=initial,
+                                   max_arm_fraction=args.max_arm_fraction,
+                                   max_arm_image_fraction=args.max_arm_image_fraction)
     except ConfigError as exc:
         flag = next((f for k, f in (("budget", "--budget"), ("candidates", "--candidates"),
                                     ("initial_views", "--initial-views")) if k in exc.message), None)
@@ -741,6 +792,7 @@ def config_from_args(args: argparse.Namespace) -> MissionConfig:
            ("robot", "object", "motion", "execution")}
     try:
         return MissionConfig(planner=planner, seed=seed, model=args.model, noise_std=args.noise_std,
+                             object_up=args.object_up, object_size=args.object_size,
                              gif=not args.no_gif, summary=not args.no_summary, **get)
     except ValueError as exc:
         raise ConfigError("command line", None, str(exc)) from None
@@ -768,7 +820,8 @@ def resumed_config(run_dir: Path, args: argparse.Namespace) -> MissionConfig:
     if args.planner is not None and args.planner not in (cfg.planner.name, cfg.planner.source):
         raise InputError("--planner", f"{args.planner!r} conflicts with the run's config.yaml ({cfg.planner.name!r}): "
                          "a resumed run keeps its planner; drop --planner")
-    for key, flag in (("candidates", "--candidates"), ("initial_views", "--initial-views")):
+    for key, flag in (("candidates", "--candidates"), ("initial_views", "--initial-views"),
+                      ("max_arm_fraction", "--max-arm-fraction"), ("max_arm_image_fraction", "--max-arm-image-fraction")):
         given = getattr(args, key)
         if given is not None and given != getattr(cfg.planner, key):
             raise InputError(flag, f"{given} conflicts with the run's config.yaml ({getattr(cfg.planner, key)}); "
@@ -802,7 +855,7 @@ def _format_summary(summary: MissionSummary) -> str:
         lines.append(f"  {st:<10}{med[st]:>17.3f}{tot[st]:>11.2f}")
     lines.append(f"  {'plan_step':<10}{med['plan_step']:>17.3f}   (sample + reach + score + motion, planned views)")
     root = summary.run_dir
-    lines.append(f"results in {root}/: images/, depth/, uncertainty/, trajectories/, steps.jsonl, transforms.json"
+    lines.append(f"results in {root}/: images/, depth/, masks/, uncertainty/, trajectories/, steps.jsonl, transforms.json"
                  + (", summary.png" if (root / "summary.png").exists() else "")
                  + (", mission.gif" if (root / "mission.gif").exists() else ""))
     return "\n".join(lines)

@@ -8,6 +8,7 @@ table and object parts, the same geometry the planner's coal model checks).
 * :meth:`World.capture` renders the wrist camera. Its pose is computed from PyBullet's
   link state of the tool frame times the YAML's ``tool_to_camera``; the image is rendered
   synchronously from that pose, so the image and the pose returned with it always agree.
+  The segmentation comes with it: the object's pixels and the arm's.
 * :meth:`World.execute` follows a trajectory that :func:`arm_nbv.motion.check` accepted,
   either kinematically (joint states set sample by sample at the simulation rate) or with
   physics (``POSITION_CONTROL`` motors stepped at the simulation rate, gravity on), and
@@ -130,6 +131,8 @@ class Capture:
         camera_to_world: 4×4, OpenCV axes, from the simulator's link state.
         intrinsics: The camera's intrinsics.
         q: ``(nq,)`` joint configuration [rad] of the robot at the capture.
+        arm_mask: ``(H, W)`` bool, pixels showing the arm or its camera housing
+            (segmentation; all false when :meth:`World.robot_in_view` ruled the arm out).
     """
 
     rgb: np.ndarray
@@ -138,6 +141,12 @@ class Capture:
     camera_to_world: np.ndarray
     intrinsics: Intrinsics
     q: np.ndarray
+    arm_mask: np.ndarray | None = None
+
+    @property
+    def arm_fraction(self) -> float:
+        """Share of the image's pixels that show the arm."""
+        return float(np.mean(self.arm_mask)) if self.arm_mask is not None else 0.0
 
 
 class ExecutionStatus(enum.Enum):
@@ -579,7 +588,10 @@ class World:
         if self.noise_std > 0:
             rgb = np.clip(rgb + self.rng.normal(0.0, self.noise_std, rgb.shape), 0.0, 1.0).astype(np.float32)
         mask = np.isin(seg, bodies.object_ids)
-        return Capture(rgb, depth, mask, camera_to_world, self.intrinsics, self.configuration())
+        arm = (seg == self.robot_id) if client == self.client_id else np.zeros(seg.shape, bool)
+        if client == self.client_id and self._housing_id is not None:
+            arm |= seg == self._housing_id
+        return Capture(rgb, depth, mask, camera_to_world, self.intrinsics, self.configuration(), arm)
 
     def third_person_image(self, width: int = 480, height: int = 360, fov_deg: float = 50.0) -> np.ndarray:
         """An ``(height, width, 3)`` float32 image from a fixed camera beside the scene that
