@@ -24,8 +24,10 @@ import numpy as np
 import torch
 
 from ..camera import Intrinsics, invert_pose, rays
+from .backends import Backend
 from .checkpoint import load_model
 from .loss import sample_colour
+from .march import FeatureTable, MarchInputs, feature_table
 from .network import References, UncertaintyNetwork
 
 log = logging.getLogger(__name__)
@@ -61,6 +63,8 @@ class EncodedReferences:
         camera_to_world: ``(N, 4, 4)`` the reference poses as given (world frame) [m].
         source_intrinsics: the intrinsics of the given images.
         scene_center: ``(3,)`` [m]; scene_radius [m].
+        table: the sampling maps and images as the fast backends read them
+            (:func:`arm_nbv.nn.march.feature_table`); built from ``features`` when None.
     """
 
     features: torch.Tensor
@@ -71,9 +75,31 @@ class EncodedReferences:
     source_intrinsics: Intrinsics
     scene_center: np.ndarray
     scene_radius: float
+    table: FeatureTable | None = None
 
     def __len__(self) -> int:
         return int(self.features.shape[0])
+
+    def feature_table(self) -> FeatureTable:
+        """:attr:`table`, built (once) from the maps when it was not given."""
+        if self.table is None:
+            object.__setattr__(self, "table", feature_table(self.features, self.rgb))
+        return self.table
+
+    def extended(self, other: "EncodedReferences") -> "EncodedReferences":
+        """These references followed by ``other``'s, encoded in the same scene frame."""
+        if not (np.allclose(other.scene_center, self.scene_center) and other.scene_radius == self.scene_radius):
+            raise ValueError("references encoded in different scene frames cannot be joined: encode them with the "
+                             "same scene_center and scene_radius")
+        if other.source_intrinsics != self.source_intrinsics:
+            raise ValueError("references taken with different intrinsics cannot be joined")
+        return EncodedReferences(
+            features=torch.cat([self.features, other.features]), rgb=torch.cat([self.rgb, other.rgb]),
+            world_to_camera=torch.cat([self.world_to_camera, other.world_to_camera]),
+            intrinsics=torch.cat([self.intrinsics, other.intrinsics]),
+            camera_to_world=np.concatenate([self.camera_to_world, other.camera_to_world]),
+            source_intrinsics=self.source_intrinsics, scene_center=self.scene_center,
+            scene_radius=self.scene_radius, table=self.feature_table().extended(other.feature_table()))
 
 
 def estimate_scene(camera_to_world: np.ndarray) -> tuple[np.ndarray, float]:
@@ -147,13 +173,25 @@ class Renderer:
         model: the network; None loads the shipped default.
         device: torch device (CPU by default).
         chunk_rays: rays × references evaluated together (bounds memory).
+        backend: the runtime of the march (:mod:`arm_nbv.nn.backends`); None or
+            ``"auto"`` takes the fastest installed one that agrees with ``"eager"``.
     """
 
     def __init__(self, model: UncertaintyNetwork | None = None, device: str | torch.device = "cpu",
-                 chunk_rays: int = 60_000):
+                 chunk_rays: int = 60_000, backend: str | None = None):
         self.device = torch.device(device)
         self.model = (model if model is not None else load_model(device=self.device)).to(self.device).eval()
         self.chunk_rays = int(chunk_rays)
+        name = backend
+        if type(self.model) is not UncertaintyNetwork or self.device.type != "cpu":
+            if backend not in (None, "auto", "eager"):
+                from .backends import resolve_backend
+
+                resolve_backend(backend)  # an unknown name is still an error
+                raise ValueError(f"backend '{backend}' runs an UncertaintyNetwork on the CPU; this renderer has a "
+                                 f"{type(self.model).__name__} on {self.device}: use backend='eager'")
+            name = "eager"
+        self.backend = Backend(name, self.model)
 
     @property
     def config(self):
@@ -195,7 +233,16 @@ class Renderer:
             world_to_camera=torch.as_tensor(w2c, dtype=torch.float32, device=self.device),
             intrinsics=torch.tensor([[k.fx, k.fy, k.cx, k.cy]] * len(poses), dtype=torch.float32, device=self.device),
             camera_to_world=poses, source_intrinsics=intrinsics, scene_center=center, scene_radius=radius,
+            table=feature_table(feats, rgb) if not self.backend.uses_references else None,
         )
+
+    def encode_more(self, encoded: EncodedReferences, images: np.ndarray,
+                    camera_to_world: np.ndarray) -> EncodedReferences:
+        """``encoded`` with ``images (n, H, W, 3)`` at ``camera_to_world (n, 4, 4)`` [m] added
+        (same camera and scene frame); only the new images are encoded."""
+        more = self.encode(images, camera_to_world, encoded.source_intrinsics, encoded.scene_center,
+                           encoded.scene_radius)
+        return encoded.extended(more)
 
     def _prepare_targets(self, encoded: "EncodedReferences", target_poses, resolution, intrinsics,
                          reference_indices, max_references):
@@ -291,7 +338,13 @@ class Renderer:
                 r1 = min(R, r0 + rays_per_chunk)
                 o = torch.from_numpy(all_o[v0:v1, r0:r1]).to(self.device)
                 d = torch.from_numpy(all_d[v0:v1, r0:r1]).to(self.device)
-                mu, logvar, t = self.model(o, d, refs, steps=steps)
+                if self.backend.uses_references:
+                    mu, logvar, t = self.model(o, d, refs, steps=steps)
+                else:
+                    inputs = MarchInputs(o, d, refs.rotation, refs.translation, refs.intrinsics, refs.mask,
+                                         refs.index)
+                    mu, logvar, t = self.backend.march(inputs, encoded.feature_table(),
+                                                       self.config.steps if steps is None else int(steps))
                 rgb, unc = sample_colour(mu, logvar, samples, gen)
                 rgb_out[v0:v1, r0:r1] = rgb.cpu().numpy()
                 unc_out[v0:v1, r0:r1] = unc.cpu().numpy()
