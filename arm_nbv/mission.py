@@ -504,8 +504,8 @@ class Mission:
         t = time.perf_counter()
         u_map = None
         if self.renderer is not None and cfg.save_uncertainty and len(self.collection):
-            encoded = self.renderer.encode(self.collection.image_array, self.collection.pose_array, self.intrinsics,
-                                           scene_center=self.hemisphere.center, scene_radius=self.hemisphere.radius)
+            # the features the ranking used: no image is encoded twice
+            encoded = self.collection.encoded(self.renderer, self.hemisphere.center, self.hemisphere.radius)
             u_map = self.renderer.render(encoded, cand.camera_to_world[None], tuple(cfg.map_resolution),
                                          max_references=cfg.max_references, steps=cfg.steps).uncertainty[0]
         timings["map_s"] = time.perf_counter() - t

@@ -23,7 +23,7 @@ from __future__ import annotations
 import logging
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
@@ -159,6 +159,7 @@ class Collection:
     intrinsics: Intrinsics
     images: list[np.ndarray] = field(default_factory=list)
     camera_to_world: list[np.ndarray] = field(default_factory=list)
+    _references: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def add(self, image: np.ndarray, camera_to_world: np.ndarray) -> None:
         image = np.asarray(image, np.float32)
@@ -180,6 +181,18 @@ class Collection:
     def pose_array(self) -> np.ndarray:
         """``(N, 4, 4)`` camera_to_world."""
         return np.stack(self.camera_to_world)
+
+    def encoded(self, renderer, scene_center, scene_radius: float):
+        """The images encoded by ``renderer`` (:class:`arm_nbv.nn.EncodedReferences`) in the
+        scene frame of ``scene_center`` [m] and ``scene_radius`` [m]: each image is encoded
+        once, when it is first asked for, and its features stay with the collection."""
+        from .nn import ReferenceCache
+
+        cache = self._references.get(id(renderer))
+        if cache is None or cache.renderer is not renderer:
+            cache = self._references[id(renderer)] = ReferenceCache(renderer)
+        return cache.encoded(self.images, self.pose_array, self.intrinsics, np.asarray(scene_center, float),
+                             float(scene_radius))
 
 
 @dataclass(frozen=True)
@@ -279,15 +292,22 @@ class UncertaintyPlanner:
 
     def select(self, candidates: Sequence, collection: Collection, rng: np.random.Generator,
                return_maps: bool = False) -> Ranking:
+        import time
+
         from .scorer import rank_by_utility
 
-        return rank_by_utility(
-            self.renderer, collection.image_array, collection.pose_array, collection.intrinsics,
-            _poses_of(candidates), scene_center=np.asarray(self.hemisphere.center, float),
-            scene_radius=float(self.hemisphere.radius), max_references=self.config.max_references,
+        t0 = time.perf_counter()
+        center, radius = np.asarray(self.hemisphere.center, float), float(self.hemisphere.radius)
+        encoded = collection.encoded(self.renderer, center, radius)  # only the images new since the last step
+        encode_s = time.perf_counter() - t0
+        ranking = rank_by_utility(
+            self.renderer, None, collection.pose_array, collection.intrinsics,
+            _poses_of(candidates), scene_center=center, scene_radius=radius, max_references=self.config.max_references,
             resolution=self.config.resolution, rays_per_view=self.config.rays_per_view, steps=self.config.steps,
             return_maps=return_maps, prescreen_rays=self.config.prescreen_rays, refine_top=self.config.refine_top,
+            encoded=encoded,
         )
+        return replace(ranking, score_s=ranking.score_s + encode_s)
 
 
 def make_planner(config: PlannerConfig, hemisphere, renderer=None):

@@ -18,6 +18,9 @@ Plain numpy in, plain frozen dataclasses out; no simulator, no CLI::
     best = result.best                       # the most uncertain reachable view
     best.q, best.utility, best.camera_to_world
 
+    scorer.add_image(image, camera_to_world)  # or one image at a time, each encoded once
+    result = scorer.score_next(candidate_poses, q_now)
+
 The mission's ``uncertainty`` planner ranks with :func:`rank_by_utility`, the function
 this class uses, so both make the same choice on the same inputs.
 """
@@ -56,7 +59,7 @@ def rank_by_utility(renderer, images: np.ndarray, camera_to_world: np.ndarray, i
                     candidate_poses: np.ndarray, *, scene_center: np.ndarray | None, scene_radius: float | None,
                     max_references: int = 5, resolution: tuple[int, int] = (60, 60), rays_per_view: int | None = 144,
                     steps: int | None = None, return_maps: bool = False, prescreen_rays: int | None = None,
-                    refine_top: int = 10) -> Ranking:
+                    refine_top: int = 10, encoded=None) -> Ranking:
     """Rank ``candidate_poses (M, 4, 4)`` by utility, highest first.
 
     The references ``images (N, H, W, 3)`` at ``camera_to_world (N, 4, 4)`` are encoded
@@ -71,12 +74,19 @@ def rank_by_utility(renderer, images: np.ndarray, camera_to_world: np.ndarray, i
     the ``refine_top`` best of that coarse pass are scored again with ``rays_per_view``;
     those come first in the ranking (by their fine utility), the others follow by their
     coarse one. The winner is thus always chosen on the fine estimate.
+
+    ``encoded``: the references already encoded (:class:`arm_nbv.nn.EncodedReferences` of
+    ``images``, e.g. from a :class:`arm_nbv.nn.ReferenceCache`); ``images`` are then not
+    encoded again.
     """
     t0 = time.perf_counter()
     M = len(candidate_poses)
     if M == 0:
         return Ranking((), np.zeros(0), "utility", None, 0.0)
-    encoded = renderer.encode(images, camera_to_world, intrinsics, scene_center=scene_center, scene_radius=scene_radius)
+    if encoded is None:
+        encoded = renderer.encode(images, camera_to_world, intrinsics, scene_center=scene_center,
+                                  scene_radius=scene_radius)
+
     def utilities(poses, rays):
         return np.asarray(renderer.utility(encoded, poses, max_references=max_references, rays_per_view=rays,
                                            resolution=tuple(resolution), steps=steps), dtype=float)
@@ -199,13 +209,16 @@ class ReachableViewScorer:
         refine_top: Candidates re-scored finely after the pre-screen.
         reach_options: :class:`arm_nbv.reach.ReachOptions` (None: the defaults).
         device: torch device of the network.
+        backend: Runtime of the renderer's march (:mod:`arm_nbv.nn.backends`); None or
+            ``"auto"``: the fastest installed one that agrees with ``"eager"``.
     """
 
     def __init__(self, robot, model=None, obstacles: Sequence = (), *, scene_center: Sequence[float] | None = None,
                  scene_radius: float | None = None, intrinsics=None, max_references: int = 5,
                  resolution: tuple[int, int] = (60, 60),
                  rays_per_view: int | None = 144, steps: int | None = None, prescreen_rays: int | None = 64,
-                 refine_top: int = 10, reach_options=None, device: str = "cpu", renderer=None):
+                 refine_top: int = 10, reach_options=None, device: str = "cpu", renderer=None,
+                 backend: str | None = None):
         from .robot import Robot
 
         self.robot = robot if isinstance(robot, Robot) else Robot(str(robot))
@@ -238,8 +251,16 @@ class ReachableViewScorer:
 
             if model is None or isinstance(model, (str, bytes)) or hasattr(model, "__fspath__"):
                 model = load_model(model, device=device)
-            renderer = Renderer(model, device=device)
+            renderer = Renderer(model, device=device, backend=backend)
+        elif backend is not None:
+            raise ScorerInputError("backend", "give a backend or a renderer, not both (the renderer has its own)")
         self.renderer = renderer
+        from .nn import ReferenceCache
+
+        self._references = ReferenceCache(renderer)
+        self._added_images: list[np.ndarray] = []
+        self._added_poses: list[np.ndarray] = []
+        self._added_intrinsics: Intrinsics | None = None
 
     @classmethod
     def for_scene(cls, robot, scene, model=None, **kwargs) -> "ReachableViewScorer":
@@ -262,22 +283,78 @@ class ReachableViewScorer:
                 constructor's when None.
             return_uncertainty: Also render each reachable candidate's ``(h, w)`` map.
             rng: Seeds the IK's random restarts (default: seed 0, so a call repeats).
-        """
-        from . import reach
 
+        Images seen by an earlier call (the same leading images and poses) keep their
+        features: a caller that passes its growing collection each time pays only for the
+        new images' encoding.
+        """
         images, poses, cands, q_now, intrinsics = self._check_inputs(images, camera_to_world_poses, candidate_poses,
                                                                      q_now, intrinsics)
+        return self._score(images, poses, intrinsics, cands, q_now, return_uncertainty, rng)
+
+    def add_image(self, image: np.ndarray, camera_to_world: np.ndarray,
+                  intrinsics: Intrinsics | np.ndarray | None = None) -> None:
+        """Add one image ``(H, W, 3)`` (float in [0, 1] or uint8) taken at ``camera_to_world
+        (4, 4)`` [m] to the scorer's own collection, which :meth:`score_next` scores against.
+        Its features are computed once, at the next :meth:`score_next`; every image must have
+        the same camera (``intrinsics``, or the constructor's)."""
+        image = np.asarray(image)
+        if image.ndim != 3:
+            raise ScorerInputError("image", f"expected one (H, W, 3) RGB image, got shape {image.shape}")
+        pose = np.asarray(camera_to_world, dtype=float)
+        if pose.shape != (4, 4):
+            raise ScorerInputError("camera_to_world", f"expected one (4, 4) camera_to_world matrix, got shape "
+                                   f"{pose.shape}")
+        if intrinsics is None:
+            intrinsics = self._added_intrinsics if self._added_intrinsics is not None else self.intrinsics
+        dummy_q = np.zeros(self.robot.nq)
+        images, poses, _, _, intrinsics = self._check_inputs(image[None], pose[None], pose[None], dummy_q, intrinsics)
+        if self._added_images and (intrinsics != self._added_intrinsics
+                                   or images.dtype != self._added_images[0].dtype):
+            raise ScorerInputError("intrinsics", "every added image needs the camera and dtype of the first one "
+                                   f"({self._added_intrinsics}); call clear_images() to start a new collection")
+        self._added_images.append(images[0])
+        self._added_poses.append(poses[0])
+        self._added_intrinsics = intrinsics
+
+    def clear_images(self) -> None:
+        """Forget the images of :meth:`add_image` (and their features)."""
+        self._added_images, self._added_poses, self._added_intrinsics = [], [], None
+
+    @property
+    def n_images(self) -> int:
+        """Images added with :meth:`add_image`."""
+        return len(self._added_images)
+
+    def score_next(self, candidate_poses: np.ndarray, q_now: np.ndarray, return_uncertainty: bool = False,
+                   rng: np.random.Generator | None = None) -> ScoreResult:
+        """:meth:`score` against the images of :meth:`add_image`: the same result as
+        ``score(images, poses, ...)`` with all of them, each image encoded only once."""
+        if not self._added_images:
+            raise ScorerInputError("images", "no image added yet: call add_image(image, camera_to_world) first")
+        images, poses = np.stack(self._added_images), np.stack(self._added_poses)
+        _, _, cands, q_now, intrinsics = self._check_inputs(images[:1], poses[:1], candidate_poses, q_now,
+                                                            self._added_intrinsics)
+        return self._score(images, poses, intrinsics, cands, q_now, return_uncertainty, rng)
+
+    def _score(self, images, poses, intrinsics, cands, q_now, return_uncertainty, rng) -> ScoreResult:
+        from . import reach
+
         rng = np.random.default_rng(0) if rng is None else rng
         t0 = time.perf_counter()
         verdicts = reach.filter(self.robot, cands, q_now, self.obstacles, self.reach_options, rng)
         reach_s = time.perf_counter() - t0
         reachable = [r for r in verdicts if r.reachable]
+        t0 = time.perf_counter()
+        encoded = self._references.encoded(images, poses, intrinsics, self.scene_center, self.scene_radius) \
+            if reachable else None
+        encode_s = time.perf_counter() - t0
         ranking = rank_by_utility(
             self.renderer, images, poses, intrinsics, np.stack([r.camera_to_world for r in reachable])
             if reachable else np.zeros((0, 4, 4)), scene_center=self.scene_center, scene_radius=self.scene_radius,
             max_references=self.max_references, resolution=self.resolution, rays_per_view=self.rays_per_view,
             steps=self.steps, return_maps=return_uncertainty, prescreen_rays=self.prescreen_rays,
-            refine_top=self.refine_top,
+            refine_top=self.refine_top, encoded=encoded,
         )
         views = []
         for rank, k in enumerate(ranking.order):
@@ -285,7 +362,7 @@ class ReachableViewScorer:
             views.append(_scored(r, float(ranking.scores[k]), rank,
                                  None if ranking.uncertainty is None else ranking.uncertainty[k]))
         views += [_scored(r, float("nan"), -1, None) for r in verdicts if not r.reachable]
-        return ScoreResult(tuple(views), reach_s, ranking.score_s)
+        return ScoreResult(tuple(views), reach_s, ranking.score_s + encode_s)
 
     def _check_inputs(self, images, poses, cands, q_now, intrinsics):
         if intrinsics is None:

@@ -32,8 +32,8 @@ from .network import References, UncertaintyNetwork
 
 log = logging.getLogger(__name__)
 
-__all__ = ["EncodedReferences", "RenderResult", "Renderer", "render", "nearest_references", "estimate_scene",
-           "resize_images", "normalise_poses"]
+__all__ = ["EncodedReferences", "ReferenceCache", "RenderResult", "Renderer", "render", "nearest_references",
+           "estimate_scene", "resize_images", "normalise_poses"]
 
 
 @dataclass(frozen=True)
@@ -373,6 +373,67 @@ class Renderer:
         res = self.render(encoded, target_poses, (h, w), intrinsics=intrinsics, reference_indices=reference_indices,
                           max_references=max_references, steps=steps, samples=samples, seed=seed)
         return res.utility
+
+
+class ReferenceCache:
+    """Encodes a growing set of reference images once each.
+
+    :meth:`encoded` is given all the images so far every time; the ones it has seen
+    before (the same leading images and poses, compared by value) keep their features and
+    only the new ones are encoded (:meth:`Renderer.encode_more`). Anything else (another
+    camera or scene frame, a changed image) encodes everything again.
+
+    Args:
+        renderer: encodes the images.
+    """
+
+    def __init__(self, renderer: "Renderer"):
+        self.renderer = renderer
+        self._encoded: EncodedReferences | None = None
+        self._images: list[np.ndarray] = []
+        self.encoded_images = 0
+        """Images encoded so far (a new one or a re-encoded one counts each time)."""
+
+    def __len__(self) -> int:
+        return 0 if self._encoded is None else len(self._encoded)
+
+    def encoded(self, images, camera_to_world: np.ndarray, intrinsics: Intrinsics, scene_center,
+                scene_radius: float) -> EncodedReferences:
+        """The references ``images (N, H, W, 3)`` (an array or a list of ``(H, W, 3)``) at
+        ``camera_to_world (N, 4, 4)`` [m], encoded in the given scene frame."""
+        poses = np.asarray(camera_to_world, dtype=float)
+        if scene_center is None or scene_radius is None:  # the frame of Renderer.encode, made explicit here
+            c, r = estimate_scene(poses)
+            scene_center = c if scene_center is None else scene_center
+            scene_radius = r if scene_radius is None else scene_radius
+        n = self._known(images, poses, intrinsics, scene_center, scene_radius)
+        if n == len(poses):
+            return self._encoded
+        new = np.stack([np.asarray(im) for im in images[n:]])
+        if n == 0:
+            enc = self.renderer.encode(new, poses, intrinsics, scene_center, scene_radius)
+            self._images = []
+        else:
+            enc = self.renderer.encode_more(self._encoded, new, poses[n:])
+        self._images += [np.array(im, copy=True) for im in new]
+        self.encoded_images += len(new)
+        self._encoded = enc
+        return enc
+
+    def _known(self, images, poses, intrinsics, scene_center, scene_radius) -> int:
+        """How many leading images are encoded already (0 when the cache does not apply)."""
+        enc = self._encoded
+        if enc is None or len(enc) > len(poses) or enc.source_intrinsics != _as_intrinsics(intrinsics):
+            return 0
+        if not (np.array_equal(enc.scene_center, np.asarray(scene_center, dtype=float))
+                and enc.scene_radius == float(scene_radius)):
+            return 0
+        n = len(enc)
+        if not np.array_equal(enc.camera_to_world, poses[:n]):
+            return 0
+        if not all(np.array_equal(a, np.asarray(b)) for a, b in zip(self._images, images[:n])):
+            return 0
+        return n
 
 
 def render(reference_images: np.ndarray, reference_poses: np.ndarray, intrinsics: Intrinsics, target_poses: np.ndarray,
