@@ -232,3 +232,48 @@ def test_the_prescreen_ranks_the_finely_rescored_candidates_first(setup):
     rest = two.order[5:]
     np.testing.assert_allclose(two.scores[list(rest)], coarse.scores[list(rest)])  # the others keep the coarse one
     assert sorted(two.order) == list(range(len(poses)))
+
+
+def test_an_image_added_after_a_score_changes_the_next_score_as_a_fresh_scorer_would(setup):
+    s = setup
+    kw = dict(obstacles=s["scene"].obstacles, scene_center=s["hemi"].center, scene_radius=s["hemi"].radius,
+              max_references=2, resolution=RES, rays_per_view=RAYS, intrinsics=s["intr"])
+    scorer = ReachableViewScorer(s["robot"], renderer=s["renderer"], **kw)
+    for img, pose in zip(s["images"][:2], s["poses"][:2]):
+        scorer.add_image(img, pose)
+    before = scorer.score_next(s["candidates"], s["q_now"])
+    scorer.add_image(s["images"][2], s["poses"][2])
+    after = scorer.score_next(s["candidates"], s["q_now"])
+    assert scorer._references.encoded_images == 3  # the first two were not encoded again
+    fresh = ReachableViewScorer(s["robot"], renderer=s["renderer"], **kw).score(s["images"], s["poses"],
+                                                                               s["candidates"], s["q_now"])
+    assert after.ranking == fresh.ranking
+    np.testing.assert_allclose([v.utility for v in after.views if v.reachable],
+                               [v.utility for v in fresh.views if v.reachable], rtol=1e-5, atol=1e-7)
+    # the third image moved the utilities (it is one of the two nearest to some candidates)
+    u_before = np.array([before.by_index(v.index).utility for v in after.views if v.reachable])
+    u_after = np.array([v.utility for v in after.views if v.reachable])
+    assert np.abs(u_after - u_before).max() > 1e-4
+
+
+def test_score_with_a_growing_collection_encodes_only_the_new_images(setup):
+    s = setup
+    scorer = ReachableViewScorer(s["robot"], renderer=s["renderer"], obstacles=s["scene"].obstacles,
+                                 scene_center=s["hemi"].center, scene_radius=s["hemi"].radius, max_references=2,
+                                 resolution=RES, rays_per_view=RAYS)
+    scorer.score(s["images"][:2], s["poses"][:2], s["candidates"], s["q_now"], s["intr"])
+    scorer.score(s["images"], s["poses"], s["candidates"], s["q_now"], s["intr"])
+    assert scorer._references.encoded_images == 3
+    changed = s["images"].copy()
+    changed[0] = 1.0 - changed[0]  # another first image: everything is encoded again
+    scorer.score(changed, s["poses"], s["candidates"], s["q_now"], s["intr"])
+    assert scorer._references.encoded_images == 6
+
+
+def test_add_image_rejects_a_wrong_shape(setup):
+    scorer = setup["scorer"]
+    with pytest.raises(ScorerInputError, match="image"):
+        scorer.add_image(np.zeros((64, 64)), np.eye(4))
+    with pytest.raises(ScorerInputError, match="no image added"):
+        ReachableViewScorer(setup["robot"], renderer=setup["renderer"]).score_next(setup["candidates"],
+                                                                                   setup["q_now"])

@@ -1,13 +1,20 @@
 """``arm-nbv bench render``: scoring 50 candidate views with 5 references.
 
-A planning step of the mission: the collected images are encoded once, then every
-candidate's utility (mean predicted uncertainty) is computed from its ``references``
-nearest references. Measured on a scene rendered here with the PyBullet world (a held-out
-``random:9NN`` object on the table): ``score_s`` is the median wall time of encode +
-utility with the fast settings (a stratified subset of rays per candidate), and
-``full_res_score_s`` the same at 60×60 px, every pixel, float32, all marcher steps.
-``ranking_spearman`` is Spearman's correlation between the fast and the full-resolution
-utilities over the candidates: the fast path must rank views as the full one does.
+A planning step of the mission on a scene rendered here with the PyBullet world (a
+held-out ``random:9NN`` object on the table): the collected images are encoded, then the
+candidates are ranked as the ``uncertainty`` planner preset does (a ``prescreen_rays``
+pass over every candidate, ``rays_per_view`` for the ``refine_top`` best). ``score_s`` is
+the median wall time of that step (encoding included), ``full_ranking_s`` the time of the
+full ranking (60×60 px, every pixel, all marcher steps, same encoding) and
+``ranking_spearman`` Spearman's correlation between the step's ranking and the full one:
+the fast step must rank views as the full one does.
+
+``--backends`` times every installed backend (:mod:`arm_nbv.nn.backends`) side by side in
+this one run, the step repeats interleaved: a row per backend with the step, the full
+ranking, rays per second, the speed-ups over ``eager`` and the largest per-pixel
+difference from ``eager`` in colour and uncertainty over the full ranking. ``cpu`` columns
+are the process CPU time of the same runs: on a shared machine they move less than the
+wall time. The last JSON line holds the figures of the default backend (``auto``).
 """
 
 from __future__ import annotations
@@ -25,14 +32,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--candidates", type=int, default=50, help="candidate views (default: 50)")
     parser.add_argument("--references", type=int, default=5, help="references per candidate (default: 5)")
     parser.add_argument("--collected", type=int, default=8, help="images collected so far (default: 8)")
-    parser.add_argument("--rays", type=int, default=144, help="rays per candidate, fast path (default: 144)")
+    parser.add_argument("--rays", type=int, default=144, help="rays per refined candidate (default: 144)")
+    parser.add_argument("--prescreen-rays", type=int, default=64,
+                        help="rays per candidate of the pre-screen, 0 for none (default: 64, the planner preset's)")
+    parser.add_argument("--refine-top", type=int, default=10, help="candidates refined (default: 10)")
     parser.add_argument("--steps", type=int, default=None, help="marcher steps, fast path (default: the model's)")
-    parser.add_argument("--repeats", type=int, default=5, help="timed repeats of the fast path (default: 5)")
+    parser.add_argument("--repeats", type=int, default=5, help="timed repeats of the step (default: 5)")
+    parser.add_argument("--full-repeats", type=int, default=1, help="timed repeats of the full ranking (default: 1)")
     parser.add_argument("--threads", type=int, default=2, help="torch CPU threads (default: 2, the CPU's cores)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the views (default: 0)")
+    parser.add_argument("--backend", default="auto",
+                        help="runtime of the renderer (default: auto, the fastest installed that agrees with eager)")
+    parser.add_argument("--backends", nargs="?", const="installed", default=None, metavar="LIST",
+                        help="time these backends side by side (comma-separated; bare: every installed one) "
+                             "against eager")
     parser.add_argument("--vs", choices=("volume",), default=None,
                         help="also time the volume-rendering variant (64 coarse + 32 fine samples, same encoder "
                              "and inputs) in the same run: speedup_vs_volume")
+
+
+def _timed(fn):
+    w0, c0 = time.perf_counter(), time.process_time()
+    out = fn()
+    return out, time.perf_counter() - w0, time.process_time() - c0
 
 
 def main(args: argparse.Namespace) -> int:
@@ -40,14 +62,25 @@ def main(args: argparse.Namespace) -> int:
     from scipy.stats import spearmanr
 
     from ..nn import Renderer, load_model
+    from ..nn.backends import installed_backends, resolve_backend
     from ..nn.runtime import set_threads
     from ..scene import load_camera_config, load_scene
+    from ..scorer import rank_by_utility
     from ..sim.objects import load_into
     from ..sim.render import render_view
     from ..views import sample_global, sample_local
     from ._report import emit
 
     set_threads(args.threads)
+    default = resolve_backend(args.backend)
+    if args.backends is None:
+        names = [default]
+    else:
+        asked = installed_backends() if args.backends == "installed" else [b.strip() for b in
+                                                                           args.backends.split(",") if b.strip()]
+        names = ["eager"] + [resolve_backend(b) for b in asked if resolve_backend(b) != "eager"]
+        if default not in names:
+            names.append(default)
     rng = np.random.default_rng(args.seed)
     scene = load_scene(args.object)
     camera = load_camera_config()
@@ -61,48 +94,86 @@ def main(args: argparse.Namespace) -> int:
         images = np.stack([render_view(cid, T, intr, camera.near, camera.far)[0] for T in collected])
     finally:
         p.disconnect(cid)
-    renderer = Renderer(load_model(args.model))
+    model = load_model(args.model)
     center, radius = hemi.center_array, hemi.radius
+    renderers = {n: Renderer(model, backend=n) for n in names}
+    prescreen = args.prescreen_rays or None
 
-    def score(rays, steps, resolution=(60, 60)):
-        enc = renderer.encode(images, collected, intr, center, radius)
-        return renderer.utility(enc, candidates, max_references=args.references, rays_per_view=rays,
-                                resolution=resolution, steps=steps)
+    def step(r):
+        return rank_by_utility(r, images, collected, intr, candidates, scene_center=center, scene_radius=radius,
+                               max_references=args.references, resolution=(60, 60), rays_per_view=args.rays,
+                               steps=args.steps, prescreen_rays=prescreen, refine_top=args.refine_top)
 
-    score(args.rays, args.steps)  # warm-up
-    times, fast = [], None
-    for _ in range(args.repeats):
-        t0 = time.perf_counter()
-        fast = score(args.rays, args.steps)
-        times.append(time.perf_counter() - t0)
-    t0 = time.perf_counter()
-    full = score(None, None)
-    full_s = time.perf_counter() - t0
-    rho = float(spearmanr(fast, full).statistic)
-    score_s = statistics.median(times)
-    steps = args.steps or renderer.config.steps
-    rows = [
-        {"path": "fast", "rays_per_view": args.rays, "steps": steps, "seconds": score_s,
-         "best_view": int(np.argmax(fast))},
-        {"path": "full 60x60", "rays_per_view": 3600, "steps": renderer.config.steps, "seconds": full_s,
-         "best_view": int(np.argmax(full))},
-    ]
-    figures = {"score_s": score_s, "full_res_score_s": full_s, "ranking_spearman": rho,
-               "speedup": full_s / score_s, "same_best_view": bool(np.argmax(fast) == np.argmax(full)),
-               "candidates": args.candidates, "references": args.references, "threads": args.threads}
+    def full(r):
+        enc = r.encode(images, collected, intr, center, radius)
+        return r.render(enc, candidates, (60, 60), max_references=args.references)
+
+    for r in renderers.values():  # warm-up: exports and compiles happen here
+        step(r)
+    times = {n: [] for n in names}
+    rankings = {}
+    for _ in range(args.repeats):  # interleaved, so that every backend sees the same machine
+        for n, r in renderers.items():
+            rankings[n], wall, cpu = _timed(lambda: step(r))
+            times[n].append((wall, cpu))
+    fulls, full_times = {}, {n: [] for n in names}
+    for _ in range(args.full_repeats):
+        for n, r in renderers.items():
+            fulls[n], wall, cpu = _timed(lambda: full(r))
+            full_times[n].append((wall, cpu))
+
+    def med(pairs, i):
+        return statistics.median(p[i] for p in pairs)
+
+    n_rays = args.candidates * 3600
+    rows, per = [], {}
+    ref = "eager" if "eager" in names else default
+    for n in names:
+        utility = fulls[n].utility
+        order = np.asarray(rankings[n].order)
+        position = np.empty(len(order))
+        position[order] = np.arange(len(order))
+        rho = float(spearmanr(-position, utility).statistic)
+        fig = {"score_s": med(times[n], 0), "score_cpu_s": med(times[n], 1),
+               "full_ranking_s": med(full_times[n], 0), "full_ranking_cpu_s": med(full_times[n], 1),
+               "ranking_spearman": rho}
+        fig["rays_per_s"] = n_rays / fig["full_ranking_s"]
+        fig["speedup_vs_eager"] = per.get(ref, fig)["score_s"] / fig["score_s"]
+        fig["full_speedup_vs_eager"] = per.get(ref, fig)["full_ranking_s"] / fig["full_ranking_s"]
+        fig["cpu_speedup_vs_eager"] = per.get(ref, fig)["score_cpu_s"] / fig["score_cpu_s"]
+        fig["max_rgb_diff"] = float(np.abs(fulls[n].rgb - fulls[ref].rgb).max())
+        fig["max_uncertainty_diff"] = float(np.abs(fulls[n].uncertainty - fulls[ref].uncertainty).max())
+        fig["spearman_vs_eager"] = float(spearmanr(utility, fulls[ref].utility).statistic)
+        fig["best_view"] = int(order[0])
+        per[n] = fig
+        rows.append({"backend": n + (" (default)" if n == default else ""), "step_s": fig["score_s"],
+                     "step_cpu_s": fig["score_cpu_s"], "full_s": fig["full_ranking_s"],
+                     "full_cpu_s": fig["full_ranking_cpu_s"], "rays/s": round(fig["rays_per_s"]),
+                     "step_x": fig["speedup_vs_eager"], "full_x": fig["full_speedup_vs_eager"],
+                     "max_rgb_diff": fig["max_rgb_diff"], "max_unc_diff": fig["max_uncertainty_diff"],
+                     "spearman_vs_eager": fig["spearman_vs_eager"], "step_spearman": rho})
+    d = per[default]
+    figures = {"backend": default, "score_s": d["score_s"], "score_cpu_s": d["score_cpu_s"],
+               "full_ranking_s": d["full_ranking_s"], "full_ranking_cpu_s": d["full_ranking_cpu_s"],
+               "ranking_spearman": d["ranking_spearman"], "speedup_vs_eager": d["speedup_vs_eager"],
+               "full_speedup_vs_eager": d["full_speedup_vs_eager"], "cpu_speedup_vs_eager": d["cpu_speedup_vs_eager"],
+               "max_rgb_diff": d["max_rgb_diff"], "max_uncertainty_diff": d["max_uncertainty_diff"],
+               "same_best_view": bool(d["best_view"] == int(np.argmax(fulls[default].utility))),
+               "candidates": args.candidates, "references": args.references, "threads": args.threads,
+               "backends": {n: {k: round(v, 6) if isinstance(v, float) else v for k, v in f.items()}
+                            for n, f in per.items()}}
     if args.vs == "volume":
         from ..nn.volume import compare_with_volume
 
-        vs = compare_with_volume(renderer.model, images, collected, intr, candidates, center, radius,
+        vs = compare_with_volume(model, images, collected, intr, candidates, center, radius,
                                  repeats=args.repeats, max_references=args.references, rays_per_view=args.rays,
                                  steps=args.steps)
-        rows.append({"path": "LSTM (vs volume)", "rays_per_view": args.rays, "steps": vs["lstm_steps"],
-                     "seconds": vs["lstm_s"], "best_view": "-"})
-        rows.append({"path": "volume 64+32", "rays_per_view": args.rays,
-                     "steps": vs["volume_coarse_samples"] + vs["volume_fine_samples"], "seconds": vs["volume_s"],
-                     "best_view": "-"})
+        rows.append({"backend": "LSTM eager (vs volume)", "step_s": vs["lstm_s"]})
+        rows.append({"backend": "volume 64+32", "step_s": vs["volume_s"]})
         figures.update({"volume_score_s": vs["volume_s"], "lstm_vs_volume_score_s": vs["lstm_s"],
                         "speedup_vs_volume": vs["speedup_vs_volume"]})
+    step_kind = (f"{prescreen}-ray pre-screen, {args.rays} rays for the top {args.refine_top}" if prescreen
+                 else f"{args.rays} rays each")
     emit(rows, figures, title=f"scoring {args.candidates} candidates with {args.references} references "
-                              f"({args.collected} images collected, {args.threads} threads)")
+                              f"({step_kind}; {args.collected} images collected, {args.threads} threads)")
     return 0

@@ -140,6 +140,13 @@ class Marcher(nn.Module):
         w_cell = torch.cat([lstm.weight_ih, lstm.weight_hh], 1).detach()[order]
         self.register_buffer("w_cell", w_cell.T.contiguous(), persistent=False)  # (in + H, 4H)
         self.register_buffer("b_cell", (lstm.bias_ih + lstm.bias_hh).detach()[order].contiguous(), persistent=False)
+        # MLP_feat's layers with their weights stored (in, out): MKL's product is up to twice
+        # as fast on them as on nn.Linear's transposed view of (out, in) on this kind of CPU
+        layers = [m for m in model.mlp_feat if isinstance(m, nn.Linear)]
+        for i, layer in enumerate(layers):
+            self.register_buffer(f"w_feat{i}", layer.weight.detach().T.contiguous(), persistent=False)
+            self.register_buffer(f"b_feat{i}", layer.bias.detach().clone(), persistent=False)
+        self.feat_layers = len(layers)
 
     # ----------------------------------------------------------------- sampling
     @staticmethod
@@ -202,7 +209,11 @@ class Marcher(nn.Module):
         inp = torch.cat(parts, -1)
         C = pre.shape[-1]
         pre = torch.addmm(pre.reshape(-1, C), inp.reshape(-1, inp.shape[-1]), self.w_point)
-        h = model.mlp_feat(torch.relu_(pre))  # (Q or V·K·R, agg + 1)
+        h = torch.relu_(pre)
+        for i in range(self.feat_layers):  # MLP_feat: (Q or V·K·R, agg + 1)
+            h = torch.addmm(getattr(self, f"b_feat{i}"), h, getattr(self, f"w_feat{i}"))
+            if i < self.feat_layers - 1:
+                h = torch.relu_(h)
         want_colours = colour is not None and (cfg.photo_consistency or colours)
         if sel is None:
             pooled, stats = self._pool_dense(h.reshape(V, K, R, -1), valid,
