@@ -192,3 +192,11 @@ def test_the_cache_ranks_as_encoding_from_scratch():
     # another scene frame does not reuse the features
     cache.encoded(images, poses, intr, CENTER + 0.01, 0.4)
     assert cache.encoded_images == 10
+
+
+def test_the_environment_names_the_default(monkeypatch):
+    monkeypatch.setenv("ARM_NBV_BACKEND", "eager")
+    assert resolve_backend(None) == "eager" and Renderer(UncertaintyNetwork(SMALL)).backend.name == "eager"
+    monkeypatch.setenv("ARM_NBV_BACKEND", "nope")
+    with pytest.raises(UnknownBackendError, match="'nope'"):
+        resolve_backend("auto")

@@ -17,7 +17,9 @@ once per image, a small share of the time.
 ``auto`` (the default) is the first of :data:`PREFERENCE` that is installed: the order is
 the one ``arm-nbv bench render --backends`` measured, each entry agreeing with ``eager``
 to 1e-3 per pixel in colour and uncertainty and ranking views with Spearman ≥ 0.99
-(``tests/test_backends.py`` checks both for every installed backend).
+(``tests/test_backends.py`` checks both for every installed backend). The environment
+variable ``ARM_NBV_BACKEND`` names another default, for the commands (``arm-nbv run``,
+``arm-nbv eval``) that build their renderer themselves.
 """
 
 from __future__ import annotations
@@ -77,12 +79,16 @@ def installed_backends() -> list[str]:
 
 
 def resolve_backend(name: str | None) -> str:
-    """The backend ``name`` stands for (``None`` / ``auto``: the first installed of :data:`PREFERENCE`).
+    """The backend ``name`` stands for (``None`` / ``auto``: ``$ARM_NBV_BACKEND`` when set, else
+    the first installed of :data:`PREFERENCE`).
 
     Raises:
         UnknownBackendError: ``name`` is unknown or not installed.
     """
     if name is None or name == "auto":
+        chosen = os.environ.get("ARM_NBV_BACKEND", "auto").strip()
+        if chosen not in ("", "auto"):
+            return resolve_backend(chosen)
         installed = installed_backends()
         return next((b for b in PREFERENCE if b in installed), "eager")
     if name not in BACKENDS:
