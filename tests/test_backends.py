@@ -200,3 +200,37 @@ def test_the_environment_names_the_default(monkeypatch):
     monkeypatch.setenv("ARM_NBV_BACKEND", "nope")
     with pytest.raises(UnknownBackendError, match="'nope'"):
         resolve_backend("auto")
+
+
+def test_training_mode_marches_the_reference_function_with_its_gradients():
+    """In training mode the forward is the restructured march: same outputs, same gradients."""
+    import copy
+
+    from arm_nbv.camera import invert_pose
+    from arm_nbv.nn import References
+
+    torch.manual_seed(4)
+    model = UncertaintyNetwork(dataclasses.replace(SMALL, out_reads_colours=True))
+    V, K, R = 3, 3, 24
+    images = torch.tensor(_images(V * K, 16, 8)).permute(0, 3, 1, 2).contiguous()
+    cams = _poses(V * K, 9, radius=1.0)
+    cams[:, :3, 3] -= CENTER  # the normalised frame: the scene centre at the origin, radius 1
+    w2c = torch.tensor(invert_pose(cams), dtype=torch.float32).reshape(V, K, 4, 4)
+    eye = torch.tensor(_poses(V, 10, radius=1.0)[:, :3, 3] - CENTER, dtype=torch.float32)
+    o = eye[:, None].expand(V, R, 3).contiguous()
+    d = torch.nn.functional.normalize(-o + 0.3 * torch.randn(V, R, 3), dim=-1)
+    intr = torch.tensor([16.0, 16.0, 8.0, 8.0]).expand(V, K, 4)
+    grads, outs = [], []
+    for train in (True, False):
+        m = copy.deepcopy(model).train(train)
+        refs = References(maps=m.sampling_map(images), rgb=images, image_size=(16, 16), rotation=w2c[..., :3, :3],
+                          translation=w2c[..., :3, 3], intrinsics=intr, mask=torch.ones(V, K, dtype=torch.bool))
+        mu, logvar, t = m(o, d, refs)
+        ((mu ** 2).mean() + logvar.mean() + t.mean()).backward()
+        outs.append((mu.detach(), logvar.detach(), t.detach()))
+        grads.append({n: p.grad for n, p in m.named_parameters()})
+    for a, b in zip(*outs):
+        assert torch.allclose(a, b, atol=1e-4)
+    assert grads[1]["encoder.stages.0.0.weight"].abs().max() > 0  # the features learn through the march
+    for n, g in grads[1].items():
+        assert torch.nn.functional.cosine_similarity(grads[0][n].flatten(), g.flatten(), dim=0) > 0.999, n

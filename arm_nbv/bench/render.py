@@ -14,7 +14,11 @@ this one run, the step repeats interleaved: a row per backend with the step, the
 ranking, rays per second, the speed-ups over ``eager`` and the largest per-pixel
 difference from ``eager`` in colour and uncertainty over the full ranking. ``cpu`` columns
 are the process CPU time of the same runs: on a shared machine they move less than the
-wall time. The last JSON line holds the figures of the default backend (``auto``).
+wall time. The last JSON line holds the figures of the default backend (``auto``), and the
+floor: ``flops_per_ray`` from the model's layers (:func:`flops_per_ray`), this CPU's
+measured matrix-product rate (:func:`matmul_rate`, float32 and bfloat16) and the time the
+full ranking's FLOPs take at the float32 rate (``full_ranking_floor_s``); the table's
+``full_cpu_vs_floor`` is each backend's CPU time over it.
 """
 
 from __future__ import annotations
@@ -49,6 +53,44 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--vs", choices=("volume",), default=None,
                         help="also time the volume-rendering variant (64 coarse + 32 fine samples, same encoder "
                              "and inputs) in the same run: speedup_vs_volume")
+
+
+def flops_per_ray(config, references: int) -> float:
+    """Floating-point operations [FLOP] the march spends on one ray, from the model's layers
+    (a multiply-add counts 2), every (point, reference) pair evaluated: per pair and
+    evaluation (``steps`` + 1 of them) MLP_feat's layers on the point's inputs plus the four
+    bilinear taps of the sampled feature and colour; per step the LSTM cell; once MLP_out."""
+    pe = 3 * (1 + 2 * config.pe_frequencies)
+    h, a = config.feat_hidden, config.agg_dim
+    rgb = 3 if config.use_reference_rgb else 0
+    per_pair = (pe + 3 + rgb) * h + h * h * (config.feat_layers - 1) + h * (a + 1) + 4 * (h + rgb)
+    pooled = 2 * a + (7 if config.photo_consistency else 0)
+    per_step = (pooled + config.lstm_hidden) * 4 * config.lstm_hidden + config.lstm_hidden
+    out_in = (pooled + (config.lstm_hidden if config.out_reads_marcher else 0) + (3 if config.out_reads_angles else 0)
+              + (6 if config.out_reads_colours else 0) + (4 if config.out_reads_place else 0))
+    heads = out_in * config.out_hidden + config.out_hidden ** 2 + config.out_hidden * 6
+    if config.uncertainty_hidden:
+        u = config.uncertainty_hidden
+        heads += out_in * u + u * u + u * 3
+    return 2.0 * (per_pair * references * (config.steps + 1) + per_step * config.steps + heads)
+
+
+def matmul_rate(dtype_name: str = "float32", seconds: float = 1.0) -> float:
+    """This CPU's rate [FLOP/s] on ``(16384, 64) @ (64, 64)`` products, MLP_feat's shape, on
+    torch's current threads: the median over about ``seconds`` of CPU time."""
+    import torch
+
+    dtype = getattr(torch, dtype_name)
+    a, b, c = (torch.randn(16384, 64, dtype=dtype), torch.randn(64, 64, dtype=dtype),
+               torch.randn(16384, 64, dtype=dtype))
+    torch.addmm(c, a, b)
+    times, spent = [], 0.0
+    while spent < seconds or len(times) < 3:
+        t0 = time.process_time()
+        torch.addmm(c, a, b)
+        times.append(time.process_time() - t0)
+        spent += times[-1]
+    return 2.0 * 16384 * 64 * 64 / max(statistics.median(times), 1e-9)
 
 
 def _timed(fn):
@@ -152,6 +194,12 @@ def main(args: argparse.Namespace) -> int:
                      "step_x": fig["speedup_vs_eager"], "full_x": fig["full_speedup_vs_eager"],
                      "max_rgb_diff": fig["max_rgb_diff"], "max_unc_diff": fig["max_uncertainty_diff"],
                      "spearman_vs_eager": fig["spearman_vs_eager"], "step_spearman": rho})
+    flops = flops_per_ray(model.config, args.references)
+    rate = {k: matmul_rate(k) for k in ("float32", "bfloat16")}
+    floor_s = n_rays * flops / rate["float32"]
+    for row, n in zip(rows, names):
+        row["full_cpu_vs_floor"] = per[n]["full_ranking_cpu_s"] / floor_s
+        per[n]["full_cpu_vs_floor"] = row["full_cpu_vs_floor"]
     d = per[default]
     figures = {"backend": default, "score_s": d["score_s"], "score_cpu_s": d["score_cpu_s"],
                "full_ranking_s": d["full_ranking_s"], "full_ranking_cpu_s": d["full_ranking_cpu_s"],
@@ -160,6 +208,8 @@ def main(args: argparse.Namespace) -> int:
                "max_rgb_diff": d["max_rgb_diff"], "max_uncertainty_diff": d["max_uncertainty_diff"],
                "same_best_view": bool(d["best_view"] == int(np.argmax(fulls[default].utility))),
                "candidates": args.candidates, "references": args.references, "threads": args.threads,
+               "flops_per_ray": flops, "matmul_gflops_fp32": rate["float32"] / 1e9,
+               "matmul_gflops_bf16": rate["bfloat16"] / 1e9, "full_ranking_floor_s": floor_s,
                "backends": {n: {k: round(v, 6) if isinstance(v, float) else v for k, v in f.items()}
                             for n, f in per.items()}}
     if args.vs == "volume":

@@ -129,24 +129,25 @@ class Marcher(nn.Module):
         self.steps = cfg.steps if steps is None else int(steps)
         self.dense = bool(dense)
         self.bag = bool(bag) and not dense
-        pe_dim = 3 * (1 + 2 * cfg.pe_frequencies)
-        w = model.feat_in_point.weight  # columns: γ(x) | d | rgb
-        self.pe_dim = pe_dim
-        self.register_buffer("w_point", w.detach().T.contiguous(), persistent=False)  # (pe+3[+3], h)
-        # The LSTM cell as one product over [x, h]; gate rows reordered from torch's (i, f, g, o)
-        # to (i, f, o, g), so that one sigmoid covers three gates.
-        lstm, H = model.lstm, cfg.lstm_hidden
+        self.pe_dim = 3 * (1 + 2 * cfg.pe_frequencies)
+        self.feat_layers = sum(isinstance(m, nn.Linear) for m in model.mlp_feat)
+
+    def _weights(self) -> dict[str, torch.Tensor]:
+        """The model's weights as the march multiplies them, from its parameters (so that
+        gradients flow when training). Products take their weights stored (in, out): MKL's
+        product is up to twice as fast on them as on nn.Linear's transposed view of (out, in)
+        on this kind of CPU. The LSTM cell is one product over [x, h], its gate rows reordered
+        from torch's (i, f, g, o) to (i, f, o, g), so that one sigmoid covers three gates."""
+        model = self.model
+        lstm, H = model.lstm, model.config.lstm_hidden
         order = torch.cat([torch.arange(0, 2 * H), torch.arange(3 * H, 4 * H), torch.arange(2 * H, 3 * H)])
-        w_cell = torch.cat([lstm.weight_ih, lstm.weight_hh], 1).detach()[order]
-        self.register_buffer("w_cell", w_cell.T.contiguous(), persistent=False)  # (in + H, 4H)
-        self.register_buffer("b_cell", (lstm.bias_ih + lstm.bias_hh).detach()[order].contiguous(), persistent=False)
-        # MLP_feat's layers with their weights stored (in, out): MKL's product is up to twice
-        # as fast on them as on nn.Linear's transposed view of (out, in) on this kind of CPU
+        w = {"point": model.feat_in_point.weight.T.contiguous(),  # rows: γ(x) | d | rgb
+             "cell": torch.cat([lstm.weight_ih, lstm.weight_hh], 1)[order].T.contiguous(),
+             "cell_bias": (lstm.bias_ih + lstm.bias_hh)[order]}
         layers = [m for m in model.mlp_feat if isinstance(m, nn.Linear)]
         for i, layer in enumerate(layers):
-            self.register_buffer(f"w_feat{i}", layer.weight.detach().T.contiguous(), persistent=False)
-            self.register_buffer(f"b_feat{i}", layer.bias.detach().clone(), persistent=False)
-        self.feat_layers = len(layers)
+            w[f"feat{i}"], w[f"feat_bias{i}"] = layer.weight.T.contiguous(), layer.bias
+        return w
 
     # ----------------------------------------------------------------- sampling
     @staticmethod
@@ -174,7 +175,7 @@ class Marcher(nn.Module):
         return F.embedding_bag(rows, table, per_sample_weights=weights, mode="sum")
 
     # ------------------------------------------------------------------- march
-    def _evaluate(self, t, frames, intr, mask, index, ray_ids, features, rgb_table, image_size, feature_size,
+    def _evaluate(self, W, t, frames, intr, mask, index, ray_ids, features, rgb_table, image_size, feature_size,
                   colours: bool = False):
         """Pooled feature ``(V, R, pooled)`` at ``t (V, R)``; with ``colours`` also the
         references' colour mean ‖ std ``(V, R, 6)``, and always the points' validity and
@@ -208,10 +209,10 @@ class Marcher(nn.Module):
             parts.append(colour)
         inp = torch.cat(parts, -1)
         C = pre.shape[-1]
-        pre = torch.addmm(pre.reshape(-1, C), inp.reshape(-1, inp.shape[-1]), self.w_point)
+        pre = torch.addmm(pre.reshape(-1, C), inp.reshape(-1, inp.shape[-1]), W["point"])
         h = torch.relu_(pre)
         for i in range(self.feat_layers):  # MLP_feat: (Q or V·K·R, agg + 1)
-            h = torch.addmm(getattr(self, f"b_feat{i}"), h, getattr(self, f"w_feat{i}"))
+            h = torch.addmm(W[f"feat_bias{i}"], h, W[f"feat{i}"])
             if i < self.feat_layers - 1:
                 h = torch.relu_(h)
         want_colours = colour is not None and (cfg.photo_consistency or colours)
@@ -254,7 +255,7 @@ class Marcher(nn.Module):
         w = torch.sigmoid(h[:, A])[:, None]
         cols = [h[:, :A]] if colour is None else [h[:, :A], colour]
         width = sum(c.shape[1] for c in cols)
-        if self.bag:  # eager: write the products in place
+        if self.bag and not torch.is_grad_enabled():  # inference in torch: write the products in place
             vals = h.new_empty(h.shape[0], 1 + 2 * width)
             vals[:, :1] = w
             at = 1
@@ -264,7 +265,7 @@ class Marcher(nn.Module):
                 torch.mul(wc, c, out=vals[:, at + width : at + width + k])
                 at += k
             acc = h.new_zeros(n_rays, 1 + 2 * width).index_add_(0, rays_q, vals)
-        else:  # traced for another runtime: functional ops only
+        else:  # training, or traced for another runtime: functional ops only
             wc = [w * c for c in cols]
             vals = torch.cat([w] + wc + [a * c for a, c in zip(wc, cols)], 1)
             # a scatter to each pair's own slot (unique indices: ONNX ScatterND), then the sum over K
@@ -285,10 +286,11 @@ class Marcher(nn.Module):
                 pooled += [c_mean, c_var]
         return torch.cat(pooled, -1), stats
 
-    def _cell(self, x: torch.Tensor, h: torch.Tensor, c: torch.Tensor):
+    @staticmethod
+    def _cell(W, x: torch.Tensor, h: torch.Tensor, c: torch.Tensor):
         """One step of the marcher's ``nn.LSTMCell`` on inputs ``x (B, in)``."""
         H = h.shape[1]
-        gates = torch.addmm(self.b_cell, torch.cat([x, h], 1), self.w_cell)
+        gates = torch.addmm(W["cell_bias"], torch.cat([x, h], 1), W["cell"])
         gates[:, 3 * H :] *= 2.0  # tanh(x) = 2 σ(2x) − 1: torch's sigmoid is the faster kernel on CPU
         sig = torch.sigmoid_(gates)
         g = sig[:, 3 * H :] * 2.0 - 1.0
@@ -316,15 +318,16 @@ class Marcher(nn.Module):
         ray_ids = (torch.arange(V, device=origins.device)[:, None, None] * R
                    + torch.arange(R, device=origins.device)[None, None, :]).expand(V, mask.shape[1], R)
         args = (frames, intr, mask, index, ray_ids, features, rgb, image_size, feature_size)
+        W = self._weights()
         t = torch.full((V, R), cfg.near, dtype=origins.dtype, device=origins.device)
         h = torch.zeros(V * R, cfg.lstm_hidden, dtype=origins.dtype, device=origins.device)
         c = torch.zeros_like(h)
         for _ in range(self.steps):
-            agg = self._evaluate(t, *args)[0]
-            h, c = self._cell(agg.reshape(V * R, -1), h, c)
+            agg = self._evaluate(W, t, *args)[0]
+            h, c = self._cell(W, agg.reshape(V * R, -1), h, c)
             dt = model.step_head(h).reshape(V, R) * model.step_scale
             t = (t + dt).clamp(cfg.near, cfg.far)
-        agg, colours, valid, x_ref = self._evaluate(t, *args, colours=cfg.out_reads_colours)
+        agg, colours, valid, x_ref = self._evaluate(W, t, *args, colours=cfg.out_reads_colours)
         parts = [agg]
         if cfg.out_reads_marcher:
             parts.append(h.reshape(V, R, -1))
@@ -353,3 +356,18 @@ def _view_angles(x_ref: torch.Tensor, d_ref: torch.Tensor, valid: torch.Tensor, 
     mean = (cos * seen).sum(1) / count.clamp(min=1.0)
     frac = count / mask.to(cos.dtype).sum(1, keepdim=True).clamp(min=1.0)
     return torch.stack([best, mean, frac], -1)
+
+
+def march_references(model: UncertaintyNetwork, origins: torch.Tensor, directions: torch.Tensor, refs,
+                     steps: int | None = None):
+    """:class:`Marcher` on :class:`~arm_nbv.nn.network.References` (what training builds):
+    differentiable in the weights, the features and the colours, as the reference is."""
+    V, K = refs.mask.shape
+    index = refs.index if refs.index is not None else torch.arange(V * K, device=origins.device).reshape(V, K)
+    rgb = refs.rgb if refs.rgb is not None else refs.maps.new_zeros(refs.maps.shape[0], 3, *refs.size())
+    table = feature_table(refs.maps, rgb)
+    image_size = refs.size()
+    if table.image_size != image_size:
+        table = FeatureTable(table.features, table.rgb, table.feature_size, image_size)
+    return Marcher(model, steps)(origins, directions, refs.rotation, refs.translation, refs.intrinsics, refs.mask,
+                                 index, table.features, table.rgb, image_size, table.feature_size)

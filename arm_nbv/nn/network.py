@@ -396,11 +396,20 @@ class UncertaintyNetwork(nn.Module):
     def forward(self, origins: torch.Tensor, directions: torch.Tensor, refs: References, steps: int | None = None):
         """March rays ``(V, R, 3)`` (normalised frame, unit directions).
 
+        In training mode on the CPU this runs :func:`arm_nbv.nn.march.march_references`, the
+        same function restructured for speed; in eval mode it is the reference implementation
+        below (the ``eager`` backend).
+
         Returns:
             mu ``(V, R, 3)``, logvar ``(V, R, 3)`` (logit space) and t ``(V, R)`` the final
             distance along each ray (normalised units).
         """
         cfg = self.config
+        if self.training and type(self) is UncertaintyNetwork and origins.device.type == "cpu":
+            from .march import march_references  # the same function, restructured (arm_nbv/nn/march.py)
+
+            mu, logvar, t = march_references(self, origins, directions, refs, steps)
+            return mu, logvar, t
         steps = cfg.steps if steps is None else int(steps)
         V, R, _ = origins.shape
         frames = self.ray_frames(origins, directions, refs)
