@@ -33,7 +33,7 @@ import torch
 
 from ..errors import ArmNbvError
 from .march import FeatureTable, MarchInputs, Marcher
-from .network import References, UncertaintyNetwork
+from .network import UncertaintyNetwork
 
 log = logging.getLogger(__name__)
 
