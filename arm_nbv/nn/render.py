@@ -188,7 +188,9 @@ class Renderer:
                 from .backends import resolve_backend
 
                 resolve_backend(backend)  # an unknown name is still an error
-                raise ValueError(f"backend '{backend}' runs an UncertaintyNetwork on the CPU; this renderer has a "
+                from ..errors import ArmNbvError
+
+                raise ArmNbvError(f"backend '{backend}' runs an UncertaintyNetwork on the CPU; this renderer has a "
                                  f"{type(self.model).__name__} on {self.device}: use backend='eager'")
             name = "eager"
         self.backend = Backend(name, self.model)
