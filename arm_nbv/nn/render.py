@@ -227,7 +227,10 @@ class Renderer:
         cfg = self.config
         small = resize_images(images, cfg.input_height, cfg.input_width)
         rgb = torch.from_numpy(small).permute(0, 3, 1, 2).contiguous().to(self.device)
-        feats = self.model.sampling_map(rgb)
+        # image by image: a batched convolution's float rounding depends on the batch, and an
+        # image's features must not depend on which images were encoded with it (a collection
+        # grown one image at a time, or encoded at once on resume, must render the same)
+        feats = torch.cat([self.model.sampling_map(rgb[i : i + 1]) for i in range(len(rgb))])
         k = intrinsics.scaled(cfg.input_width, cfg.input_height)
         w2c = invert_pose(normalise_poses(poses, center, radius))
         return EncodedReferences(
