@@ -1,4 +1,4 @@
-"""The ``arm-nbv`` command line: ``run | data | train | eval | bench | demo``.
+"""The ``arm-nbv`` command line: ``run | fit | data | train | eval | bench | demo``.
 
 Each sub-command lives in the module of the stage it drives; that module provides
 ``add_arguments(parser)`` and ``main(args) -> int``. ``bench NAME`` and ``eval NAME``
@@ -20,6 +20,7 @@ from .errors import ArmNbvError
 # command -> (module, one-line help)
 COMMANDS = {
     "run": ("arm_nbv.mission", "run a next-best-view mission: robot, object, planner, budget"),
+    "fit": ("arm_nbv.field.command", "fit a radiance field to a run's images on the CPU, score held-out views"),
     "data": ("arm_nbv.data", "render the multi-view training and test data"),
     "train": ("arm_nbv.train", "train the uncertainty renderer"),
     "eval": ("arm_nbv.evaluation", "the paper's experiments: calibration, planners"),

@@ -1,0 +1,168 @@
+"""The offline field in ``arm-nbv eval planners --offline-field``: per mission, fields fitted
+to the collected images; over the sweep, each planner against the reference planner.
+
+Per mission, :func:`mission_field_metrics` fits one field per seed in ``FIELD_SEEDS`` to
+the mission's images and scores each on ``FIELD_TEST_VIEWS`` views captured from the
+simulator at ``FIELD_RESOLUTION``, drawn with the mission's seed: the views
+``arm-nbv fit RUN --test-seed SEED`` scores, the same for every planner of that seed.
+
+Over the sweep, :func:`paired_differences` pairs each planner's missions with the
+reference planner's on the same (object, robot, seed). A mission's score is the mean over
+its field seeds and test views; the difference ``d = psnr(planner) − psnr(reference)`` is
+averaged over the pairs, with its standard error ``SE = std(d, ddof=1) / √n`` and the 95 %
+interval ``mean ± t_{0.975, n−1} · SE``; ``wins`` counts the pairs where the planner is ahead.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import os
+from collections import defaultdict
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["FIELD_SEEDS", "FIELD_TEST_VIEWS", "FIELD_RESOLUTION", "mission_field_metrics", "paired_differences",
+           "report"]
+
+FIELD_SEEDS = (0, 1)
+FIELD_TEST_VIEWS = 20
+FIELD_RESOLUTION = (100, 100)  # [px] (h, w)
+
+
+def mission_field_metrics(robot, scene, camera, seed: int, images: np.ndarray, camera_to_world: np.ndarray,
+                          intrinsics, iterations: int | None = None) -> dict:
+    """Fit and score the fields of one mission (see the module docstring).
+
+    Returns :func:`arm_nbv.field.fit.fit_and_score`'s dict with ``test_views_sha``, the
+    digest of the test views' poses.
+    """
+    from dataclasses import replace
+
+    from ..evaluation.planner_comparison import capture_test_views
+    from .config import FieldConfig
+    from .fit import fit_and_score
+
+    test = capture_test_views(robot, scene, camera, seed, FIELD_TEST_VIEWS, FIELD_RESOLUTION)
+    config = FieldConfig() if iterations is None else replace(FieldConfig(), iterations=int(iterations))
+    out = fit_and_score(images, camera_to_world, intrinsics, test.camera_to_world, test.rgb, scene.object_center,
+                        config.inner_scale * scene.object_radius, config, seeds=FIELD_SEEDS, near=camera.near,
+                        far=camera.far)
+    out["test_views_sha"] = test.digest
+    return out
+
+
+@dataclass(frozen=True)
+class Paired:
+    """One planner against the reference over paired missions."""
+
+    planner: str
+    pairs: int
+    mean: float
+    """Mean difference [dB]."""
+    se: float
+    lo: float
+    hi: float
+    """The 95 % interval [dB]."""
+    wins: int
+
+
+def _t975(dof: int) -> float:
+    if dof < 1:
+        return math.nan
+    from scipy import stats
+
+    return float(stats.t.ppf(0.975, dof))
+
+
+def paired_differences(scores: dict[str, dict[tuple, float]], reference: str) -> list[Paired]:
+    """``scores[planner][(object, robot, seed)]`` → each other planner against ``reference``."""
+    out = []
+    for planner, by_key in scores.items():
+        if planner == reference:
+            continue
+        keys = sorted(set(by_key) & set(scores.get(reference, {})))
+        d = np.array([by_key[k] - scores[reference][k] for k in keys], float)
+        n = len(d)
+        mean = float(d.mean()) if n else math.nan
+        se = float(d.std(ddof=1) / math.sqrt(n)) if n > 1 else math.nan
+        half = _t975(n - 1) * se
+        out.append(Paired(planner, n, mean, se, mean - half, mean + half, int((d > 0).sum())))
+    return out
+
+
+def report(specs: Sequence, results_dir: str | os.PathLike, out: str | os.PathLike, reference: str) -> dict:
+    """Read the field metrics of a sweep's results, add a section to ``out/table.md``,
+    draw ``out/plots/offline_field.png``, and return the figures for the last JSON line:
+    ``field_psnr_<planner>``, ``field_ssim_<planner>``, and for every other planner
+    ``dpsnr_field_<planner>`` and ``dpsnr_field_lo_<planner>`` (``-`` written ``_``)."""
+    from ..sweep import load_results
+
+    records = {r["id"]: r for r in load_results(results_dir, specs)}
+    psnr: dict[str, dict[tuple, float]] = defaultdict(dict)
+    ssim: dict[str, dict[tuple, float]] = defaultdict(dict)
+    planners = list(dict.fromkeys(s.planner for s in specs))
+    for spec in specs:
+        rec = records.get(spec.id)
+        field = (rec or {}).get("result", {}).get("offline_field") if (rec or {}).get("status") == "ok" else None
+        if field:
+            key = (spec.object, spec.robot, spec.seed)
+            psnr[spec.planner][key] = float(np.mean(field["psnr"]))
+            ssim[spec.planner][key] = float(np.mean(field["ssim"]))
+    figures: dict[str, float] = {}
+    lines = ["", "### Offline voxel field fitted to each mission's images (mean over objects, seeds, field seeds "
+             "and held-out views)", "", "| planner | missions | PSNR [dB] | SSIM | ΔPSNR vs " + reference +
+             " [dB] | 95 % interval | ahead |", "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    paired = {p.planner: p for p in paired_differences(psnr, reference)}
+    for planner in planners:
+        key = planner.replace("-", "_")
+        vals = list(psnr.get(planner, {}).values())
+        figures[f"field_psnr_{key}"] = float(np.mean(vals)) if vals else math.nan
+        figures[f"field_ssim_{key}"] = float(np.mean(list(ssim[planner].values()))) if vals else math.nan
+        p = paired.get(planner)
+        if p is not None:
+            figures[f"dpsnr_field_{key}"] = p.mean
+            figures[f"dpsnr_field_lo_{key}"] = p.lo
+            diff = f"{p.mean:+.2f} (SE {p.se:.2f})", f"[{p.lo:+.2f}, {p.hi:+.2f}]", f"{p.wins}/{p.pairs}"
+        else:
+            diff = ("reference", "", "")
+        lines.append(f"| {planner} | {len(vals)} | {figures[f'field_psnr_{key}']:.2f} | "
+                     f"{figures[f'field_ssim_{key}']:.3f} | " + " | ".join(diff) + " |")
+    out = Path(out)
+    table = out / "table.md"
+    text = table.read_text() if table.is_file() else ""
+    from ..recorder import atomic_write_bytes, atomic_write_text
+
+    atomic_write_text(table, text + "\n".join(lines) + "\n")
+    atomic_write_bytes(out / "plots" / "offline_field.png", _plot(psnr, planners, reference))
+    print("\n".join(lines))
+    return figures
+
+
+def _plot(psnr: dict[str, dict[tuple, float]], planners: list[str], reference: str) -> bytes:
+    """Each mission's field PSNR per planner, the missions of one (object, seed) joined."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(4.8, 3.4))
+    keys = sorted({k for p in planners for k in psnr.get(p, {})})
+    for k in keys:
+        xs = [i for i, p in enumerate(planners) if k in psnr.get(p, {})]
+        ax.plot(xs, [psnr[planners[i]][k] for i in xs], color="0.7", lw=0.8, marker="o", ms=3)
+    means = [np.mean(list(psnr[p].values())) if psnr.get(p) else np.nan for p in planners]
+    ax.plot(range(len(planners)), means, color="C3", marker="s", ms=6, lw=2, label="mean")
+    ax.set_xticks(range(len(planners)), planners)
+    ax.set_ylabel("held-out PSNR [dB]")
+    ax.set_title(f"offline voxel field (paired with {reference})", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
+    plt.close(fig)
+    return buf.getvalue()
