@@ -14,7 +14,7 @@ from arm_nbv.errors import ArmNbvError, AssetError, CheckpointError
 from arm_nbv.field import FieldConfig, FittedField, VoxelField, fit, score
 from arm_nbv.field.command import arm_pixels, load_run
 from arm_nbv.field.rendering import composite, sample_distances
-from arm_nbv.field.voxel_field import contract
+from arm_nbv.field.voxel_field import contract, uncontract
 
 torch.set_num_threads(1)
 
@@ -51,6 +51,8 @@ def test_contraction_is_the_identity_inside_and_bounded_outside():
     c = contract(far)
     assert c[0].tolist() == pytest.approx([1.5, 0.75, 0.0])  # (2 − 1/2)·u/2
     assert float(c.abs().max()) < 2.0 and float(c[1, 0]) == pytest.approx(2.0, abs=1e-5)
+    u = torch.randn(200, 3, dtype=torch.float64) * 3
+    assert torch.allclose(uncontract(contract(u)), u, atol=1e-9)
 
 
 def test_samples_are_ordered_and_reach_the_far_plane():
@@ -103,7 +105,7 @@ def test_growing_the_grid_keeps_the_field():
 
 
 def test_arm_pixels_read_the_arm_label():
-    mask = np.array([[0, 1, 2], [2, 2, 0]], np.uint8)
+    mask = np.array([[128, 255, 0], [0, 0, 128]], np.uint8)  # 0 arm, 128 rest, 255 object
     assert arm_pixels(mask).tolist() == [[False, False, True], [True, True, False]]
     assert arm_pixels(np.dstack([mask] * 3)).tolist() == arm_pixels(mask).tolist()
 
@@ -130,7 +132,7 @@ def raycast(camera_to_world: np.ndarray, intr: Intrinsics) -> np.ndarray:
     disc = b**2 - (np.sum(oc * oc, 1) - r * r)
     t = np.where(disc > 0, -b - np.sqrt(np.maximum(disc, 0)), np.inf)
     hit = (t > 0) & (t < best)
-    p = o + t[:, None] * d
+    p = o + np.where(hit, t, 0.0)[:, None] * d
     n = (p - c) / r
     albedo = np.stack([0.9 * np.ones(len(d)), 0.5 + 0.4 * n[:, 2], 0.2 * np.ones(len(d))], 1)
     colour[hit] = (albedo * (0.35 + 0.65 * np.clip(n @ LIGHT, 0, 1))[:, None])[hit]
@@ -182,6 +184,19 @@ def test_a_few_steps_fit_a_ray_cast_scene_better_than_none(tmp_path):
     a, _ = fitted.render(TEST[:1], INTR)
     b, _ = again.render(TEST[:1], INTR)
     assert np.array_equal(a, b) and again.config == config
+
+
+def test_the_pixels_left_out_are_never_fitted():
+    # the left-out half of every image is NaN: one of them in a batch would make the field NaN
+    images = np.stack([raycast(T, INTR) for T in TRAIN[:3]])
+    valid = np.zeros(images.shape[:3], bool)
+    valid[:, :, : INTR.width // 2] = True
+    images[~valid] = np.nan
+    config = replace(QUICK, iterations=20, resolutions=(16,), grow_at=())
+    fitted = fit(images, TRAIN[:3], INTR, np.zeros(3), 0.9, config, valid=valid, near=0.1, far=20.0)
+    assert torch.isfinite(fitted.field.grid).all()
+    with pytest.raises(ValueError, match="no valid pixel"):
+        fit(images, TRAIN[:3], INTR, np.zeros(3), 0.9, config, valid=np.zeros_like(valid), near=0.1, far=20.0)
 
 
 @pytest.mark.slow

@@ -27,6 +27,11 @@ Then ``OUT/measurements.csv`` (one row per mission, number of views and test vie
 the last line printed is one JSON object with ``psnr_<planner>`` and ``ssim_<planner>``
 (``-`` written ``_``) at the final budget, the mean over objects of the mean over seeds and
 test views.
+
+With ``--offline-field``, each mission also fits voxel fields to its images and scores
+them on held-out simulator views (:mod:`arm_nbv.field.comparison`); ``table.md``,
+``plots/offline_field.png`` and the JSON line then add each planner's difference to the
+reference planner, paired by object and seed.
 """
 
 from __future__ import annotations
@@ -241,8 +246,15 @@ class PlannerMission:
                                           evaluation_points(spec.budget, int(s["eval_every"])),
                                           int(s["max_references"]), seed=spec.seed)
         t_eval = time.perf_counter() - t2
+        extra, t3 = {}, time.perf_counter()
+        if s.get("offline_field"):
+            from ..field.comparison import mission_field_metrics
+
+            extra["offline_field"] = mission_field_metrics(robot, scene, camera, spec.seed, images, poses, intrinsics)
+            extra["offline_field_s"] = round(time.perf_counter() - t3, 2)
         return {
             **metrics,
+            **extra,
             "test_views": len(test.camera_to_world),
             "test_views_sha": test.digest,
             "test_views_sampled": test.sampled,
@@ -256,7 +268,8 @@ class PlannerMission:
 
 def mission_specs(objects: Sequence[str], robots: Sequence[str], planners: Sequence[str], seeds: Sequence[int],
                   budget: int, test_views: int = 100, resolution: tuple[int, int] = (32, 32), eval_every: int = 2,
-                  max_references: int = 5, model: str | None = None, candidates: int | None = None) -> list[MissionSpec]:
+                  max_references: int = 5, model: str | None = None, candidates: int | None = None,
+                  offline_field: bool = False) -> list[MissionSpec]:
     """Every (object, robot, planner, seed) of a comparison; the evaluation settings and
     the model (by content) are part of each mission's id."""
     from ..nn import DEFAULT_CHECKPOINT
@@ -269,6 +282,11 @@ def mission_specs(objects: Sequence[str], robots: Sequence[str], planners: Seque
                 "model": str(model_path.resolve()) if model else None, "model_sha": _file_digest(model_path)}
     if candidates:
         settings["candidates"] = int(candidates)
+    if offline_field:
+        from ..field.comparison import FIELD_RESOLUTION, FIELD_SEEDS, FIELD_TEST_VIEWS
+
+        settings["offline_field"] = {"seeds": list(FIELD_SEEDS), "test_views": FIELD_TEST_VIEWS,
+                                     "resolution": list(FIELD_RESOLUTION)}
     return [MissionSpec(o, r, p, int(seed), int(budget), settings)
             for o in objects for r in robots for p in planners for seed in seeds]
 
@@ -515,6 +533,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--keep-runs", action="store_true",
                         help="keep each mission's run directory (images, steps.jsonl...) under OUT/runs "
                              "(about 2 MB per 20-view mission; local executors only)")
+    parser.add_argument("--offline-field", action="store_true",
+                        help="also fit a voxel radiance field to each mission's images (2 seeds, about 3 min each on "
+                             "one core) and report each planner against the first by its held-out PSNR")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -534,7 +555,8 @@ def main(args: argparse.Namespace) -> int:
     robots, planners = _words(args.robots), _words(args.planners)
     _validate(objects, robots, planners)
     specs = mission_specs(objects, robots, planners, range(args.seeds), args.budget, args.test_views,
-                          tuple(args.resolution), args.eval_every, args.max_references, args.model, args.candidates)
+                          tuple(args.resolution), args.eval_every, args.max_references, args.model, args.candidates,
+                          offline_field=args.offline_field)
     out = Path(args.out)
     task = PlannerMission(str(out / "runs") if args.keep_runs and args.ray is None else None)
     executor = make_executor(args.ray, args.processes)
@@ -571,6 +593,10 @@ def main(args: argparse.Namespace) -> int:
                 rows.append({"planner": planner, "views": n, "missions": st[5], "psnr": st[0], "psnr_std": st[1],
                              "ssim": st[2], "ssim_std": st[3]})
     figures = final_figures(comp)
+    if args.offline_field:
+        from ..field.comparison import report
+
+        figures.update(report(specs, out / "results", out, getattr(args, "reference", None) or planners[0]))
     figures.update({"missions": len(specs), "failed": len(comp.failures)})
     emit(rows, figures, title="planner comparison, all objects, final budget")
     return 0 if not comp.failures else 1

@@ -23,16 +23,16 @@ from pathlib import Path
 import numpy as np
 
 from ..camera import Intrinsics
-from ..errors import AssetError
+from ..errors import AssetError, ConfigError
 from .config import FieldConfig
 
 log = logging.getLogger(__name__)
 
 __all__ = ["RunImages", "load_run", "arm_pixels", "turntable_poses", "add_arguments", "main"]
 
-ARM_LABEL = 2
-"""Value of the arm's pixels in ``masks/NNN.png`` (single-channel labels: 0 the rest of the
-scene, 1 the object, 2 the arm)."""
+ARM_LABEL = 0
+"""Value of the arm's pixels in ``masks/NNN.png`` (8-bit grey: 0 the arm, 128 the rest of
+the scene, 255 the object; nerfstudio's ``mask_path`` convention, where 0 is left out)."""
 DEPTH_WEIGHT = 0.1
 """``depth_weight`` that ``--depth`` sets."""
 
@@ -97,6 +97,8 @@ def load_run(run_dir: str | Path) -> RunImages:
         depth.append(read_depth(d) if d is not None and d.is_file() else None)
         valid.append(_valid_pixels(root, path, images[-1].shape[:2]))
     masked = (root / "masks").is_dir()
+    if not any(v.any() for v in valid):
+        raise AssetError(root / "masks", "every pixel of every image is the arm's; there is nothing to fit")
     intrinsics = Intrinsics(**cfg["intrinsics"])
     cam = cfg.get("camera", {})
     return RunImages(np.stack(images), np.stack(poses),
@@ -161,7 +163,12 @@ def main(args: argparse.Namespace) -> int:
     from ..scene import load_camera_config, load_scene
     from .fit import fit, score
 
-    torch.set_num_threads(max(1, args.threads))
+    for name in ("iterations", "test_views", "threads"):
+        if getattr(args, name) < 1:
+            raise ConfigError("command line", f"--{name.replace('_', '-')}", f"must be at least 1, got {getattr(args, name)}")
+    if args.minutes is not None and not args.minutes > 0:
+        raise ConfigError("command line", "--minutes", f"must be positive, got {args.minutes}")
+    torch.set_num_threads(args.threads)
     config = replace(FieldConfig(), iterations=args.iterations, minutes=args.minutes, seed=args.seed,
                      depth_weight=DEPTH_WEIGHT if args.depth else 0.0)
     run = load_run(args.run_dir)

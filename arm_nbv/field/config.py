@@ -30,9 +30,9 @@ class FieldConfig:
     """Adam step size on the grids at the start of the fit."""
     final_learning_rate: float = 0.01
     """... and at its end (exponential decay between the two)."""
-    alpha_init: float = 1e-6
-    """Opacity of one fine voxel step in the initial field (nearly empty, so that what was
-    never seen stays empty and is skipped)."""
+    alpha_init: float = 1e-2
+    """Opacity of one fine voxel step in the initial field, where a camera sees it (the
+    rest starts empty)."""
     skip_threshold: float = 1e-4
     """Voxels whose (dilated) opacity over one step is below this are skipped."""
     skip_after: float = 0.15

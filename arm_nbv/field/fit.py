@@ -160,6 +160,7 @@ def fit(images: np.ndarray, camera_to_world: np.ndarray, intrinsics: Intrinsics,
     gen = torch.Generator().manual_seed(int(config.seed))
     field = VoxelField(config.resolutions[0], config.alpha_init * (config.resolutions[-1] - 1)
                        / (config.resolutions[0] - 1))
+    field.empty_out(_unseen_vertices(field, camera_to_world, intrinsics, center, half_size, near))
     stage = 0
 
     def optimizer(f: VoxelField) -> torch.optim.Adam:
@@ -221,6 +222,23 @@ def fit(images: np.ndarray, camera_to_world: np.ndarray, intrinsics: Intrinsics,
              100 * float(field.occupied.float().mean()))
     return FittedField(field, np.asarray(center, float), float(half_size), float(near), float(far), config, step,
                        seconds, cpu_seconds)
+
+
+def _unseen_vertices(field: VoxelField, camera_to_world: np.ndarray, intrinsics: Intrinsics, center: np.ndarray,
+                     half_size: float, near: float) -> torch.Tensor:
+    """Indices of the vertices no training camera sees (outside every image, or nearer
+    than the near plane): nothing constrains them, so they start, and stay, empty."""
+    from ..camera import project
+    from .voxel_field import uncontract
+
+    x = uncontract(field.vertices()).double().numpy() * half_size + np.asarray(center, float)
+    seen = np.zeros(len(x), bool)
+    for T in np.asarray(camera_to_world, float):
+        uv, z = project(x, T, intrinsics)
+        with np.errstate(invalid="ignore"):
+            seen |= (z > near) & (uv[:, 0] >= 0) & (uv[:, 0] <= intrinsics.width) & (uv[:, 1] >= 0) & \
+                (uv[:, 1] <= intrinsics.height)
+    return torch.from_numpy(np.flatnonzero(~seen))
 
 
 def _density_tv(field: VoxelField, gen: torch.Generator) -> torch.Tensor:

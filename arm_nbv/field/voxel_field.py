@@ -27,10 +27,18 @@ import math
 import torch
 import torch.nn.functional as F
 
-__all__ = ["VoxelField", "contract"]
+__all__ = ["VoxelField", "contract", "uncontract"]
 
 EXTENT = 2.0
 """The contracted cube is [-EXTENT, EXTENT]³."""
+EMPTY_RAW = -30.0
+"""``raw + bias`` of an empty vertex: ``softplus(-30) ≈ 1e-13``."""
+
+
+def uncontract(c: torch.Tensor) -> torch.Tensor:
+    """The inverse of :func:`contract` (``|c|∞`` is clamped below 2, which is infinitely far)."""
+    m = c.abs().amax(-1, keepdim=True).clamp(1e-9, EXTENT - 1e-4)
+    return torch.where(m <= 1.0, c, c / (m * (2.0 - m)))
 
 
 def contract(u: torch.Tensor) -> torch.Tensor:
@@ -148,6 +156,16 @@ class VoxelField:
         new = F.interpolate(vol, size=(resolution,) * 3, mode="trilinear", align_corners=True)
         return VoxelField(resolution, grid=new.reshape(4, -1).T.contiguous(),
                           background=self.background.detach().clone(), density_bias=self.density_bias)
+
+    def vertices(self) -> torch.Tensor:
+        """``(res³, 3)`` contracted coordinates of the grid's vertices (in storage order)."""
+        axis = torch.linspace(-EXTENT, EXTENT, self.resolution)
+        return torch.stack(torch.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
+
+    @torch.no_grad()
+    def empty_out(self, vertices: torch.Tensor) -> None:
+        """Make the vertices ``(K,)`` (indices) empty: density ~0, hence skipped."""
+        self.grid[vertices, 0] = EMPTY_RAW - self.density_bias
 
     def state(self) -> dict:
         """What a checkpoint holds of the field."""
