@@ -249,3 +249,31 @@ def test_bad_settings_are_refused():
     with pytest.raises(ValueError, match="minutes"):
         FieldConfig(minutes=0)
     assert json.dumps(FieldConfig().__dict__, default=list)  # the config serialises
+
+
+# ------------------------------------------------------------------ the sweep's report
+def test_the_paired_report_of_a_sweep_matches_a_hand_computation(tmp_path):
+    from arm_nbv.field.comparison import paired_differences, report
+    from arm_nbv.sweep import MissionSpec, Outcome, result_path
+
+    settings = {"offline_field": {"seeds": [0, 1]}}
+    specs = [MissionSpec("car", "ur5", p, s, 20, settings) for p in ("uncertainty", "random") for s in (0, 1, 2)]
+    field_psnr = {("uncertainty", 0): 22.0, ("uncertainty", 1): 21.0, ("uncertainty", 2): 23.0,
+                  ("random", 0): 21.0, ("random", 1): 21.5, ("random", 2): 21.0}
+    for spec in specs:
+        v = field_psnr[(spec.planner, spec.seed)]
+        result = {"offline_field": {"seeds": [0, 1], "psnr": [[v - 0.5, v + 0.5], [v, v]], "ssim": [[0.5, 0.5]] * 2}}
+        path = result_path(tmp_path / "results", spec)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(Outcome(spec, True, result).to_record()))
+    figures = report(specs, tmp_path / "results", tmp_path, reference="random")
+    d = np.array([1.0, -0.5, 2.0])  # uncertainty − random per seed
+    se = d.std(ddof=1) / math.sqrt(3)
+    assert figures["dpsnr_field_uncertainty"] == pytest.approx(d.mean())
+    assert figures["dpsnr_field_lo_uncertainty"] == pytest.approx(d.mean() - 4.302653 * se, abs=1e-4)  # t(0.975, 2)
+    assert figures["field_psnr_random"] == pytest.approx(21.1666667)
+    assert "dpsnr_field_random" not in figures
+    assert "| uncertainty | 3 | 22.00 |" in (tmp_path / "table.md").read_text()
+    assert (tmp_path / "plots" / "offline_field.png").stat().st_size > 1000
+    (only,) = paired_differences({"a": {1: 1.0}, "b": {1: 0.0}}, "b")
+    assert only.pairs == 1 and only.wins == 1 and math.isnan(only.se)

@@ -26,14 +26,14 @@ class FieldConfig:
     """Fraction of the fit at which the grid grows to the next of ``resolutions``."""
     inner_scale: float = 1.5
     """Half-size of the unit cube in object radii: the region held at full resolution."""
-    learning_rate: float = 0.1
+    learning_rate: float = 0.3
     """Adam step size on the grids at the start of the fit."""
-    final_learning_rate: float = 0.01
+    final_learning_rate: float = 0.03
     """... and at its end (exponential decay between the two)."""
     alpha_init: float = 1e-2
     """Opacity of one fine voxel step in the initial field, where a camera sees it (the
     rest starts empty)."""
-    skip_threshold: float = 1e-4
+    skip_threshold: float = 1e-3
     """Voxels whose (dilated) opacity over one step is below this are skipped."""
     skip_after: float = 0.15
     """Fraction of the fit after which empty space is skipped (refreshed every 50 steps), and samples a ray no longer sees."""
