@@ -26,19 +26,25 @@ class FieldConfig:
     """Fraction of the fit at which the grid grows to the next of ``resolutions``."""
     inner_scale: float = 1.5
     """Half-size of the unit cube in object radii: the region held at full resolution."""
-    learning_rate: float = 0.3
+    learning_rate: float = 0.1
     """Adam step size on the grids at the start of the fit."""
-    final_learning_rate: float = 0.03
+    final_learning_rate: float = 0.01
     """... and at its end (exponential decay between the two)."""
-    alpha_init: float = 1e-2
+    alpha_init: float = 1e-4
     """Opacity of one fine voxel step in the initial field, where a camera sees it (the
     rest starts empty)."""
+    min_views: int = 2
+    """Vertices fewer training cameras see than this start, and stay, empty (what a single
+    view sees can hold floaters that fit that view alone)."""
     skip_threshold: float = 1e-3
     """Voxels whose (dilated) opacity over one step is below this are skipped."""
     skip_after: float = 0.15
     """Fraction of the fit after which empty space is skipped (refreshed every 50 steps), and samples a ray no longer sees."""
     tv_weight: float = 1e-5
     """Weight of the total variation of the density over random voxels (floaters)."""
+    opacity_weight: float = 0.01
+    """Weight of the mean optical depth of the rays (``Σ σ_i δ_i`` over what they see): an L1
+    prior that clears the fog a few views leave in free space."""
     depth_weight: float = 0.0
     """Weight of the L1 loss between rendered and simulator depth [unit-cube lengths];
     0 fits the colour alone."""

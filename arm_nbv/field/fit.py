@@ -160,7 +160,7 @@ def fit(images: np.ndarray, camera_to_world: np.ndarray, intrinsics: Intrinsics,
     gen = torch.Generator().manual_seed(int(config.seed))
     field = VoxelField(config.resolutions[0], config.alpha_init * (config.resolutions[-1] - 1)
                        / (config.resolutions[0] - 1))
-    field.empty_out(_unseen_vertices(field, camera_to_world, intrinsics, center, half_size, near))
+    field.empty_out(_unseen_vertices(field, camera_to_world, intrinsics, center, half_size, near, config.min_views))
     stage = 0
 
     def optimizer(f: VoxelField) -> torch.optim.Adam:
@@ -203,6 +203,8 @@ def fit(images: np.ndarray, camera_to_world: np.ndarray, intrinsics: Intrinsics,
             has = t_gt > 0
             if bool(has.any()):
                 loss = loss + config.depth_weight * torch.mean((out["depth"][has] - t_gt[has]).abs())
+        if config.opacity_weight > 0:
+            loss = loss + config.opacity_weight * out["optical_depth"].mean()
         if config.tv_weight > 0:
             loss = loss + config.tv_weight * _density_tv(field, gen)
         opt.zero_grad(set_to_none=True)
@@ -225,20 +227,21 @@ def fit(images: np.ndarray, camera_to_world: np.ndarray, intrinsics: Intrinsics,
 
 
 def _unseen_vertices(field: VoxelField, camera_to_world: np.ndarray, intrinsics: Intrinsics, center: np.ndarray,
-                     half_size: float, near: float) -> torch.Tensor:
-    """Indices of the vertices no training camera sees (outside every image, or nearer
-    than the near plane): nothing constrains them, so they start, and stay, empty."""
+                     half_size: float, near: float, min_views: int = 1) -> torch.Tensor:
+    """Indices of the vertices fewer than ``min_views`` training cameras see (inside the
+    image, beyond the near plane): too little constrains them, so they start, and stay,
+    empty."""
     from ..camera import project
     from .voxel_field import uncontract
 
     x = uncontract(field.vertices()).double().numpy() * half_size + np.asarray(center, float)
-    seen = np.zeros(len(x), bool)
+    seen = np.zeros(len(x), np.int32)
     for T in np.asarray(camera_to_world, float):
         uv, z = project(x, T, intrinsics)
         with np.errstate(invalid="ignore"):
-            seen |= (z > near) & (uv[:, 0] >= 0) & (uv[:, 0] <= intrinsics.width) & (uv[:, 1] >= 0) & \
+            seen += (z > near) & (uv[:, 0] >= 0) & (uv[:, 0] <= intrinsics.width) & (uv[:, 1] >= 0) & \
                 (uv[:, 1] <= intrinsics.height)
-    return torch.from_numpy(np.flatnonzero(~seen))
+    return torch.from_numpy(np.flatnonzero(seen < min_views))
 
 
 def _density_tv(field: VoxelField, gen: torch.Generator) -> torch.Tensor:

@@ -108,7 +108,9 @@ def composite(sigma: torch.Tensor, colour: torch.Tensor, t: torch.Tensor, delta:
 def render_rays(field: VoxelField, origins: torch.Tensor, dirs: torch.Tensor, near: float, far: float,
                 inner: int, outer: int, generator: torch.Generator | None = None,
                 skip_empty: bool = True) -> dict[str, torch.Tensor]:
-    """Render rays ``(R, 3)`` (unit-cube origins, unit directions) through ``field``.
+    """Render rays ``(R, 3)`` (unit-cube origins, unit directions) through ``field``:
+    :func:`composite`'s outputs and ``optical_depth`` ``(R,)``, ``Σ σ_i δ_i`` over the
+    samples the ray sees.
 
     Only samples the ray still sees (transmittance above ``VISIBLE``, estimated from each
     sample's nearest vertex) are interpolated, and with ``skip_empty`` only those in
@@ -129,4 +131,6 @@ def render_rays(field: VoxelField, origins: torch.Tensor, dirs: torch.Tensor, ne
     sig, col = field.query(points[keep])
     sigma = torch.zeros(R * S).index_put((keep,), sig)
     colour = torch.zeros(R * S, 3).index_put((keep,), col)
-    return composite(sigma.view(R, S), colour.view(R, S, 3), t, delta, torch.sigmoid(field.background), far)
+    out = composite(sigma.view(R, S), colour.view(R, S, 3), t, delta, torch.sigmoid(field.background), far)
+    out["optical_depth"] = (sigma.view(R, S) * delta).sum(1)
+    return out
