@@ -171,13 +171,14 @@ def fit_scene(poses: np.ndarray, config: FieldConfig = QUICK) -> FittedField:
 def test_a_few_steps_fit_a_ray_cast_scene_better_than_none(tmp_path):
     images = np.stack([raycast(T, INTR) for T in TRAIN[:4]])
     assert 0.05 < float((images != BACKGROUND.astype(np.float32)).any(-1).mean()) < 0.8  # the objects are in view
-    config = replace(QUICK, iterations=30, resolutions=(16,), grow_at=())
+    # a denser start than the defaults' (whose density takes a few hundred steps to grow)
+    config = replace(QUICK, iterations=120, rays_per_batch=512, resolutions=(32,), grow_at=(), alpha_init=1e-2)
     fitted = fit(images, TRAIN[:4], INTR, np.zeros(3), 0.9, config, near=0.1, far=20.0)
     truth = np.stack([raycast(T, INTR) for T in TRAIN[:2]])
     p_fit, _, _ = score(fitted, TRAIN[:2], truth, INTR)
     empty = fit(images, TRAIN[:4], INTR, np.zeros(3), 0.9, replace(config, iterations=1), near=0.1, far=20.0)
     p_empty, _, _ = score(empty, TRAIN[:2], truth, INTR)
-    assert fitted.iterations == 30 and p_fit.mean() > p_empty.mean() + 2.0
+    assert fitted.iterations == 120 and p_fit.mean() > p_empty.mean() + 2.0
     # the checkpoint renders what the fitted field renders
     path = fitted.save(tmp_path / "field" / "checkpoint.pt")
     again = FittedField.load(path)
