@@ -3,10 +3,13 @@ and scoring it on held-out views.
 
 The fit minimises, over the grid and the background colour, the mean squared error
 between rendered and observed colour of random batches of rays (pixels the caller marks
-invalid, such as the arm's, are never drawn), plus optionally an L1 term on the expected
-distance where the simulator's depth is known, plus ``tv_weight`` times the total
-variation of the raw density at random voxels (squared differences with the +x, +y, +z
-neighbours). Adam's step size decays exponentially from ``learning_rate`` to
+invalid, such as the arm's, are never drawn), plus ``opacity_weight`` times the rays' mean
+optical depth ``Σ σ_i δ_i`` (an L1 prior: of the densities that explain the images, the
+least; without it a dozen views leave a fog whose colours fit each view alone), plus
+``tv_weight`` times the total variation of the raw density at random voxels (squared
+differences with the +x, +y, +z neighbours), plus optionally an L1 term on the expected
+distance where the simulator's depth is known. Vertices fewer than ``min_views`` cameras
+see start empty. Adam's step size decays exponentially from ``learning_rate`` to
 ``final_learning_rate``; the grid grows coarse to fine at the ``grow_at`` fractions of the
 fit, and after ``skip_after`` the samples in empty voxels are skipped.
 """
