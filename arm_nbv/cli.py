@@ -1,4 +1,4 @@
-"""The ``arm-nbv`` command line: ``run | view | data | train | eval | bench | demo``.
+"""The ``arm-nbv`` command line: ``run | view | fit | data | train | eval | bench | demo``.
 
 Each sub-command lives in the module of the stage it drives; that module provides
 ``add_arguments(parser)`` and ``main(args) -> int``. ``bench NAME`` and ``eval NAME``
@@ -21,6 +21,7 @@ from .errors import ArmNbvError
 COMMANDS = {
     "run": ("arm_nbv.mission", "run a next-best-view mission: robot, object, planner, budget"),
     "view": ("arm_nbv.viewer.command", "show a run, or a planner comparison, in 3D in the browser"),
+    "fit": ("arm_nbv.field.command", "fit a radiance field to a run's images on the CPU, score held-out views"),
     "data": ("arm_nbv.commands.data", "render the multi-view training and test data"),
     "train": ("arm_nbv.commands.train", "train the uncertainty renderer"),
     "eval": ("arm_nbv.evaluation", "the paper's experiments: calibration, planners"),
