@@ -15,6 +15,10 @@ Strategies (the paper's three, Sec. IV-C):
 - ``max-view-distance``: the candidate whose view direction (from the hemisphere
   centre) is farthest from the views already taken. Distance to the collection is the
   smallest angle to any collected view [rad]; ties are broken by the sum of angles.
+- ``max-view-distance-paper``: the paper code's version of that baseline: the *mean*
+  cosine distance ``1 - cos`` [-] to only those views taken within cosine distance
+  ``0.6`` of the candidate; a candidate with none within ``0.6`` counts as the farthest.
+  Its preset keeps the paper's minimum view change of 0.2 rad.
 - ``random``: a uniformly random order.
 """
 
@@ -44,19 +48,20 @@ __all__ = [
     "Ranking",
     "RandomPlanner",
     "MaxViewDistancePlanner",
+    "PaperMaxViewDistancePlanner",
     "UncertaintyPlanner",
     "make_planner",
     "STRATEGIES",
 ]
 
-STRATEGIES = ("uncertainty", "max-view-distance", "random")
+STRATEGIES = ("uncertainty", "max-view-distance", "max-view-distance-paper", "random")
 
 
 @dataclass(frozen=True)
 class PlannerConfig:
     """One NBV planner preset (``planners/<name>.yaml``); defaults are the paper's setting."""
 
-    strategy: Literal["uncertainty", "max-view-distance", "random"]
+    strategy: Literal["uncertainty", "max-view-distance", "max-view-distance-paper", "random"]
     """How the next view is chosen among the reachable candidates."""
     name: str = ""
     """Name of the preset (the file stem; filled in by the loader)."""
@@ -255,6 +260,47 @@ class MaxViewDistancePlanner:
         return angles.min(axis=1), angles.sum(axis=1)
 
 
+class PaperMaxViewDistancePlanner:
+    """The paper code's farthest-view baseline: the mean cosine distance to the near views.
+
+    For a candidate direction ``c`` and the taken directions ``t_j`` (unit vectors from the
+    hemisphere centre), the cosine distance is ``d_j = 1 - c·t_j`` in [0, 2]. Only the views
+    with ``d_j < near_distance`` (0.6, about 66°) count, and the score is their mean; a
+    candidate with none of them is the farthest of all and scores
+    :attr:`FARTHEST` (2, above any mean of distances below 0.6). Exact ties go to the
+    earlier candidate, as ``argmax`` does.
+    """
+
+    name = "max-view-distance-paper"
+    FARTHEST = 2.0
+    """Score [-] of a candidate with no taken view within ``near_distance``."""
+
+    def __init__(self, hemisphere, near_distance: float = 0.6):
+        self.hemisphere = hemisphere
+        self.near_distance = float(near_distance)
+
+    def select(self, candidates: Sequence, collection: Collection, rng: np.random.Generator) -> Ranking:
+        scores = self.scores(_poses_of(candidates), collection.pose_array)
+        return Ranking(_order_desc(scores), scores, "mean_cosine_distance")
+
+    def scores(self, candidate_poses: np.ndarray, taken_poses: np.ndarray) -> np.ndarray:
+        """``(M,)`` mean cosine distance [-] from each candidate ``(M, 4, 4)`` to the taken
+        views ``(N, 4, 4)`` within ``near_distance``; :attr:`FARTHEST` where none is."""
+        from .views import view_direction
+
+        if len(candidate_poses) == 0:
+            return np.zeros(0)
+        if len(taken_poses) == 0:
+            raise ValueError("max-view-distance-paper needs at least one view taken")
+        c = view_direction(np.asarray(candidate_poses, float), self.hemisphere)  # (M, 3)
+        t = view_direction(np.asarray(taken_poses, float), self.hemisphere)  # (N, 3)
+        d = 1.0 - np.clip(c @ t.T, -1.0, 1.0)  # (M, N) cosine distance
+        near = d < self.near_distance
+        count = near.sum(axis=1)
+        mean = np.where(near, d, 0.0).sum(axis=1) / np.maximum(count, 1)
+        return np.where(count > 0, mean, self.FARTHEST)
+
+
 def _order_max_then_sum(mins: np.ndarray, sums: np.ndarray) -> tuple[int, ...]:
     # lexsort: last key is primary
     return tuple(int(i) for i in np.lexsort((np.arange(len(mins)), -sums, -mins)))
@@ -296,6 +342,8 @@ def make_planner(config: PlannerConfig, hemisphere, renderer=None):
         return RandomPlanner()
     if config.strategy == "max-view-distance":
         return MaxViewDistancePlanner(hemisphere)
+    if config.strategy == "max-view-distance-paper":
+        return PaperMaxViewDistancePlanner(hemisphere)
     if config.strategy == "uncertainty":
         if renderer is None:
             raise ArmNbvError("the 'uncertainty' planner needs the renderer (arm_nbv.nn.Renderer)")

@@ -12,6 +12,7 @@ from arm_nbv.errors import ConfigError, UnknownNameError
 from arm_nbv.planners import (
     Collection,
     MaxViewDistancePlanner,
+    PaperMaxViewDistancePlanner,
     PlannerConfig,
     RandomPlanner,
     known_planners,
@@ -43,12 +44,17 @@ def _collection(directions):
     return col
 
 
+PAPER_PRESETS = ("uncertainty", "max-view-distance", "max-view-distance-paper", "random")
+
+
 def test_shipped_presets_are_the_papers_setting():
-    assert set(known_planners()) == {"uncertainty", "max-view-distance", "random"}
-    for name in known_planners():
+    assert set(PAPER_PRESETS) <= set(known_planners())
+    for name in PAPER_PRESETS:
         cfg = load_planner_config(name)
         assert cfg.strategy == name and cfg.name == name
         assert (cfg.initial_views, cfg.budget, cfg.candidates, cfg.max_angle_deg, cfg.max_references) == (2, 20, 50, 60.0, 5)
+    assert math.radians(load_planner_config("max-view-distance-paper").min_angle_deg) == pytest.approx(0.2, abs=1e-7)
+    assert load_planner_config("max-view-distance").min_angle_deg == 0.0
 
 
 def test_unknown_key_and_wrong_type_name_the_file_and_key(tmp_path):
@@ -121,6 +127,30 @@ def test_max_view_distance_breaks_ties_by_the_sum_of_angles():
     assert MaxViewDistancePlanner(HEMI).select(cands, col, np.random.default_rng(0)).order == (1, 2, 0)
 
 
+def test_paper_max_view_distance_is_the_mean_cosine_distance_to_the_near_views():
+    # on the horizon, so that the angles between directions are differences of azimuth
+    col = _collection([_direction(0, 0), _direction(120, 0)])
+    azimuths = [55, -57, 20, 240]
+    cands = _candidates([view_pose(HEMI, _direction(a, 0)) for a in azimuths])
+    ranking = PaperMaxViewDistancePlanner(HEMI).select(cands, col, np.random.default_rng(0))
+
+    def d(deg):
+        return 1.0 - math.cos(math.radians(deg))
+
+    # 55: both views within 0.6 (55°, 65°); -57: only the first (57°; 177° is beyond);
+    # 20: only the first (20°; 100° is beyond); 240: 120° from both, none near, the farthest
+    np.testing.assert_allclose(ranking.scores, [(d(55) + d(65)) / 2, d(57), d(20), 2.0], atol=1e-12)
+    assert ranking.order == (3, 0, 1, 2)
+    # farthest-point sampling prefers -57 (57° to its nearest view) over 55 (55°); the
+    # paper's mean of near distances prefers 55 (0.502 against 0.455)
+    mvd = MaxViewDistancePlanner(HEMI).select(cands[:2], col, np.random.default_rng(0))
+    paper = PaperMaxViewDistancePlanner(HEMI).select(cands[:2], col, np.random.default_rng(0))
+    assert mvd.best == 1 and paper.best == 0
+    # several candidates with no near view: the first of them wins, as argmax does
+    far = _candidates([view_pose(HEMI, _direction(a, 0)) for a in (20, 240, 250)])
+    assert PaperMaxViewDistancePlanner(HEMI).select(far, col, np.random.default_rng(0)).order == (1, 2, 0)
+
+
 def test_make_planner_needs_a_renderer_for_uncertainty():
     from arm_nbv.errors import ArmNbvError
 
@@ -129,6 +159,7 @@ def test_make_planner_needs_a_renderer_for_uncertainty():
         make_planner(cfg, HEMI)
     assert make_planner(PlannerConfig(strategy="random"), HEMI).name == "random"
     assert make_planner(PlannerConfig(strategy="max-view-distance"), HEMI).name == "max-view-distance"
+    assert make_planner(PlannerConfig(strategy="max-view-distance-paper"), HEMI).name == "max-view-distance-paper"
 
 
 def test_collection_refuses_images_of_the_wrong_size():
