@@ -39,7 +39,8 @@ import numpy as np
 from . import config as config_io
 from .errors import ArmNbvError, ConfigError
 from .geometry import angle_between_rotations
-from .planners import Collection, PlannerConfig, RandomPlanner, Ranking, load_planner_config, make_planner
+from .planners import (Collection, PlannerConfig, RandomPlanner, Ranking, load_planner_config, make_planner,
+                       strategy_needs)
 from .recorder import RunRecorder, quantize, read_image
 from .sim import import_pybullet_quietly  # re-exported
 
@@ -261,7 +262,7 @@ class Mission:
         self.motion_settings = load_motion_settings(config.motion)
         self.planner_config = config.planner
         self.renderer = None
-        if config.planner.strategy == "uncertainty" or config.planner.save_uncertainty:
+        if "renderer" in strategy_needs(config.planner.strategy) or config.planner.save_uncertainty:
             from .nn import Renderer, load_model
 
             _check_device(device)

@@ -20,12 +20,23 @@ Strategies (the paper's three, Sec. IV-C):
   ``0.6`` of the candidate; a candidate with none within ``0.6`` counts as the farthest.
   Its preset keeps the paper's minimum view change of 0.2 rad.
 - ``random``: a uniformly random order.
+
+Beyond the paper:
+
+- ``uncertainty-coverage``: the network's utility fused with the angular gain of
+  ``max-view-distance`` (:class:`FusionConfig`, :func:`fuse_scores`): their product, or
+  the most uncertain among the candidates that gain nearly the most angle, optionally
+  handing over to the angle alone once enough views are taken.
+
+Each strategy class declares what it needs (``needs``: ``"renderer"`` for the network);
+:func:`strategy_needs` tells the mission and the comparison which ones to load it for.
 """
 
 from __future__ import annotations
 
 import logging
 import os
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,16 +63,47 @@ __all__ = [
     "UncertaintyPlanner",
     "make_planner",
     "STRATEGIES",
+    "FusionConfig",
+    "UncertaintyCoveragePlanner",
+    "fuse_scores",
+    "strategy_needs",
 ]
 
-STRATEGIES = ("uncertainty", "max-view-distance", "max-view-distance-paper", "random")
+STRATEGIES = ("uncertainty", "max-view-distance", "max-view-distance-paper", "random", "uncertainty-coverage")
+
+
+@dataclass(frozen=True)
+class FusionConfig:
+    """How ``uncertainty-coverage`` weighs the network's utility ``u`` against the angular
+    gain ``g`` of a candidate (its smallest angle to the views taken [rad])."""
+
+    rule: Literal["product", "gate"] = "product"
+    """``product``: score ``(u / max u) ** utility_exponent * (g / max g)``; ``gate``: the
+    highest ``u`` among the candidates with ``g >= gate * max g``, then the rest by ``g``."""
+    utility_exponent: float = 1.0
+    """Weight of the utility in the product; 0 is farthest-point sampling, large values
+    approach the ``uncertainty`` planner."""
+    gate: float = 0.8
+    """Share of the largest angular gain a candidate needs to be judged by its utility
+    (``gate`` rule); 1 is farthest-point sampling, 0 the ``uncertainty`` planner."""
+    handover_views: int | None = None
+    """From this many views taken on, the angular gain alone decides (the network is not
+    asked); null: never."""
+
+    def __post_init__(self):
+        if not self.utility_exponent >= 0:
+            raise ValueError(f"fusion.utility_exponent must be >= 0, got {self.utility_exponent}")
+        if not 0.0 <= self.gate <= 1.0:
+            raise ValueError(f"fusion.gate must be within [0, 1], got {self.gate}")
+        if self.handover_views is not None and self.handover_views < 1:
+            raise ValueError(f"fusion.handover_views must be at least 1 (or null), got {self.handover_views}")
 
 
 @dataclass(frozen=True)
 class PlannerConfig:
     """One NBV planner preset (``planners/<name>.yaml``); defaults are the paper's setting."""
 
-    strategy: Literal["uncertainty", "max-view-distance", "max-view-distance-paper", "random"]
+    strategy: Literal["uncertainty", "max-view-distance", "max-view-distance-paper", "random", "uncertainty-coverage"]
     """How the next view is chosen among the reachable candidates."""
     name: str = ""
     """Name of the preset (the file stem; filled in by the loader)."""
@@ -101,6 +143,8 @@ class PlannerConfig:
     has it anyway; the others pay one extra rendering per step)."""
     map_resolution: tuple[int, int] = (30, 30)
     """(height, width) [px] of the saved uncertainty map of each chosen view."""
+    fusion: FusionConfig = field(default_factory=FusionConfig)
+    """Utility and angular gain together (``uncertainty-coverage`` only)."""
     source: str = ""
     """File the preset was read from (filled in by the loader)."""
 
@@ -228,6 +272,7 @@ class RandomPlanner:
     """A uniformly random order of the reachable candidates."""
 
     name = "random"
+    needs: frozenset[str] = frozenset()
 
     def select(self, candidates: Sequence, collection: Collection, rng: np.random.Generator) -> Ranking:
         scores = rng.random(len(candidates))
@@ -238,6 +283,7 @@ class MaxViewDistancePlanner:
     """The candidate farthest (in view angle about the hemisphere centre) from the views taken."""
 
     name = "max-view-distance"
+    needs: frozenset[str] = frozenset()
 
     def __init__(self, hemisphere):
         self.hemisphere = hemisphere
@@ -272,6 +318,7 @@ class PaperMaxViewDistancePlanner:
     """
 
     name = "max-view-distance-paper"
+    needs: frozenset[str] = frozenset()
     FARTHEST = 2.0
     """Score [-] of a candidate with no taken view within ``near_distance``."""
 
@@ -317,6 +364,7 @@ class UncertaintyPlanner:
     """
 
     name = "uncertainty"
+    needs: frozenset[str] = frozenset({"renderer"})
 
     def __init__(self, renderer, hemisphere, config: PlannerConfig):
         self.renderer = renderer
@@ -336,8 +384,92 @@ class UncertaintyPlanner:
         )
 
 
+def fuse_scores(utility: np.ndarray, gain: np.ndarray, fusion: FusionConfig) -> np.ndarray:
+    """Scores ``(M,)`` (higher is better) of candidates with ``utility (M,)`` (mean predicted
+    uncertainty) and angular ``gain (M,)`` [rad], by ``fusion.rule``.
+
+    ``product``: ``(u / max u) ** utility_exponent * (g / max g)`` in [0, 1].
+    ``gate``: ``1 + u / max u`` for the candidates with ``g >= gate * max g`` (they all rank
+    first, by utility), ``g / max g`` for the rest.
+    """
+    u = np.asarray(utility, float)
+    g = np.asarray(gain, float)
+    if u.shape != g.shape:
+        raise ValueError(f"utility {u.shape} and gain {g.shape} must have the same shape")
+    if len(u) == 0:
+        return np.zeros(0)
+    u_rel = u / u.max() if u.max() > 0 else np.ones_like(u)
+    g_rel = g / g.max() if g.max() > 0 else np.ones_like(g)
+    if fusion.rule == "product":
+        return u_rel ** fusion.utility_exponent * g_rel
+    eligible = g >= fusion.gate * g.max()
+    return np.where(eligible, 1.0 + u_rel, g_rel)
+
+
+class UncertaintyCoveragePlanner:
+    """The network's utility fused with the angular gain (:func:`fuse_scores`).
+
+    Every candidate's utility is the mean uncertainty over a stratified grid of
+    ``rays_per_view`` rays of the ``resolution`` view, rendered from its ``max_references``
+    nearest collected images; its gain is :meth:`MaxViewDistancePlanner.view_distances`'
+    smallest angle. Once ``fusion.handover_views`` views are taken the gain alone ranks (as
+    ``max-view-distance``, ties by the summed angle) and the network is not run.
+
+    Args:
+        renderer: An :class:`arm_nbv.nn.Renderer`.
+        hemisphere: The scene's :class:`~arm_nbv.views.Hemisphere`.
+        config: The planner preset (``fusion``, ``max_references``, ``resolution``,
+            ``rays_per_view``, ``steps``).
+    """
+
+    name = "uncertainty-coverage"
+    needs: frozenset[str] = frozenset({"renderer"})
+
+    def __init__(self, renderer, hemisphere, config: PlannerConfig):
+        self.renderer = renderer
+        self.hemisphere = hemisphere
+        self.config = config
+        self.distance = MaxViewDistancePlanner(hemisphere)
+
+    def select(self, candidates: Sequence, collection: Collection, rng: np.random.Generator) -> Ranking:
+        t0 = time.perf_counter()
+        poses = _poses_of(candidates)
+        gain, sums = self.distance.view_distances(poses, collection.pose_array)
+        fusion = self.config.fusion
+        if len(poses) == 0 or (fusion.handover_views is not None and len(collection) >= fusion.handover_views):
+            return Ranking(_order_max_then_sum(gain, sums), gain, "view_distance_rad", None,
+                           time.perf_counter() - t0)
+        cfg = self.config
+        encoded = self.renderer.encode(collection.image_array, collection.pose_array, collection.intrinsics,
+                                       scene_center=np.asarray(self.hemisphere.center, float),
+                                       scene_radius=float(self.hemisphere.radius))
+        utility = np.asarray(self.renderer.utility(encoded, poses, max_references=cfg.max_references,
+                                                   rays_per_view=cfg.rays_per_view, resolution=tuple(cfg.resolution),
+                                                   steps=cfg.steps), float)
+        scores = fuse_scores(utility, gain, fusion)
+        return Ranking(_order_desc(scores), scores, f"utility_{fusion.rule}_gain", None, time.perf_counter() - t0)
+
+
+_STRATEGY_CLASSES = {"random": RandomPlanner, "max-view-distance": MaxViewDistancePlanner,
+                     "max-view-distance-paper": PaperMaxViewDistancePlanner, "uncertainty": UncertaintyPlanner,
+                     "uncertainty-coverage": UncertaintyCoveragePlanner}
+
+
+def strategy_needs(strategy: str) -> frozenset[str]:
+    """What strategy ``strategy`` needs to be built: ``{"renderer"}`` for those that ask
+    the network, empty for the geometric ones."""
+    try:
+        return _STRATEGY_CLASSES[strategy].needs
+    except KeyError:
+        raise ArmNbvError(f"unknown strategy '{strategy}'; known: {', '.join(STRATEGIES)}") from None
+
+
 def make_planner(config: PlannerConfig, hemisphere, renderer=None):
-    """The strategy object of ``config``; ``uncertainty`` needs a ``renderer``."""
+    """The strategy object of ``config``; those whose ``needs`` hold ``"renderer"`` need one."""
+    if "renderer" in strategy_needs(config.strategy) and renderer is None:
+        raise ArmNbvError(f"the '{config.strategy}' planner needs the renderer (arm_nbv.nn.Renderer)")
+    if config.strategy == "uncertainty-coverage":
+        return UncertaintyCoveragePlanner(renderer, hemisphere, config)
     if config.strategy == "random":
         return RandomPlanner()
     if config.strategy == "max-view-distance":

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from arm_nbv.camera import Intrinsics
-from arm_nbv.errors import ConfigError, UnknownNameError
+from arm_nbv.errors import ArmNbvError, ConfigError, UnknownNameError
 from arm_nbv.planners import (
     Collection,
     MaxViewDistancePlanner,
@@ -166,3 +166,58 @@ def test_collection_refuses_images_of_the_wrong_size():
     col = Collection(CAM)
     with pytest.raises(ValueError, match="does not match"):
         col.add(np.zeros((10, 10, 3)), np.eye(4))
+
+
+def test_fused_scores_are_the_product_or_the_gate_by_hand():
+    from arm_nbv.planners import FusionConfig, fuse_scores
+
+    u = np.array([0.10, 0.20, 0.05, 0.16])
+    g = np.array([1.0, 0.5, 0.9, 0.8])  # [rad]
+    np.testing.assert_allclose(fuse_scores(u, g, FusionConfig("product", 1.0)), [0.5, 0.5, 0.225, 0.64])
+    np.testing.assert_allclose(fuse_scores(u, g, FusionConfig("product", 2.0)), [0.25, 0.5, 0.0625 * 0.9, 0.64 * 0.8])
+    # exponent 0 ranks by the gain alone
+    np.testing.assert_allclose(fuse_scores(u, g, FusionConfig("product", 0.0)), g)
+    # gate 0.8: 1.0, 0.9 and 0.8 rad are within 80 % of the largest gain; among them 0.16 is the most uncertain
+    gated = fuse_scores(u, g, FusionConfig("gate", gate=0.8))
+    np.testing.assert_allclose(gated, [1.5, 0.5, 1.25, 1.8])
+    assert list(np.argsort(-gated)) == [3, 0, 2, 1]
+    with pytest.raises(ConfigError, match="gate"):
+        load_planner_config("uncertainty-coverage", fusion={"rule": "gate", "gate": 1.5})
+
+
+class _FixedUtility:
+    """A stand-in for the renderer whose utility is a function of the candidate's azimuth."""
+
+    def __init__(self, utility_of):
+        self.utility_of = utility_of
+        self.calls = 0
+
+    def encode(self, images, poses, intrinsics, scene_center, scene_radius):
+        return len(images)
+
+    def utility(self, encoded, poses, **kwargs):
+        self.calls += 1
+        d = poses[:, :3, 3] - np.asarray(HEMI.center)
+        return np.array([self.utility_of(math.degrees(math.atan2(v[1], v[0]))) for v in d])
+
+
+def test_uncertainty_coverage_multiplies_utility_and_gain_and_hands_over():
+    from arm_nbv.planners import UncertaintyCoveragePlanner, strategy_needs
+
+    col = _collection([_direction(0, 0), _direction(120, 0)])
+    azimuths = [60, -100, -60]  # gains 60°, 100°, 60°
+    cands = _candidates([view_pose(HEMI, _direction(a, 0)) for a in azimuths])
+    renderer = _FixedUtility(lambda az: {60: 0.2, -100: 0.05, -60: 0.1}[round(az)])
+    cfg = load_planner_config("uncertainty-coverage")
+    planner = make_planner(cfg, HEMI, renderer)
+    assert isinstance(planner, UncertaintyCoveragePlanner) and strategy_needs(cfg.strategy) == {"renderer"}
+    ranking = planner.select(cands, col, np.random.default_rng(0))
+    np.testing.assert_allclose(ranking.scores, [1.0 * 0.6, 0.25 * 1.0, 0.5 * 0.6], atol=1e-9)
+    assert ranking.order == (0, 2, 1) and renderer.calls == 1
+    # from 2 views on, the gain alone: the -100° candidate, and the network is not run
+    handed = make_planner(load_planner_config("uncertainty-coverage", fusion={"handover_views": 2}), HEMI, renderer)
+    ranking = handed.select(cands, col, np.random.default_rng(0))
+    assert ranking.best == 1 and ranking.score_name == "view_distance_rad" and renderer.calls == 1
+    assert strategy_needs("max-view-distance") == frozenset() and strategy_needs("uncertainty") == {"renderer"}
+    with pytest.raises(ArmNbvError, match="needs the renderer"):
+        make_planner(cfg, HEMI)
