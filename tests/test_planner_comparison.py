@@ -32,6 +32,7 @@ def test_evaluation_points_every_two_views_up_to_the_budget():
     assert evaluation_points(20, 2) == [2, 4, 6, 8, 10, 12, 14, 16, 18, 20]
     assert evaluation_points(5, 2) == [2, 4, 5]
     assert evaluation_points(4, 3) == [2, 4]
+    assert evaluation_points(20, 4, start=4) == [4, 8, 12, 16, 20]
 
 
 def test_test_views_are_reachable_captured_where_the_arm_puts_the_camera_and_seeded():
@@ -150,3 +151,82 @@ def test_mission_specs_refuse_a_missing_model(tmp_path):
 
     with pytest.raises(ArmNbvError, match="no such model checkpoint"):
         mission_specs(["car"], ["ur5"], ["random"], [0], 4, model=str(tmp_path / "nope.pt"))
+
+
+DELTA = {("a", 0): 1.0, ("a", 1): 0.5, ("b", 0): -0.5, ("b", 1): 2.0}
+"""The PSNR lead [dB] of ``fancy`` over the reference, per object × seed pair, after the initial views."""
+
+
+def _paired_results(tmp_path):
+    specs = [MissionSpec(o, "ur5", p, s, 6, {"k": 2}) for o in ("a", "b") for p in ("max-view-distance", "fancy")
+             for s in (0, 1)]
+    for spec in specs:
+        lead = spec.planner == "fancy"
+        delta = DELTA[(spec.object, spec.seed)] if lead else 0.0
+        res = {"n_views": [2, 4, 6], "test_views_sha": f"{spec.object}{spec.seed}",
+               "psnr": [[20 + n + t + (delta if n > 2 else 0.0) for t in range(3)] for n in (2, 4, 6)],
+               "ssim": [[0.5 + 0.01 * n + (0.002 * delta if n > 2 else 0.0)] * 3 for n in (2, 4, 6)],
+               "coverage": [0.1 * n + (0.01 if lead and n > 2 else 0.0) for n in (2, 4, 6)],
+               "plan_step_median_s": 0.5 if lead else 0.01}
+        path = result_path(tmp_path, spec)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps({"id": spec.id, "spec": spec.to_dict(), "status": "ok", "result": res}))
+    return specs
+
+
+def test_paired_differences_against_the_reference_match_the_pairs_written(tmp_path):
+    from scipy import stats
+
+    from arm_nbv.evaluation.planner_comparison import paired_against, paired_figures
+
+    specs = _paired_results(tmp_path)
+    comp = aggregate(specs, tmp_path)
+    paired = paired_against(comp, "max-view-distance")
+    assert list(paired) == ["fancy"]
+    d = np.array(list(DELTA.values()))
+    se = d.std(ddof=1) / 2
+    at4 = paired["fancy"]["psnr"][4]
+    assert (at4.pairs, at4.wins) == (4, 3) and at4.mean == pytest.approx(0.75) and at4.se == pytest.approx(se)
+    assert at4.lo == pytest.approx(0.75 - stats.t.ppf(0.975, 3) * se)
+    assert paired["fancy"]["psnr"][2].mean == 0.0 and paired["fancy"]["psnr"][2].wins == 0  # the same initial views
+    assert paired["fancy"]["psnr"]["mission"].mean == pytest.approx(0.75)  # the mission: 4 and 6 views
+    assert paired["fancy"]["ssim"][6].mean == pytest.approx(0.002 * 0.75)
+    assert paired["fancy"]["cov"][6].mean == pytest.approx(0.01) and paired["fancy"]["cov"][6].wins == 4
+    figures = paired_figures(paired, 6)
+    assert figures["dpsnr_fancy"] == pytest.approx(0.75) and figures["dpsnr_se_fancy"] == pytest.approx(se)
+    assert figures["dpsnr_lo_fancy"] == pytest.approx(at4.lo) and figures["dpsnr_mean_fancy"] == pytest.approx(0.75)
+    assert figures["dpsnr_mean_lo_fancy"] == pytest.approx(at4.lo) and figures["dcov_fancy"] == pytest.approx(0.01)
+    assert figures["dssim_fancy"] == pytest.approx(0.0015)
+    final = final_figures(comp)
+    assert final["cov_fancy"] == pytest.approx(0.61) and final["plan_step_s_fancy"] == 0.5
+    text = markdown_table(comp, {"seeds": 2}, "max-view-distance")
+    assert "Paired against `max-view-distance`" in text
+    half = stats.t.ppf(0.975, 3) * se
+    assert f"| fancy | +0.75 [{0.75 - half:+.2f}, {0.75 + half:+.2f}] (3/4) |" in text
+    paths = write_outputs(comp, tmp_path / "out", {"seeds": 2}, "max-view-distance")
+    assert paths["plot:paired"].read_bytes()[:4] == b"\x89PNG"
+    lines = paths["missions"].read_text().splitlines()
+    assert lines[0] == "object,robot,planner,seed,n_views,psnr_mean,ssim_mean,coverage" and len(lines) == 1 + 8 * 3
+    assert "a,ur5,fancy,0,4,26.0000,0.54200,0.41000" in lines  # 20 + 4 + mean(0, 1, 2) + 1.0
+
+
+def test_unknown_protocol_and_reference_list_the_known_ones(capsys):
+    from arm_nbv.cli import main
+
+    assert main(["eval", "planners", "--protocol", "huge"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown protocol 'huge'" in err and "paper, quick, standard" in err
+    assert main(["eval", "planners", "--protocol", "quick", "--reference", "random"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown reference 'random'" in err and "max-view-distance-paper" in err
+
+
+def test_the_standard_protocol_holds_forty_held_out_pairs_at_budget_twenty():
+    from arm_nbv.evaluation.planner_comparison import PROTOCOLS
+
+    p = PROTOCOLS["standard"]
+    held_out = [o for o in p.objects if o.startswith("random:")]
+    assert len(p.objects) * p.seeds >= 40 and p.budget == 20 and {"car", "indoor"} <= set(p.objects)
+    assert all(900 <= int(o.split(":")[1]) <= 949 for o in held_out)
+    assert "max-view-distance" in p.planners and "max-view-distance-paper" in p.planners
+    assert evaluation_points(p.budget, p.eval_every, start=p.eval_from)[-1] == 20

@@ -17,22 +17,41 @@ Per object, robot and seed:
    by the network (the shipped model or ``--model``) from at most ``max_references`` (5) of
    the images collected so far, the nearest by view direction, at ``resolution`` (default
    32 × 32 px: the CPU budget; the ground truth is area-downsampled to the same size);
-   PSNR and SSIM (:mod:`arm_nbv.evaluation.metrics`, scikit-image) against the ground truth.
+   PSNR and SSIM (:mod:`arm_nbv.evaluation.metrics`, scikit-image) against the ground truth;
+   beside them the **surface coverage** of the images collected so far
+   (:mod:`arm_nbv.evaluation.coverage`: the area share of points sampled on the object's
+   meshes that some image saw, from the simulator's depth), a judge that is not the network.
+4. **Pairs** — every planner is compared with a reference planner (``--reference``,
+   default ``max-view-distance``) on the same object × seed pairs, at every number of views
+   (:mod:`arm_nbv.evaluation.paired`: mean difference, standard error, 95 % t interval,
+   wins), and over the whole mission: the difference averaged over every evaluated number
+   of views from 4 on.
+
+Named protocols (``--protocol``, :data:`PROTOCOLS`) fix the objects, seeds, budget and
+evaluation settings of a comparison: ``quick`` (a smoke test), ``standard`` (held-out
+objects 900–949 plus ``car`` and ``indoor``, 40 pairs, budget 20) and ``paper`` (the
+paper's scale, for a Ray cluster). Options given on the command line override them.
 
 Missions run through :mod:`arm_nbv.sweep` (a local process pool, or Ray with ``--ray``);
 each writes ``OUT/results/<id>.json`` as it finishes, and a rerun skips finished missions.
 Then ``OUT/measurements.csv`` (one row per mission, number of views and test view),
 ``OUT/table.md`` and ``OUT/plots/*.png`` (PSNR and SSIM against the number of views with
 ±1 standard-deviation bands, one figure per object and one over all objects) are written;
-the last line printed is one JSON object with ``psnr_<planner>`` and ``ssim_<planner>``
-(``-`` written ``_``) at the final budget, the mean over objects of the mean over seeds and
-test views.
+``OUT/missions.csv`` has one row per mission and number of views (mean PSNR and SSIM over
+the test views, coverage). The last line printed is one JSON object with ``psnr_<planner>``,
+``ssim_<planner>`` and ``cov_<planner>`` (``-`` written ``_``) at the final budget (the mean
+over objects of the mean over seeds and test views) and, against the reference,
+``dpsnr_<planner>``, ``dpsnr_se_<planner>``, ``dpsnr_lo_<planner>``, ``dpsnr_hi_<planner>``,
+``dssim_<planner>``, ``dssim_lo_<planner>``, ``dcov_<planner>``, ``dcov_lo_<planner>`` at the
+final budget and ``dpsnr_mean_<planner>``, ``dpsnr_mean_lo_<planner>``,
+``dssim_mean_<planner>``, ``dssim_mean_lo_<planner>`` over the mission.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import hashlib
 import io
 import json
@@ -44,7 +63,7 @@ import tempfile
 import time
 from collections import defaultdict
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -56,9 +75,19 @@ log = logging.getLogger(__name__)
 
 __all__ = ["DEFAULT_PLANNERS", "DEFAULT_EXTRA_OBJECTS", "TestViews", "capture_test_views", "PlannerMission",
            "evaluate_collection", "mission_specs", "aggregate", "write_outputs", "default_objects", "add_arguments",
-           "main"]
+           "main", "Protocol", "PROTOCOLS", "DEFAULT_REFERENCE", "paired_against", "MISSION_FROM"]
 
 DEFAULT_PLANNERS = ("uncertainty", "max-view-distance", "random")
+DEFAULT_REFERENCE = "max-view-distance"
+"""The planner every other is paired against: farthest-point sampling of view directions."""
+MISSION_FROM = 4
+"""The mission averages take every evaluated number of views from this one on (the 2
+initial views are the same for every planner of a pair)."""
+COVERAGE_STREAM = 7_100_002
+"""Second word of the seed sequence of the surface samples of the coverage."""
+COVERAGE_POINTS = 4000
+"""Points sampled on the object's surface for its coverage (standard error of a share of
+about 0.5: under 0.8 points of a percent)."""
 DEFAULT_EXTRA_OBJECTS = ("car", "indoor")
 HELD_OUT = "held-out"
 """Word of ``--objects`` that stands for the held-out (test-split) objects of the training data."""
@@ -75,6 +104,53 @@ def _held_out() -> list[str]:
     from ..data import TEST_RANGE
 
     return [f"random:{i:03d}" for i in TEST_RANGE]
+
+
+# ------------------------------------------------------------------------------ protocols
+@dataclass(frozen=True)
+class Protocol:
+    """A named comparison: what is run and how it is judged (``--protocol``)."""
+
+    name: str
+    description: str
+    """What the protocol is for and what it costs."""
+    objects: tuple[str, ...]
+    seeds: int
+    budget: int
+    test_views: int
+    resolution: tuple[int, int]
+    eval_every: int
+    eval_from: int
+    """First number of views evaluated (the initial 2, or later: they are the same for every planner)."""
+    planners: tuple[str, ...]
+
+
+def _held_out_range(start: int, stop: int) -> tuple[str, ...]:
+    return tuple(f"random:{i:03d}" for i in range(start, stop))
+
+
+PROTOCOLS: dict[str, Protocol] = {p.name: p for p in (
+    Protocol("quick", "a smoke test of the whole comparison: 2 objects, 1 seed, budget 6, 10 coarse test views "
+             "(under 10 min on 2 cores)", ("random:900", "car"), 1, 6, 10, (16, 16), 2, 2,
+             ("max-view-distance", "max-view-distance-paper", "uncertainty-coverage")),
+    Protocol("standard", "the report: held-out objects 900-937 plus car and indoor, 1 seed each (40 pairs), budget 20, "
+             "20 test views at 24 x 24 px, every 4 views from 4 (about an hour on 2 cores with --processes 2)",
+             _held_out_range(900, 938) + DEFAULT_EXTRA_OBJECTS, 1, 20, 20, (24, 24), 4, 4,
+             ("max-view-distance", "max-view-distance-paper", "uncertainty", "uncertainty-coverage")),
+    Protocol("paper", "the paper's scale (Sec. IV-C): held-out objects 900-949 plus car and indoor, 10 seeds, budget 20, "
+             "100 test views every 2 views; for a Ray cluster", _held_out_range(900, 950) + DEFAULT_EXTRA_OBJECTS, 10,
+             20, 100, (32, 32), 2, 2,
+             ("max-view-distance", "max-view-distance-paper", "uncertainty", "uncertainty-coverage", "random")),
+)}
+
+
+def load_protocol(name: str) -> Protocol:
+    """The protocol called ``name``; an unknown name lists the known ones."""
+    from ..errors import UnknownNameError
+
+    if name not in PROTOCOLS:
+        raise UnknownNameError("protocol", name, PROTOCOLS)
+    return PROTOCOLS[name]
 
 
 # ------------------------------------------------------------------------------ test views
@@ -134,10 +210,11 @@ def capture_test_views(robot, scene, camera, seed: int, count: int, resolution: 
     return TestViews(np.stack(poses), np.stack(rgb).astype(np.float32), np.stack(qs), sampled)
 
 
-def evaluation_points(budget: int, every: int, initial: int = 2) -> list[int]:
-    """Numbers of collected images at which the test views are rendered: ``initial``,
-    then every ``every`` more, and the full budget."""
-    points = list(range(min(initial, budget), budget + 1, every))
+def evaluation_points(budget: int, every: int, initial: int = 2, start: int | None = None) -> list[int]:
+    """Numbers of collected images at which the test views are rendered: ``start``
+    (default ``initial``), then every ``every`` more, and the full budget."""
+    first = min(initial if start is None else max(int(start), 1), budget)
+    points = list(range(first, budget + 1, every))
     if not points or points[-1] != budget:
         points.append(budget)
     return points
@@ -196,6 +273,8 @@ class PlannerMission:
         from ..mission import Mission, MissionConfig
         from ..nn import Renderer, load_model
         from ..planners import load_planner_config
+        from ..recorder import read_depth
+        from .coverage import coverage_curve, sample_scene_surface
         from ..robot import Robot
         from ..scene import load_camera_config, load_scene
 
@@ -229,34 +308,44 @@ class PlannerMission:
                 images = mission.collection.image_array
                 poses = mission.collection.pose_array
                 intrinsics = mission.intrinsics
+                depths = [read_depth(mission.run_dir / st["depth"]) for st in mission.steps]
             t_mission = time.perf_counter() - t1
         finally:
             if tmp is not None:
                 shutil.rmtree(tmp, ignore_errors=True)
 
+        points = evaluation_points(spec.budget, int(s["eval_every"]), start=s.get("eval_from"))
+        t2 = time.perf_counter()
+        surface = sample_scene_surface(scene, COVERAGE_POINTS,
+                                       np.random.default_rng(np.random.SeedSequence([spec.seed, COVERAGE_STREAM])))
+        coverage = coverage_curve(surface, depths, list(poses), intrinsics, points)
+        t_cov = time.perf_counter() - t2
         t2 = time.perf_counter()
         renderer = Renderer(load_model(s.get("model")), device="cpu")
         with torch.inference_mode():
-            metrics = evaluate_collection(renderer, images, poses, intrinsics, scene.hemisphere, test,
-                                          evaluation_points(spec.budget, int(s["eval_every"])),
+            metrics = evaluate_collection(renderer, images, poses, intrinsics, scene.hemisphere, test, points,
                                           int(s["max_references"]), seed=spec.seed)
         t_eval = time.perf_counter() - t2
+        plan_steps = [st["timings"]["plan_step_s"] for st in summary.steps if st["kind"] == "planned"]
         return {
             **metrics,
+            "coverage": [round(c, 5) for c in coverage],
+            "plan_step_median_s": round(float(np.median(plan_steps)), 3) if plan_steps else None,
             "test_views": len(test.camera_to_world),
             "test_views_sha": test.digest,
             "test_views_sampled": test.sampled,
             "resolution": list(resolution),
             "collected_camera_to_world": np.round(poses, 6).tolist(),
             "views_reached": summary.reached_fraction,
-            "timings_s": {"test_views": round(t_test, 2), "mission": round(t_mission, 2), "render": round(t_eval, 2),
-                          "total": round(time.perf_counter() - t0, 2)},
+            "timings_s": {"test_views": round(t_test, 2), "mission": round(t_mission, 2), "coverage": round(t_cov, 2),
+                          "render": round(t_eval, 2), "total": round(time.perf_counter() - t0, 2)},
         }
 
 
 def mission_specs(objects: Sequence[str], robots: Sequence[str], planners: Sequence[str], seeds: Sequence[int],
                   budget: int, test_views: int = 100, resolution: tuple[int, int] = (32, 32), eval_every: int = 2,
-                  max_references: int = 5, model: str | None = None, candidates: int | None = None) -> list[MissionSpec]:
+                  max_references: int = 5, model: str | None = None, candidates: int | None = None,
+                  eval_from: int | None = None) -> list[MissionSpec]:
     """Every (object, robot, planner, seed) of a comparison; the evaluation settings and
     the model (by content) are part of each mission's id."""
     from ..nn import DEFAULT_CHECKPOINT
@@ -269,6 +358,8 @@ def mission_specs(objects: Sequence[str], robots: Sequence[str], planners: Seque
                 "model": str(model_path.resolve()) if model else None, "model_sha": _file_digest(model_path)}
     if candidates:
         settings["candidates"] = int(candidates)
+    if eval_from is not None and int(eval_from) != 2:
+        settings["eval_from"] = int(eval_from)
     return [MissionSpec(o, r, p, int(seed), int(budget), settings)
             for o in objects for r in robots for p in planners for seed in seeds]
 
@@ -291,6 +382,11 @@ class Comparison:
     failures: list[dict]
     """``{"id", "object", "robot", "planner", "seed", "error"}`` of failed or missing missions."""
     budget: int
+    per_mission: dict = field(default_factory=dict)
+    """``per_mission[(object, robot, seed)][planner][n] = (mean PSNR, mean SSIM, coverage)``
+    over the test views of that mission (coverage NaN where the result has none)."""
+    plan_step_s: dict = field(default_factory=dict)
+    """``plan_step_s[planner]``: median planning step [s] of each of its missions."""
 
 
 ALL = "all objects"
@@ -308,6 +404,8 @@ def aggregate(specs: Sequence[MissionSpec], results_dir: str | os.PathLike) -> C
     planners = list(dict.fromkeys(s.planner for s in specs))
     rows, failures = [], []
     digests: dict[tuple, set] = defaultdict(set)
+    per_mission: dict = defaultdict(dict)
+    plan_step_s: dict = defaultdict(list)
     for spec in specs:
         rec = records.get(spec.id)
         base = {"object": spec.object, "robot": spec.robot, "planner": spec.planner, "seed": spec.seed}
@@ -316,9 +414,17 @@ def aggregate(specs: Sequence[MissionSpec], results_dir: str | os.PathLike) -> C
             continue
         res = rec["result"]
         digests[(spec.object, spec.robot, spec.seed)].add(res["test_views_sha"])
-        for n, ps, ss in zip(res["n_views"], res["psnr"], res["ssim"]):
+        coverage = res.get("coverage") or [float("nan")] * len(res["n_views"])
+        curve = {}
+        for n, ps, ss, cov in zip(res["n_views"], res["psnr"], res["ssim"], coverage):
             for t, (p, s) in enumerate(zip(ps, ss)):
                 rows.append({**base, "n_views": int(n), "test_view": t, "psnr": float(p), "ssim": float(s)})
+            ps = np.asarray(ps, float)
+            curve[int(n)] = (float(ps[np.isfinite(ps)].mean()) if np.isfinite(ps).any() else float("nan"),
+                             float(np.mean(ss)), float("nan") if cov is None else float(cov))
+        per_mission[(spec.object, spec.robot, spec.seed)][spec.planner] = curve
+        if res.get("plan_step_median_s") is not None:
+            plan_step_s[spec.planner].append(float(res["plan_step_median_s"]))
     for key, d in digests.items():
         if len(d) > 1:
             raise ArmNbvError(f"the planners of {key} were evaluated on different test views {sorted(d)}: results from "
@@ -348,7 +454,7 @@ def aggregate(specs: Sequence[MissionSpec], results_dir: str | os.PathLike) -> C
                 stats[group][planner][n] = (float(np.mean(finite[:, 0])), float(np.std(finite[:, 0])),
                                             float(np.mean(vals[:, 1])), float(np.std(vals[:, 1])), len(vals),
                                             len(missions[(group, planner, n)]))
-    return Comparison(rows, groups, planners, points, stats, failures, budget)
+    return Comparison(rows, groups, planners, points, stats, failures, budget, dict(per_mission), dict(plan_step_s))
 
 
 def final_figures(comp: Comparison) -> dict[str, float]:
@@ -360,11 +466,88 @@ def final_figures(comp: Comparison) -> dict[str, float]:
     n = comp.points[-1]
     for planner in comp.planners:
         per_obj = [comp.stats[g][planner][n] for g in comp.groups if n in comp.stats[g].get(planner, {})]
-        key = planner.replace("-", "_")
+        key = planner_key(planner)
         out[f"psnr_{key}"] = float(np.mean([s[0] for s in per_obj])) if per_obj else float("nan")
         out[f"ssim_{key}"] = float(np.mean([s[2] for s in per_obj])) if per_obj else float("nan")
+        covs = [c[planner][n][2] for c in comp.per_mission.values() if planner in c and n in c[planner]]
+        out[f"cov_{key}"] = float(np.mean(covs)) if covs else float("nan")
+        steps = comp.plan_step_s.get(planner)
+        if steps:
+            out[f"plan_step_s_{key}"] = float(np.median(steps))
     out["views"] = int(n)
     return out
+
+
+METRICS = ("psnr", "ssim", "cov")
+"""The paired metrics, in the order of a ``per_mission`` tuple."""
+
+
+def paired_against(comp: Comparison, reference: str, mission_from: int = MISSION_FROM) -> dict:
+    """Every planner's paired difference against ``reference``.
+
+    Pairs are the (object, robot, seed) with a finished mission of both. Returns
+    ``{planner: {metric: {n: PairedDifference, ..., "mission": PairedDifference}}}`` for
+    metric in :data:`METRICS`; ``"mission"`` pairs each pair's difference averaged over
+    the evaluated numbers of views ``>= mission_from``.
+    """
+    from .paired import paired_difference
+
+    out: dict = {}
+    mission_points = [n for n in comp.points if n >= mission_from]
+    for planner in comp.planners:
+        if planner == reference:
+            continue
+        pairs = [c for c in comp.per_mission.values() if planner in c and reference in c]
+        out[planner] = {}
+        for m, metric in enumerate(METRICS):
+            table = {}
+            for n in comp.points:
+                a = [c[planner][n][m] if n in c[planner] else float("nan") for c in pairs]
+                b = [c[reference][n][m] if n in c[reference] else float("nan") for c in pairs]
+                table[n] = paired_difference(a, b)
+            if mission_points:
+                a = [np.mean([c[planner][n][m] for n in mission_points]) for c in pairs]
+                b = [np.mean([c[reference][n][m] for n in mission_points]) for c in pairs]
+                table["mission"] = paired_difference(a, b)
+            out[planner][metric] = table
+    return out
+
+
+def paired_figures(paired: dict, final: int, mission_from: int = MISSION_FROM) -> dict[str, float]:
+    """The last JSON line's paired keys (``dpsnr_<planner>``...; see the module docstring);
+    ``dpsnr_min_hi_<planner>`` is the lowest upper end of the PSNR interval over the
+    numbers of views from ``mission_from``."""
+    out: dict[str, float] = {}
+    for planner, table in paired.items():
+        key = planner_key(planner)
+        for metric in METRICS:
+            d = table[metric].get(final)
+            if d is not None:
+                out[f"d{metric}_{key}"] = d.mean
+                out[f"d{metric}_lo_{key}"] = d.lo
+                if metric == "psnr":
+                    out[f"dpsnr_se_{key}"] = d.se
+                    out[f"dpsnr_hi_{key}"] = d.hi
+                    out[f"dpsnr_wins_{key}"] = d.wins
+                    out[f"pairs_{key}"] = d.pairs
+            mission = table[metric].get("mission")
+            if mission is not None and metric != "cov":
+                out[f"d{metric}_mean_{key}"] = mission.mean
+                out[f"d{metric}_mean_lo_{key}"] = mission.lo
+                if metric == "psnr":
+                    out[f"dpsnr_mean_se_{key}"] = mission.se
+        psnr = table["psnr"]
+        highs = [d.hi for n, d in psnr.items() if n != "mission" and n >= mission_from and d.pairs > 1]
+        if highs:
+            out[f"dpsnr_min_hi_{key}"] = float(min(highs))
+    return out
+
+
+def planner_key(planner: str) -> str:
+    """A planner's name in JSON keys: a preset name with ``-`` written ``_`` (a YAML path: its stem)."""
+    if planner.endswith((".yaml", ".yml")):
+        planner = Path(planner).stem
+    return planner.replace("-", "_")
 
 
 def _csv_text(rows: list[dict]) -> str:
@@ -378,13 +561,61 @@ def _csv_text(rows: list[dict]) -> str:
     return buf.getvalue()
 
 
+def _missions_csv_text(comp: Comparison) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["object", "robot", "planner", "seed", "n_views", "psnr_mean", "ssim_mean", "coverage"])
+    for (obj, robot, seed), curves in sorted(comp.per_mission.items()):
+        for planner in comp.planners:
+            for n, (p, s, c) in sorted(curves.get(planner, {}).items()):
+                w.writerow([obj, robot, planner, seed, n, f"{p:.4f}", f"{s:.5f}", f"{c:.5f}"])
+    return buf.getvalue()
+
+
+def _interval(d, digits: int, scale: float = 1.0) -> str:
+    if d.pairs == 0:
+        return "–"
+    if d.pairs < 2:
+        return f"{d.mean * scale:+.{digits}f} ({d.wins}/{d.pairs})"
+    return (f"{d.mean * scale:+.{digits}f} [{d.lo * scale:+.{digits}f}, {d.hi * scale:+.{digits}f}] "
+            f"({d.wins}/{d.pairs})")
+
+
+PAIRED_FORMAT = {"psnr": ("PSNR [dB]", 2, 1.0), "ssim": ("SSIM", 3, 1.0), "cov": ("coverage [points of %]", 1, 100.0)}
+
+
+def paired_markdown(comp: Comparison, paired: dict, reference: str, mission_from: int = MISSION_FROM) -> list[str]:
+    """Tables of the paired differences: per metric, planner × number of views."""
+    if not paired or not comp.points:
+        return []
+    mission_points = [n for n in comp.points if n >= mission_from]
+    head = [f"{n} views" for n in comp.points if n >= mission_from] + [
+        f"mission ({mission_points[0]}..{mission_points[-1]})" if mission_points else "mission"]
+    lines = [f"### Paired against `{reference}`: planner minus reference, mean [95 % interval] (wins/pairs)", "",
+             "Over the object × seed pairs with a finished mission of both; the interval is Student's t over pairs. "
+             f"The mission column averages each pair's difference over the numbers of views from {mission_from}.", ""]
+    for metric in METRICS:
+        title, digits, scale = PAIRED_FORMAT[metric]
+        lines += [f"**{title}**", "", "| planner | " + " | ".join(head) + " |",
+                  "| --- | " + " | ".join("---:" for _ in head) + " |"]
+        for planner, table in paired.items():
+            cells = [_interval(table[metric][n], digits, scale) for n in mission_points]
+            cells.append(_interval(table[metric]["mission"], digits, scale) if "mission" in table[metric] else "–")
+            lines.append(f"| {planner} | " + " | ".join(cells) + " |")
+        lines.append("")
+    if comp.plan_step_s:
+        lines += ["Median planning step [s] (median over missions of each mission's median): " + ", ".join(
+            f"{p} {np.median(v):.2f}" for p, v in comp.plan_step_s.items()), ""]
+    return lines
+
+
 def _pm(mean: float, std: float, digits: int) -> str:
     return f"{mean:.{digits}f} ± {std:.{digits}f}"
 
 
-def markdown_table(comp: Comparison, settings: dict) -> str:
-    """Two Markdown tables: every object at the final budget, and all objects against the
-    number of views."""
+def markdown_table(comp: Comparison, settings: dict, reference: str | None = None) -> str:
+    """Markdown tables: every object at the final budget, all objects against the number of
+    views, and (with a ``reference``) every planner paired against it."""
     lines = []
     if comp.points:
         n = comp.points[-1]
@@ -406,6 +637,8 @@ def markdown_table(comp: Comparison, settings: dict) -> str:
                 st = comp.stats[ALL][planner].get(p)
                 cells.append("–" if st is None else f"{st[0]:.2f} / {st[2]:.3f}")
             lines.append(f"| {planner} | " + " | ".join(cells) + " |")
+        if reference is not None and reference in comp.planners:
+            lines += [""] + paired_markdown(comp, paired_against(comp, reference), reference)
     else:
         lines.append("No finished missions.")
     lines += ["", "Settings: " + ", ".join(f"{k} = {v}" for k, v in settings.items())]
@@ -454,6 +687,39 @@ def _plot(comp: Comparison, group: str, path: Path) -> bytes:
     return buf.getvalue()
 
 
+def _paired_plot(comp: Comparison, paired: dict, reference: str) -> bytes:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(12.0, 3.4))
+    for planner, table in paired.items():
+        for ax, metric in zip(axes, METRICS):
+            _, _, scale = PAIRED_FORMAT[metric]
+            xs = [n for n in comp.points if table[metric][n].pairs > 1]
+            if not xs:
+                continue
+            mean = np.array([table[metric][n].mean for n in xs]) * scale
+            lo = np.array([table[metric][n].lo for n in xs]) * scale
+            hi = np.array([table[metric][n].hi for n in xs]) * scale
+            (line,) = ax.plot(xs, mean, marker="o", ms=3, label=planner_key(planner).replace("_", "-"))
+            ax.fill_between(xs, lo, hi, color=line.get_color(), alpha=0.15, linewidth=0)
+    for ax, metric in zip(axes, METRICS):
+        ax.axhline(0.0, color="k", lw=0.8)
+        ax.set_xlabel("number of views")
+        ax.set_ylabel(f"Δ {PAIRED_FORMAT[metric][0]}")
+        ax.set_xticks(comp.points)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.suptitle(f"paired against {reference}: mean difference over object × seed pairs, 95 % interval", fontsize=10)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
+    plt.close(fig)
+    return buf.getvalue()
+
+
 def _write_if_changed(path: Path, data: bytes) -> None:
     """Write atomically, and only when the content differs (a rerun that changes nothing
     leaves the files as they were)."""
@@ -465,12 +731,18 @@ def _write_if_changed(path: Path, data: bytes) -> None:
     os.replace(tmp, path)
 
 
-def write_outputs(comp: Comparison, out: str | os.PathLike, settings: dict) -> dict[str, Path]:
-    """``measurements.csv``, ``table.md``, ``plots/<object>.png`` and ``plots/all_objects.png``."""
+def write_outputs(comp: Comparison, out: str | os.PathLike, settings: dict,
+                  reference: str | None = None) -> dict[str, Path]:
+    """``measurements.csv``, ``missions.csv``, ``table.md``, ``plots/<object>.png``,
+    ``plots/all_objects.png`` and, with a ``reference``, ``plots/paired.png``."""
     out = Path(out)
-    paths = {"csv": out / "measurements.csv", "table": out / "table.md"}
+    paths = {"csv": out / "measurements.csv", "missions": out / "missions.csv", "table": out / "table.md"}
     _write_if_changed(paths["csv"], _csv_text(comp.rows).encode())
-    _write_if_changed(paths["table"], markdown_table(comp, settings).encode())
+    _write_if_changed(paths["missions"], _missions_csv_text(comp).encode())
+    _write_if_changed(paths["table"], markdown_table(comp, settings, reference).encode())
+    if reference is not None and reference in comp.planners and comp.points and len(comp.planners) > 1:
+        paths["plot:paired"] = out / "plots" / "paired.png"
+        _write_if_changed(paths["plot:paired"], _paired_plot(comp, paired_against(comp, reference), reference))
     if comp.points:
         for group in comp.groups + [ALL]:
             name = "all_objects" if group == ALL else _slug(group)
@@ -486,29 +758,44 @@ def _words(text: str) -> list[str]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.formatter_class = argparse.ArgumentDefaultsHelpFormatter
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.description = ("Compare NBV planners as the paper does (Sec. IV-C): per object and seed, fixed reachable "
                           "test views; each planner runs its mission; every 2 views the test views are rendered from "
-                          "the 5 nearest collected images and scored by PSNR/SSIM.")
-    parser.add_argument("--objects", default=f"{HELD_OUT},{','.join(DEFAULT_EXTRA_OBJECTS)}",
-                        help=f"comma-separated objects ('{HELD_OUT}' = the 100 held-out objects of the data split)")
+                          "the 5 nearest collected images and scored by PSNR/SSIM, beside the surface coverage of the "
+                          "images; every planner is paired against a reference planner.")
+    parser.epilog = "protocols (--protocol; options given here override theirs):\n" + "\n".join(
+        f"  {p.name:<9} {p.description}" for p in PROTOCOLS.values())
+    parser.add_argument("--protocol", default=None, help=f"a named protocol ({', '.join(PROTOCOLS)}) that sets the "
+                        "objects, seeds, budget, test views, resolution, evaluation points and planners")
+    parser.add_argument("--objects", default=None,
+                        help=f"comma-separated objects ('{HELD_OUT}' = the 100 held-out objects of the data split) "
+                             f"(default: the protocol's, else {HELD_OUT},{','.join(DEFAULT_EXTRA_OBJECTS)})")
     parser.add_argument("--object", action="append", default=[], metavar="PATH",
                         help="a .obj/.stl/.urdf (or object name) to use instead of --objects; repeatable")
-    parser.add_argument("--robots", default="ur5", help="comma-separated robot presets or YAML paths")
-    parser.add_argument("--planners", default=",".join(DEFAULT_PLANNERS), help="comma-separated planner presets")
-    parser.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 per object and planner")
-    parser.add_argument("--budget", type=int, default=20, help="images per mission, the 2 initial ones included")
-    parser.add_argument("--test-views", type=int, default=100, help="fixed test views per object and seed")
-    parser.add_argument("--resolution", type=int, nargs=2, default=(32, 32), metavar=("H", "W"),
-                        help="resolution [px] at which test views are rendered and scored")
-    parser.add_argument("--eval-every", type=int, default=2, help="render the test views after every N measurements")
-    parser.add_argument("--max-references", type=int, default=5, help="nearest collected images per test view")
+    parser.add_argument("--robots", default="ur5", help="comma-separated robot presets or YAML paths (default: ur5)")
+    parser.add_argument("--planners", default=None, help="comma-separated planner presets or YAML paths (default: the "
+                        f"protocol's, else {','.join(DEFAULT_PLANNERS)})")
+    parser.add_argument("--reference", default=None, help="the planner every other one is paired against; it must be "
+                        f"one of --planners (default: {DEFAULT_REFERENCE} when it is, else the first)")
+    parser.add_argument("--seeds", type=int, default=None, help="seeds 0..N-1 per object and planner (default: 10)")
+    parser.add_argument("--budget", type=int, default=None, help="images per mission, the 2 initial ones included "
+                        "(default: 20)")
+    parser.add_argument("--test-views", type=int, default=None, help="fixed test views per object and seed (default: 100)")
+    parser.add_argument("--resolution", type=int, nargs=2, default=None, metavar=("H", "W"),
+                        help="resolution [px] at which test views are rendered and scored (default: 32 32)")
+    parser.add_argument("--eval-every", type=int, default=None, help="render the test views after every N measurements "
+                        "(default: 2)")
+    parser.add_argument("--eval-from", type=int, default=None, help="first number of views evaluated (default: 2, the "
+                        "initial views)")
+    parser.add_argument("--max-references", type=int, default=5, help="nearest collected images per test view "
+                        "(default: 5)")
     parser.add_argument("--candidates", type=int, default=None, help="reachable candidates per planning step "
                         "(default: the planner presets', 50)")
     parser.add_argument("--model", default=None, help="renderer checkpoint for planning and evaluation "
                         "(default: the shipped model)")
-    parser.add_argument("--out", default="runs/eval_planners", help="output folder (results/, CSV, table, plots)")
-    parser.add_argument("--processes", type=int, default=1, help="local worker processes")
+    parser.add_argument("--out", default="runs/eval_planners", help="output folder (results/, CSV, table, plots) "
+                        "(default: runs/eval_planners)")
+    parser.add_argument("--processes", type=int, default=1, help="local worker processes (default: 1)")
     parser.add_argument("--ray", metavar="ADDRESS", default=None,
                         help="run the missions on a Ray cluster ('auto', 'ray://host:10001', or 'local')")
     parser.add_argument("--no-retry-failed", action="store_true", help="keep failed missions as failed on a rerun")
@@ -517,24 +804,55 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(about 2 MB per 20-view mission; local executors only)")
 
 
+_NO_PROTOCOL = Protocol("", "", (HELD_OUT,) + DEFAULT_EXTRA_OBJECTS, 10, 20, 100, (32, 32), 2, 2, DEFAULT_PLANNERS)
+"""What a comparison without ``--protocol`` runs."""
+
+
+def _resolve(args: argparse.Namespace) -> Protocol:
+    """The protocol named (or the defaults) with the options given on the command line over it."""
+    base = load_protocol(args.protocol) if args.protocol else _NO_PROTOCOL
+    given = {"objects": tuple(_words(args.objects)) if args.objects else None,
+             "seeds": args.seeds, "budget": args.budget, "test_views": args.test_views,
+             "resolution": tuple(args.resolution) if args.resolution else None, "eval_every": args.eval_every,
+             "eval_from": args.eval_from, "planners": tuple(_words(args.planners)) if args.planners else None}
+    return dataclasses.replace(base, **{k: v for k, v in given.items() if v is not None})
+
+
+def _reference(requested: str | None, planners: Sequence[str]) -> str:
+    if requested is None:
+        return DEFAULT_REFERENCE if DEFAULT_REFERENCE in planners else planners[0]
+    if requested not in planners:
+        from ..errors import UnknownNameError
+
+        raise UnknownNameError("reference", requested, planners, "the reference must be one of the planners compared "
+                               "(add it to --planners)")
+    return requested
+
+
 def main(args: argparse.Namespace) -> int:
     from ..bench._report import emit
 
-    for name in ("seeds", "budget", "test_views", "eval_every", "max_references", "processes"):
+    protocol = _resolve(args)
+    for name in ("seeds", "budget", "test_views", "eval_every", "eval_from"):
+        if getattr(protocol, name) < 1:
+            raise ArmNbvError(f"--{name.replace('_', '-')} must be at least 1, got {getattr(protocol, name)}")
+    for name in ("max_references", "processes"):
         if getattr(args, name) < 1:
             raise ArmNbvError(f"--{name.replace('_', '-')} must be at least 1, got {getattr(args, name)}")
-    if args.budget < 2:
-        raise ArmNbvError(f"--budget must be at least 2 (the two initial views), got {args.budget}")
+    if protocol.budget < 2:
+        raise ArmNbvError(f"--budget must be at least 2 (the two initial views), got {protocol.budget}")
     if args.object:
         objects = list(args.object)
     else:
         objects = []
-        for w in _words(args.objects):
+        for w in protocol.objects:
             objects += _held_out() if w == HELD_OUT else [w]
-    robots, planners = _words(args.robots), _words(args.planners)
+    robots, planners = _words(args.robots), list(protocol.planners)
     _validate(objects, robots, planners)
-    specs = mission_specs(objects, robots, planners, range(args.seeds), args.budget, args.test_views,
-                          tuple(args.resolution), args.eval_every, args.max_references, args.model, args.candidates)
+    reference = _reference(args.reference, planners)
+    specs = mission_specs(objects, robots, planners, range(protocol.seeds), protocol.budget, protocol.test_views,
+                          tuple(protocol.resolution), protocol.eval_every, args.max_references, args.model,
+                          args.candidates, protocol.eval_from)
     out = Path(args.out)
     task = PlannerMission(str(out / "runs") if args.keep_runs and args.ray is None else None)
     executor = make_executor(args.ray, args.processes)
@@ -554,25 +872,36 @@ def main(args: argparse.Namespace) -> int:
     finally:
         executor.close()
     comp = aggregate(specs, out / "results")
-    settings = {"objects": len(objects), "robots": ",".join(robots), "seeds": args.seeds, "budget": args.budget,
-                "test views": args.test_views, "render resolution": f"{args.resolution[0]}x{args.resolution[1]} px",
-                "references": f"<= {args.max_references} nearest", "every": f"{args.eval_every} views",
-                "model": args.model or "shipped default"}
-    paths = write_outputs(comp, out, settings)
+    settings = {"protocol": args.protocol or "none", "objects": len(objects), "robots": ",".join(robots),
+                "seeds": protocol.seeds, "budget": protocol.budget, "test views": protocol.test_views,
+                "render resolution": f"{protocol.resolution[0]}x{protocol.resolution[1]} px",
+                "references": f"<= {args.max_references} nearest",
+                "evaluated": f"every {protocol.eval_every} views from {protocol.eval_from}",
+                "reference planner": reference, "model": args.model or "shipped default"}
+    paths = write_outputs(comp, out, settings, reference)
     print(paths["table"].read_text())
-    print(f"{report.summary()}\nwrote {paths['csv']}, {paths['table']} and {out / 'plots'}/ "
+    print(f"{report.summary()}\nwrote {paths['csv']}, {paths['missions']}, {paths['table']} and {out / 'plots'}/ "
           f"in {time.perf_counter() - t0:.0f} s")
     rows = []
+    figures = final_figures(comp)
     if comp.points:
         n = comp.points[-1]
+        paired = paired_against(comp, reference)
         for planner in comp.planners:
             st = comp.stats[ALL][planner].get(n)
-            if st is not None:
-                rows.append({"planner": planner, "views": n, "missions": st[5], "psnr": st[0], "psnr_std": st[1],
-                             "ssim": st[2], "ssim_std": st[3]})
-    figures = final_figures(comp)
-    figures.update({"missions": len(specs), "failed": len(comp.failures)})
-    emit(rows, figures, title="planner comparison, all objects, final budget")
+            if st is None:
+                continue
+            row = {"planner": planner_key(planner), "views": n, "missions": st[5], "psnr": st[0], "ssim": st[2],
+                   "coverage": figures.get(f"cov_{planner_key(planner)}", float("nan"))}
+            d = paired.get(planner)
+            if d is not None:
+                row.update({"dpsnr": d["psnr"][n].mean, "dpsnr_lo": d["psnr"][n].lo, "dpsnr_hi": d["psnr"][n].hi,
+                            "dpsnr_mission": d["psnr"]["mission"].mean if "mission" in d["psnr"] else float("nan"),
+                            "dcov": d["cov"][n].mean})
+            rows.append(row)
+        figures.update(paired_figures(paired, n))
+    figures.update({"reference": planner_key(reference), "missions": len(specs), "failed": len(comp.failures)})
+    emit(rows, figures, title=f"planner comparison, all objects, final budget, paired against {reference}")
     return 0 if not comp.failures else 1
 
 
