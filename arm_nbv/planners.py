@@ -27,6 +27,11 @@ Beyond the paper:
   ``max-view-distance`` (:class:`FusionConfig`, :func:`fuse_scores`): their product, or
   the most uncertain among the candidates that gain nearly the most angle, optionally
   handing over to the angle alone once enough views are taken.
+- ``uncertainty-probes``: expected error reduction over probe views. The network predicts
+  the utility ``u_j`` at ``fusion.probes`` views spread evenly over the hemisphere's band
+  (how badly each would render from the images taken); a candidate scores the utility-
+  weighted angle it would take off the probes' nearest views,
+  ``Σ_j u_j · max(0, θ_j − ∠(c, p_j)) / Σ_j u_j`` [rad] (:func:`probe_gains`).
 
 Each strategy class declares what it needs (``needs``: ``"renderer"`` for the network);
 :func:`strategy_needs` tells the mission and the comparison which ones to load it for.
@@ -67,9 +72,13 @@ __all__ = [
     "UncertaintyCoveragePlanner",
     "fuse_scores",
     "strategy_needs",
+    "ProbeErrorReductionPlanner",
+    "probe_directions",
+    "probe_gains",
 ]
 
-STRATEGIES = ("uncertainty", "max-view-distance", "max-view-distance-paper", "random", "uncertainty-coverage")
+STRATEGIES = ("uncertainty", "max-view-distance", "max-view-distance-paper", "random", "uncertainty-coverage",
+              "uncertainty-probes")
 
 
 @dataclass(frozen=True)
@@ -89,8 +98,15 @@ class FusionConfig:
     handover_views: int | None = None
     """From this many views taken on, the angular gain alone decides (the network is not
     asked); null: never."""
+    probes: int = 48
+    """Probe views over the hemisphere's band whose utility ``uncertainty-probes`` weighs."""
+    probe_weights: Literal["utility", "uniform"] = "utility"
+    """``uncertainty-probes``: weigh each probe by the network's utility there, or all
+    alike (geometry alone, a control: the network is not run)."""
 
     def __post_init__(self):
+        if self.probes < 1:
+            raise ValueError(f"fusion.probes must be at least 1, got {self.probes}")
         if not self.utility_exponent >= 0:
             raise ValueError(f"fusion.utility_exponent must be >= 0, got {self.utility_exponent}")
         if not 0.0 <= self.gate <= 1.0:
@@ -103,7 +119,8 @@ class FusionConfig:
 class PlannerConfig:
     """One NBV planner preset (``planners/<name>.yaml``); defaults are the paper's setting."""
 
-    strategy: Literal["uncertainty", "max-view-distance", "max-view-distance-paper", "random", "uncertainty-coverage"]
+    strategy: Literal["uncertainty", "max-view-distance", "max-view-distance-paper", "random", "uncertainty-coverage",
+                      "uncertainty-probes"]
     """How the next view is chosen among the reachable candidates."""
     name: str = ""
     """Name of the preset (the file stem; filled in by the loader)."""
@@ -450,9 +467,97 @@ class UncertaintyCoveragePlanner:
         return Ranking(_order_desc(scores), scores, f"utility_{fusion.rule}_gain", None, time.perf_counter() - t0)
 
 
+def probe_directions(hemisphere, count: int) -> np.ndarray:
+    """``(count, 3)`` unit directions evenly spread (a Fibonacci lattice: uniform in area)
+    over the hemisphere's elevation band."""
+    import math
+
+    z_lo = math.sin(math.radians(hemisphere.min_elevation_deg))
+    z_hi = math.sin(math.radians(hemisphere.max_elevation_deg))
+    i = np.arange(count) + 0.5
+    z = z_lo + (z_hi - z_lo) * i / count
+    phi = i * math.pi * (3.0 - math.sqrt(5.0))  # the golden angle [rad]
+    rho = np.sqrt(np.clip(1.0 - z * z, 0.0, None))
+    return np.stack([rho * np.cos(phi), rho * np.sin(phi), z], axis=-1)
+
+
+def probe_gains(candidate_dirs: np.ndarray, taken_dirs: np.ndarray, probe_dirs: np.ndarray,
+                probe_utility: np.ndarray) -> np.ndarray:
+    """``(M,)`` expected error reduction [rad] of each candidate direction ``(M, 3)``:
+    ``Σ_j u_j · max(0, θ_j − ∠(c, p_j)) / Σ_j u_j`` over the probes ``p_j (P, 3)`` with
+    utility ``u_j (P,)``, ``θ_j`` the angle from probe ``j`` to its nearest taken direction
+    ``(N, 3)``."""
+    from .views import angular_distance
+
+    c = np.asarray(candidate_dirs, float)
+    p = np.asarray(probe_dirs, float)
+    u = np.clip(np.asarray(probe_utility, float), 0.0, None)
+    theta = np.asarray(angular_distance(p[:, None, :], np.asarray(taken_dirs, float)[None, :, :])).reshape(
+        len(p), -1).min(axis=1)  # (P,)
+    to_probe = np.asarray(angular_distance(c[:, None, :], p[None, :, :])).reshape(len(c), len(p))  # (M, P)
+    gain = np.clip(theta[None, :] - to_probe, 0.0, None)
+    total = u.sum()
+    weights = u / total if total > 0 else np.full(len(u), 1.0 / max(len(u), 1))
+    return gain @ weights
+
+
+class ProbeErrorReductionPlanner:
+    """Expected error reduction over probe views (:func:`probe_gains`).
+
+    The network renders the utility of ``fusion.probes`` probe views
+    (:func:`probe_directions`, on the sphere of the hemisphere), each from its
+    ``max_references`` nearest collected images, over ``rays_per_view`` rays of the
+    ``resolution`` view; the candidates themselves are scored by geometry. Exact ties
+    (no candidate brings any probe nearer) fall back to ``max-view-distance``'s order.
+
+    Args:
+        renderer: An :class:`arm_nbv.nn.Renderer`.
+        hemisphere: The scene's :class:`~arm_nbv.views.Hemisphere`.
+        config: The planner preset.
+    """
+
+    name = "uncertainty-probes"
+    needs: frozenset[str] = frozenset({"renderer"})
+
+    def __init__(self, renderer, hemisphere, config: PlannerConfig):
+        from .views import _poses
+
+        self.renderer = renderer
+        self.hemisphere = hemisphere
+        self.config = config
+        self.distance = MaxViewDistancePlanner(hemisphere)
+        self.probe_dirs = probe_directions(hemisphere, config.fusion.probes)
+        self.probe_poses = _poses(hemisphere, self.probe_dirs)
+
+    def select(self, candidates: Sequence, collection: Collection, rng: np.random.Generator) -> Ranking:
+        from .views import view_direction
+
+        t0 = time.perf_counter()
+        poses = _poses_of(candidates)
+        if len(poses) == 0:
+            return Ranking((), np.zeros(0), "expected_error_reduction_rad", None, 0.0)
+        cfg = self.config
+        if cfg.fusion.probe_weights == "uniform":
+            utility = np.ones(len(self.probe_dirs))
+        else:
+            encoded = self.renderer.encode(collection.image_array, collection.pose_array, collection.intrinsics,
+                                           scene_center=np.asarray(self.hemisphere.center, float),
+                                           scene_radius=float(self.hemisphere.radius))
+            utility = np.asarray(self.renderer.utility(encoded, self.probe_poses, max_references=cfg.max_references,
+                                                       rays_per_view=cfg.rays_per_view,
+                                                       resolution=tuple(cfg.resolution), steps=cfg.steps), float)
+        scores = probe_gains(view_direction(poses, self.hemisphere),
+                             view_direction(collection.pose_array, self.hemisphere), self.probe_dirs, utility)
+        gain, sums = self.distance.view_distances(poses, collection.pose_array)
+        fallback = np.argsort(_order_max_then_sum(gain, sums))  # position of each candidate in that order
+        order = tuple(int(i) for i in np.lexsort((fallback, -scores)))
+        return Ranking(order, scores, "expected_error_reduction_rad", None, time.perf_counter() - t0)
+
+
 _STRATEGY_CLASSES = {"random": RandomPlanner, "max-view-distance": MaxViewDistancePlanner,
                      "max-view-distance-paper": PaperMaxViewDistancePlanner, "uncertainty": UncertaintyPlanner,
-                     "uncertainty-coverage": UncertaintyCoveragePlanner}
+                     "uncertainty-coverage": UncertaintyCoveragePlanner,
+                     "uncertainty-probes": ProbeErrorReductionPlanner}
 
 
 def strategy_needs(strategy: str) -> frozenset[str]:
@@ -470,6 +575,8 @@ def make_planner(config: PlannerConfig, hemisphere, renderer=None):
         raise ArmNbvError(f"the '{config.strategy}' planner needs the renderer (arm_nbv.nn.Renderer)")
     if config.strategy == "uncertainty-coverage":
         return UncertaintyCoveragePlanner(renderer, hemisphere, config)
+    if config.strategy == "uncertainty-probes":
+        return ProbeErrorReductionPlanner(renderer, hemisphere, config)
     if config.strategy == "random":
         return RandomPlanner()
     if config.strategy == "max-view-distance":

@@ -221,3 +221,22 @@ def test_uncertainty_coverage_multiplies_utility_and_gain_and_hands_over():
     assert strategy_needs("max-view-distance") == frozenset() and strategy_needs("uncertainty") == {"renderer"}
     with pytest.raises(ArmNbvError, match="needs the renderer"):
         make_planner(cfg, HEMI)
+
+
+def test_probe_error_reduction_weighs_the_angle_taken_off_each_probe_by_its_utility():
+    from arm_nbv.planners import probe_directions, probe_gains
+
+    def flat(deg):
+        return _direction(deg, 0)
+
+    # one view taken at 0°; probes at 90° (utility 3) and 40° (utility 1); candidates at 80° and 30°
+    got = probe_gains(np.stack([flat(80), flat(30)]), np.stack([flat(0)]), np.stack([flat(90), flat(40)]),
+                      np.array([3.0, 1.0]))
+    # 80°: 90 → 10 (80° off), 40 stays (the candidate is 40° from it, no nearer); 30°: 90 → 60, 40 → 10
+    np.testing.assert_allclose(got, np.radians([(3 * 80 + 1 * 0) / 4, (3 * 30 + 1 * 30) / 4]), atol=1e-12)
+    probes = probe_directions(HEMI, 200)
+    elevations = np.degrees(np.arcsin(probes[:, 2]))
+    assert elevations.min() >= HEMI.min_elevation_deg and elevations.max() <= 90.0
+    # uniform in area: half the band's area lies below the elevation whose sine is the middle one
+    mid = np.degrees(np.arcsin((math.sin(math.radians(HEMI.min_elevation_deg)) + 1) / 2))
+    assert np.mean(elevations < mid) == pytest.approx(0.5, abs=0.01)
