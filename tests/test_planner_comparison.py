@@ -128,7 +128,11 @@ def test_tiny_sweep_writes_csv_table_plots_and_resumes_without_changes(tmp_path,
     table = (out / "table.md").read_text()
     assert all(p in table for p in ("uncertainty", "max-view-distance", "random", "random:901"))
     plots = sorted(p.name for p in (out / "plots").glob("*.png"))
-    assert plots == ["all_objects.png", "random_900.png", "random_901.png"]
+    assert plots == ["all_objects.png", "paired.png", "random_900.png", "random_901.png"]
+    for planner in ("uncertainty", "random"):  # paired against max-view-distance, the default reference
+        assert figures[f"pairs_{planner}"] == 4 and 0 <= figures[f"dpsnr_wins_{planner}"] <= 4
+        assert figures[f"dpsnr_lo_{planner}"] <= figures[f"dpsnr_{planner}"] <= figures[f"dpsnr_hi_{planner}"]
+        assert -1 <= figures[f"dcov_{planner}"] <= 1 and 0 < figures[f"cov_{planner}"] <= 1
     results = sorted((out / "results").glob("*.json"))
     assert len(results) == 12
     records = [json.loads(p.read_text()) for p in results]
