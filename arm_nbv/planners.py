@@ -32,6 +32,8 @@ Beyond the paper:
   (how badly each would render from the images taken); a candidate scores the utility-
   weighted angle it would take off the probes' nearest views,
   ``Σ_j u_j · max(0, θ_j − ∠(c, p_j)) / Σ_j u_j`` [rad] (:func:`probe_gains`).
+- ``probe-coverage``: the same objective with every probe weighted alike: geometry alone,
+  the control that tells what the network adds to ``uncertainty-probes``.
 
 Each strategy class declares what it needs (``needs``: ``"renderer"`` for the network);
 :func:`strategy_needs` tells the mission and the comparison which ones to load it for.
@@ -75,10 +77,11 @@ __all__ = [
     "ProbeErrorReductionPlanner",
     "probe_directions",
     "probe_gains",
+    "ProbeCoveragePlanner",
 ]
 
 STRATEGIES = ("uncertainty", "max-view-distance", "max-view-distance-paper", "random", "uncertainty-coverage",
-              "uncertainty-probes")
+              "uncertainty-probes", "probe-coverage")
 
 
 @dataclass(frozen=True)
@@ -120,7 +123,7 @@ class PlannerConfig:
     """One NBV planner preset (``planners/<name>.yaml``); defaults are the paper's setting."""
 
     strategy: Literal["uncertainty", "max-view-distance", "max-view-distance-paper", "random", "uncertainty-coverage",
-                      "uncertainty-probes"]
+                      "uncertainty-probes", "probe-coverage"]
     """How the next view is chosen among the reachable candidates."""
     name: str = ""
     """Name of the preset (the file stem; filled in by the loader)."""
@@ -519,6 +522,9 @@ class ProbeErrorReductionPlanner:
     name = "uncertainty-probes"
     needs: frozenset[str] = frozenset({"renderer"})
 
+    uniform = False
+    """Weigh every probe alike, whatever ``fusion.probe_weights`` says."""
+
     def __init__(self, renderer, hemisphere, config: PlannerConfig):
         from .views import _poses
 
@@ -537,7 +543,7 @@ class ProbeErrorReductionPlanner:
         if len(poses) == 0:
             return Ranking((), np.zeros(0), "expected_error_reduction_rad", None, 0.0)
         cfg = self.config
-        if cfg.fusion.probe_weights == "uniform":
+        if self.uniform or cfg.fusion.probe_weights == "uniform":
             utility = np.ones(len(self.probe_dirs))
         else:
             encoded = self.renderer.encode(collection.image_array, collection.pose_array, collection.intrinsics,
@@ -554,10 +560,22 @@ class ProbeErrorReductionPlanner:
         return Ranking(order, scores, "expected_error_reduction_rad", None, time.perf_counter() - t0)
 
 
+class ProbeCoveragePlanner(ProbeErrorReductionPlanner):
+    """:class:`ProbeErrorReductionPlanner` with every probe weighted alike: the angle taken
+    off the probes' nearest views, from geometry alone (no network)."""
+
+    name = "probe-coverage"
+    needs: frozenset[str] = frozenset()
+    uniform = True
+
+    def __init__(self, hemisphere, config: PlannerConfig):
+        super().__init__(None, hemisphere, config)
+
+
 _STRATEGY_CLASSES = {"random": RandomPlanner, "max-view-distance": MaxViewDistancePlanner,
                      "max-view-distance-paper": PaperMaxViewDistancePlanner, "uncertainty": UncertaintyPlanner,
                      "uncertainty-coverage": UncertaintyCoveragePlanner,
-                     "uncertainty-probes": ProbeErrorReductionPlanner}
+                     "uncertainty-probes": ProbeErrorReductionPlanner, "probe-coverage": ProbeCoveragePlanner}
 
 
 def strategy_needs(strategy: str) -> frozenset[str]:
@@ -577,6 +595,8 @@ def make_planner(config: PlannerConfig, hemisphere, renderer=None):
         return UncertaintyCoveragePlanner(renderer, hemisphere, config)
     if config.strategy == "uncertainty-probes":
         return ProbeErrorReductionPlanner(renderer, hemisphere, config)
+    if config.strategy == "probe-coverage":
+        return ProbeCoveragePlanner(hemisphere, config)
     if config.strategy == "random":
         return RandomPlanner()
     if config.strategy == "max-view-distance":

@@ -240,3 +240,21 @@ def test_probe_error_reduction_weighs_the_angle_taken_off_each_probe_by_its_util
     # uniform in area: half the band's area lies below the elevation whose sine is the middle one
     mid = np.degrees(np.arcsin((math.sin(math.radians(HEMI.min_elevation_deg)) + 1) / 2))
     assert np.mean(elevations < mid) == pytest.approx(0.5, abs=0.01)
+
+
+def test_probe_coverage_is_uncertainty_probes_with_every_probe_alike_and_no_network():
+    from arm_nbv.planners import strategy_needs
+
+    col = _collection([_direction(0, 30), _direction(120, 30)])
+    cands = _candidates([view_pose(HEMI, _direction(a, e)) for a, e in ((60, 30), (-120, 40), (0, 80), (200, 15))])
+    control = make_planner(load_planner_config("probe-coverage"), HEMI)
+    assert strategy_needs("probe-coverage") == frozenset() and control.name == "probe-coverage"
+    uniform = make_planner(load_planner_config("uncertainty-probes", fusion={"probe_weights": "uniform"}), HEMI,
+                           _FixedUtility(lambda az: 1.0))
+    a = control.select(cands, col, np.random.default_rng(0))
+    b = uniform.select(cands, col, np.random.default_rng(0))
+    assert a.order == b.order and np.array_equal(a.scores, b.scores) and uniform.renderer.calls == 0
+    # weighted by a utility that is high only near azimuth 180°, the candidate there wins
+    weighted = make_planner(load_planner_config("uncertainty-probes"), HEMI, _FixedUtility(lambda az: 0.0))
+    weighted.renderer.utility_of = lambda az: 1.0 if abs(abs(az) - 180) < 40 else 1e-6
+    assert weighted.select(cands, col, np.random.default_rng(0)).best == 3

@@ -132,15 +132,16 @@ def _held_out_range(start: int, stop: int) -> tuple[str, ...]:
 PROTOCOLS: dict[str, Protocol] = {p.name: p for p in (
     Protocol("quick", "a smoke test of the whole comparison: 2 objects, 1 seed, budget 6, 10 coarse test views "
              "(under 10 min on 2 cores)", ("random:900", "car"), 1, 6, 10, (16, 16), 2, 2,
-             ("max-view-distance", "max-view-distance-paper", "uncertainty-coverage")),
+             ("max-view-distance", "max-view-distance-paper", "uncertainty-probes")),
     Protocol("standard", "the report: held-out objects 900-937 plus car and indoor, 1 seed each (40 pairs), budget 20, "
              "20 test views at 24 x 24 px, every 4 views from 4 (about an hour on 2 cores with --processes 2)",
              _held_out_range(900, 938) + DEFAULT_EXTRA_OBJECTS, 1, 20, 20, (24, 24), 4, 4,
-             ("max-view-distance", "max-view-distance-paper", "uncertainty", "uncertainty-coverage")),
+             ("max-view-distance", "uncertainty-probes", "probe-coverage", "max-view-distance-paper", "uncertainty")),
     Protocol("paper", "the paper's scale (Sec. IV-C): held-out objects 900-949 plus car and indoor, 10 seeds, budget 20, "
              "100 test views every 2 views; for a Ray cluster", _held_out_range(900, 950) + DEFAULT_EXTRA_OBJECTS, 10,
              20, 100, (32, 32), 2, 2,
-             ("max-view-distance", "max-view-distance-paper", "uncertainty", "uncertainty-coverage", "random")),
+             ("max-view-distance", "uncertainty-probes", "probe-coverage", "max-view-distance-paper", "uncertainty",
+              "uncertainty-coverage", "random")),
 )}
 
 
