@@ -620,9 +620,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--object", default="car",
                         help=f"object preset ({', '.join(known_objects())}) or a path to an .obj, .stl or .urdf "
                              "(default: car)")
-    parser.add_argument("--planner", default="uncertainty",
+    parser.add_argument("--planner", default="uncertainty-probes",
                         help=f"NBV planner preset ({', '.join(known_planners())}) or a planner YAML path "
-                             "(default: uncertainty)")
+                             "(default: uncertainty-probes)")
     parser.add_argument("--budget", type=int, default=None,
                         help="images in all, initial views included (default: the planner preset's, 20)")
     parser.add_argument("--candidates", type=int, default=None,
