@@ -134,7 +134,7 @@ PROTOCOLS: dict[str, Protocol] = {p.name: p for p in (
              "(under 10 min on 2 cores)", ("random:900", "car"), 1, 6, 10, (16, 16), 2, 2,
              ("max-view-distance", "max-view-distance-paper", "uncertainty-probes")),
     Protocol("standard", "the report: held-out objects 900-937 plus car and indoor, 1 seed each (40 pairs), budget 20, "
-             "20 test views at 24 x 24 px, every 4 views from 4 (about an hour on 2 cores with --processes 2)",
+             "20 test views at 24 x 24 px, every 4 views from 4; 5 planners, 200 missions",
              _held_out_range(900, 938) + DEFAULT_EXTRA_OBJECTS, 1, 20, 20, (24, 24), 4, 4,
              ("max-view-distance", "uncertainty-probes", "probe-coverage", "max-view-distance-paper", "uncertainty")),
     Protocol("paper", "the paper's scale (Sec. IV-C): held-out objects 900-949 plus car and indoor, 10 seeds, budget 20, "
