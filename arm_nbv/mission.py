@@ -39,7 +39,8 @@ import numpy as np
 from . import config as config_io
 from .errors import ArmNbvError, ConfigError, InputError, RunDirectoryError
 from .geometry import angle_between_rotations
-from .planners import Collection, PlannerConfig, RandomPlanner, Ranking, load_planner_config, make_planner
+from .planners import (Collection, PlannerConfig, RandomPlanner, Ranking, load_planner_config, make_planner,
+                       strategy_needs)
 from .recorder import RunRecorder, check_resumable, quantize, read_image
 from .validation import check_checkpoint_file, check_positive_int, check_seed
 from .sim import import_pybullet_quietly  # re-exported
@@ -304,7 +305,7 @@ class Mission:
         self.motion_settings = load_motion_settings(config.motion)
         self.planner_config = config.planner
         self.renderer = None
-        if config.planner.strategy == "uncertainty" or config.planner.save_uncertainty:
+        if "renderer" in strategy_needs(config.planner.strategy) or config.planner.save_uncertainty:
             from .nn import Renderer, load_model
 
             if config.model is not None:
@@ -704,7 +705,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="scale the object to a bounding sphere of this diameter [m] (default: the scene's, 0.24)")
     parser.add_argument("--planner", default=None,
                         help=f"NBV planner preset ({', '.join(known_planners())}) or a planner YAML path "
-                             "(default: uncertainty)")
+                             "(default: uncertainty-probes)")
     parser.add_argument("--budget", type=int, default=None,
                         help="images in all, initial views included (default: the planner preset's, 20)")
     parser.add_argument("--candidates", type=int, default=None,
@@ -758,7 +759,7 @@ RESUME_FLAGS = {"robot": "--robot", "object": "--object", "seed": "--seed", "mot
                 "execution": "--execution", "model": "--model", "noise_std": "--noise-std",
                 "object_up": "--object-up", "object_size": "--object-size"}
 """Flags that set a :class:`MissionConfig` field: a resumed run keeps its own."""
-DEFAULTS = {"robot": "ur5", "object": "car", "planner": "uncertainty", "seed": 0, "motion": "motion",
+DEFAULTS = {"robot": "ur5", "object": "car", "planner": "uncertainty-probes", "seed": 0, "motion": "motion",
             "execution": "kinematic"}
 
 

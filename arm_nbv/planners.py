@@ -15,13 +15,35 @@ Strategies (the paper's three, Sec. IV-C):
 - ``max-view-distance``: the candidate whose view direction (from the hemisphere
   centre) is farthest from the views already taken. Distance to the collection is the
   smallest angle to any collected view [rad]; ties are broken by the sum of angles.
+- ``max-view-distance-paper``: the paper code's version of that baseline: the *mean*
+  cosine distance ``1 - cos`` [-] to only those views taken within cosine distance
+  ``0.6`` of the candidate; a candidate with none within ``0.6`` counts as the farthest.
+  Its preset keeps the paper's minimum view change of 0.2 rad.
 - ``random``: a uniformly random order.
+
+Beyond the paper:
+
+- ``uncertainty-coverage``: the network's utility fused with the angular gain of
+  ``max-view-distance`` (:class:`FusionConfig`, :func:`fuse_scores`): their product, or
+  the most uncertain among the candidates that gain nearly the most angle, optionally
+  handing over to the angle alone once enough views are taken.
+- ``uncertainty-probes``: expected error reduction over probe views. The network predicts
+  the utility ``u_j`` at ``fusion.probes`` views spread evenly over the hemisphere's band
+  (how badly each would render from the images taken); a candidate scores the utility-
+  weighted angle it would take off the probes' nearest views,
+  ``Σ_j u_j · max(0, θ_j − ∠(c, p_j)) / Σ_j u_j`` [rad] (:func:`probe_gains`).
+- ``probe-coverage``: the same objective with every probe weighted alike: geometry alone,
+  the control that tells what the network adds to ``uncertainty-probes``.
+
+Each strategy class declares what it needs (``needs``: ``"renderer"`` for the network);
+:func:`strategy_needs` tells the mission and the comparison which ones to load it for.
 """
 
 from __future__ import annotations
 
 import logging
 import os
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -44,19 +66,64 @@ __all__ = [
     "Ranking",
     "RandomPlanner",
     "MaxViewDistancePlanner",
+    "PaperMaxViewDistancePlanner",
     "UncertaintyPlanner",
     "make_planner",
     "STRATEGIES",
+    "FusionConfig",
+    "UncertaintyCoveragePlanner",
+    "fuse_scores",
+    "strategy_needs",
+    "ProbeErrorReductionPlanner",
+    "probe_directions",
+    "probe_gains",
+    "ProbeCoveragePlanner",
 ]
 
-STRATEGIES = ("uncertainty", "max-view-distance", "random")
+STRATEGIES = ("uncertainty", "max-view-distance", "max-view-distance-paper", "random", "uncertainty-coverage",
+              "uncertainty-probes", "probe-coverage")
+
+
+@dataclass(frozen=True)
+class FusionConfig:
+    """How ``uncertainty-coverage`` weighs the network's utility ``u`` against the angular
+    gain ``g`` of a candidate (its smallest angle to the views taken [rad])."""
+
+    rule: Literal["product", "gate"] = "product"
+    """``product``: score ``(u / max u) ** utility_exponent * (g / max g)``; ``gate``: the
+    highest ``u`` among the candidates with ``g >= gate * max g``, then the rest by ``g``."""
+    utility_exponent: float = 1.0
+    """Weight of the utility in the product; 0 is farthest-point sampling, large values
+    approach the ``uncertainty`` planner."""
+    gate: float = 0.8
+    """Share of the largest angular gain a candidate needs to be judged by its utility
+    (``gate`` rule); 1 is farthest-point sampling, 0 the ``uncertainty`` planner."""
+    handover_views: int | None = None
+    """From this many views taken on, the angular gain alone decides (the network is not
+    asked); null: never."""
+    probes: int = 48
+    """Probe views over the hemisphere's band whose utility ``uncertainty-probes`` weighs."""
+    probe_weights: Literal["utility", "uniform"] = "utility"
+    """``uncertainty-probes``: weigh each probe by the network's utility there, or all
+    alike (geometry alone, a control: the network is not run)."""
+
+    def __post_init__(self):
+        if self.probes < 1:
+            raise ValueError(f"fusion.probes must be at least 1, got {self.probes}")
+        if not self.utility_exponent >= 0:
+            raise ValueError(f"fusion.utility_exponent must be >= 0, got {self.utility_exponent}")
+        if not 0.0 <= self.gate <= 1.0:
+            raise ValueError(f"fusion.gate must be within [0, 1], got {self.gate}")
+        if self.handover_views is not None and self.handover_views < 1:
+            raise ValueError(f"fusion.handover_views must be at least 1 (or null), got {self.handover_views}")
 
 
 @dataclass(frozen=True)
 class PlannerConfig:
     """One NBV planner preset (``planners/<name>.yaml``); defaults are the paper's setting."""
 
-    strategy: Literal["uncertainty", "max-view-distance", "random"]
+    strategy: Literal["uncertainty", "max-view-distance", "max-view-distance-paper", "random", "uncertainty-coverage",
+                      "uncertainty-probes", "probe-coverage"]
     """How the next view is chosen among the reachable candidates."""
     name: str = ""
     """Name of the preset (the file stem; filled in by the loader)."""
@@ -106,6 +173,8 @@ class PlannerConfig:
     has it anyway; the others pay one extra rendering per step)."""
     map_resolution: tuple[int, int] = (30, 30)
     """(height, width) [px] of the saved uncertainty map of each chosen view."""
+    fusion: FusionConfig = field(default_factory=FusionConfig)
+    """Utility and angular gain together (``uncertainty-coverage`` only)."""
     source: str = ""
     """File the preset was read from (filled in by the loader)."""
 
@@ -250,6 +319,7 @@ class RandomPlanner:
     """A uniformly random order of the reachable candidates."""
 
     name = "random"
+    needs: frozenset[str] = frozenset()
 
     def select(self, candidates: Sequence, collection: Collection, rng: np.random.Generator) -> Ranking:
         scores = rng.random(len(candidates))
@@ -260,6 +330,7 @@ class MaxViewDistancePlanner:
     """The candidate farthest (in view angle about the hemisphere centre) from the views taken."""
 
     name = "max-view-distance"
+    needs: frozenset[str] = frozenset()
 
     def __init__(self, hemisphere):
         self.hemisphere = hemisphere
@@ -282,6 +353,48 @@ class MaxViewDistancePlanner:
         return angles.min(axis=1), angles.sum(axis=1)
 
 
+class PaperMaxViewDistancePlanner:
+    """The paper code's farthest-view baseline: the mean cosine distance to the near views.
+
+    For a candidate direction ``c`` and the taken directions ``t_j`` (unit vectors from the
+    hemisphere centre), the cosine distance is ``d_j = 1 - c·t_j`` in [0, 2]. Only the views
+    with ``d_j < near_distance`` (0.6, about 66°) count, and the score is their mean; a
+    candidate with none of them is the farthest of all and scores
+    :attr:`FARTHEST` (2, above any mean of distances below 0.6). Exact ties go to the
+    earlier candidate, as ``argmax`` does.
+    """
+
+    name = "max-view-distance-paper"
+    needs: frozenset[str] = frozenset()
+    FARTHEST = 2.0
+    """Score [-] of a candidate with no taken view within ``near_distance``."""
+
+    def __init__(self, hemisphere, near_distance: float = 0.6):
+        self.hemisphere = hemisphere
+        self.near_distance = float(near_distance)
+
+    def select(self, candidates: Sequence, collection: Collection, rng: np.random.Generator) -> Ranking:
+        scores = self.scores(_poses_of(candidates), collection.pose_array)
+        return Ranking(_order_desc(scores), scores, "mean_cosine_distance")
+
+    def scores(self, candidate_poses: np.ndarray, taken_poses: np.ndarray) -> np.ndarray:
+        """``(M,)`` mean cosine distance [-] from each candidate ``(M, 4, 4)`` to the taken
+        views ``(N, 4, 4)`` within ``near_distance``; :attr:`FARTHEST` where none is."""
+        from .views import view_direction
+
+        if len(candidate_poses) == 0:
+            return np.zeros(0)
+        if len(taken_poses) == 0:
+            raise ValueError("max-view-distance-paper needs at least one view taken")
+        c = view_direction(np.asarray(candidate_poses, float), self.hemisphere)  # (M, 3)
+        t = view_direction(np.asarray(taken_poses, float), self.hemisphere)  # (N, 3)
+        d = 1.0 - np.clip(c @ t.T, -1.0, 1.0)  # (M, N) cosine distance
+        near = d < self.near_distance
+        count = near.sum(axis=1)
+        mean = np.where(near, d, 0.0).sum(axis=1) / np.maximum(count, 1)
+        return np.where(count > 0, mean, self.FARTHEST)
+
+
 def _order_max_then_sum(mins: np.ndarray, sums: np.ndarray) -> tuple[int, ...]:
     # lexsort: last key is primary
     return tuple(int(i) for i in np.lexsort((np.arange(len(mins)), -sums, -mins)))
@@ -301,6 +414,7 @@ class UncertaintyPlanner:
     """
 
     name = "uncertainty"
+    needs: frozenset[str] = frozenset({"renderer"})
 
     def __init__(self, renderer, hemisphere, config: PlannerConfig, occlusion=None):
         self.renderer = renderer
@@ -336,13 +450,204 @@ class UncertaintyPlanner:
         return replace(ranking, score_s=ranking.score_s + encode_s)
 
 
+def fuse_scores(utility: np.ndarray, gain: np.ndarray, fusion: FusionConfig) -> np.ndarray:
+    """Scores ``(M,)`` (higher is better) of candidates with ``utility (M,)`` (mean predicted
+    uncertainty) and angular ``gain (M,)`` [rad], by ``fusion.rule``.
+
+    ``product``: ``(u / max u) ** utility_exponent * (g / max g)`` in [0, 1].
+    ``gate``: ``1 + u / max u`` for the candidates with ``g >= gate * max g`` (they all rank
+    first, by utility), ``g / max g`` for the rest.
+    """
+    u = np.asarray(utility, float)
+    g = np.asarray(gain, float)
+    if u.shape != g.shape:
+        raise ValueError(f"utility {u.shape} and gain {g.shape} must have the same shape")
+    if len(u) == 0:
+        return np.zeros(0)
+    u_rel = u / u.max() if u.max() > 0 else np.ones_like(u)
+    g_rel = g / g.max() if g.max() > 0 else np.ones_like(g)
+    if fusion.rule == "product":
+        return u_rel ** fusion.utility_exponent * g_rel
+    eligible = g >= fusion.gate * g.max()
+    return np.where(eligible, 1.0 + u_rel, g_rel)
+
+
+class UncertaintyCoveragePlanner:
+    """The network's utility fused with the angular gain (:func:`fuse_scores`).
+
+    Every candidate's utility is the mean uncertainty over a stratified grid of
+    ``rays_per_view`` rays of the ``resolution`` view, rendered from its ``max_references``
+    nearest collected images; its gain is :meth:`MaxViewDistancePlanner.view_distances`'
+    smallest angle. Once ``fusion.handover_views`` views are taken the gain alone ranks (as
+    ``max-view-distance``, ties by the summed angle) and the network is not run.
+
+    Args:
+        renderer: An :class:`arm_nbv.nn.Renderer`.
+        hemisphere: The scene's :class:`~arm_nbv.views.Hemisphere`.
+        config: The planner preset (``fusion``, ``max_references``, ``resolution``,
+            ``rays_per_view``, ``steps``).
+    """
+
+    name = "uncertainty-coverage"
+    needs: frozenset[str] = frozenset({"renderer"})
+
+    def __init__(self, renderer, hemisphere, config: PlannerConfig):
+        self.renderer = renderer
+        self.hemisphere = hemisphere
+        self.config = config
+        self.distance = MaxViewDistancePlanner(hemisphere)
+
+    def select(self, candidates: Sequence, collection: Collection, rng: np.random.Generator) -> Ranking:
+        t0 = time.perf_counter()
+        poses = _poses_of(candidates)
+        gain, sums = self.distance.view_distances(poses, collection.pose_array)
+        fusion = self.config.fusion
+        if len(poses) == 0 or (fusion.handover_views is not None and len(collection) >= fusion.handover_views):
+            return Ranking(_order_max_then_sum(gain, sums), gain, "view_distance_rad", None,
+                           time.perf_counter() - t0)
+        cfg = self.config
+        encoded = collection.encoded(self.renderer, np.asarray(self.hemisphere.center, float),
+                                     float(self.hemisphere.radius))  # only the images new since the last step
+        utility = np.asarray(self.renderer.utility(encoded, poses, max_references=cfg.max_references,
+                                                   rays_per_view=cfg.rays_per_view, resolution=tuple(cfg.resolution),
+                                                   steps=cfg.steps), float)
+        scores = fuse_scores(utility, gain, fusion)
+        return Ranking(_order_desc(scores), scores, f"utility_{fusion.rule}_gain", None, time.perf_counter() - t0)
+
+
+def probe_directions(hemisphere, count: int) -> np.ndarray:
+    """``(count, 3)`` unit directions evenly spread (a Fibonacci lattice: uniform in area)
+    over the hemisphere's elevation band."""
+    import math
+
+    z_lo = math.sin(math.radians(hemisphere.min_elevation_deg))
+    z_hi = math.sin(math.radians(hemisphere.max_elevation_deg))
+    i = np.arange(count) + 0.5
+    z = z_lo + (z_hi - z_lo) * i / count
+    phi = i * math.pi * (3.0 - math.sqrt(5.0))  # the golden angle [rad]
+    rho = np.sqrt(np.clip(1.0 - z * z, 0.0, None))
+    return np.stack([rho * np.cos(phi), rho * np.sin(phi), z], axis=-1)
+
+
+def probe_gains(candidate_dirs: np.ndarray, taken_dirs: np.ndarray, probe_dirs: np.ndarray,
+                probe_utility: np.ndarray) -> np.ndarray:
+    """``(M,)`` expected error reduction [rad] of each candidate direction ``(M, 3)``:
+    ``Σ_j u_j · max(0, θ_j − ∠(c, p_j)) / Σ_j u_j`` over the probes ``p_j (P, 3)`` with
+    utility ``u_j (P,)``, ``θ_j`` the angle from probe ``j`` to its nearest taken direction
+    ``(N, 3)``."""
+    from .views import angular_distance
+
+    c = np.asarray(candidate_dirs, float)
+    p = np.asarray(probe_dirs, float)
+    u = np.clip(np.asarray(probe_utility, float), 0.0, None)
+    theta = np.asarray(angular_distance(p[:, None, :], np.asarray(taken_dirs, float)[None, :, :])).reshape(
+        len(p), -1).min(axis=1)  # (P,)
+    to_probe = np.asarray(angular_distance(c[:, None, :], p[None, :, :])).reshape(len(c), len(p))  # (M, P)
+    gain = np.clip(theta[None, :] - to_probe, 0.0, None)
+    total = u.sum()
+    weights = u / total if total > 0 else np.full(len(u), 1.0 / max(len(u), 1))
+    return gain @ weights
+
+
+class ProbeErrorReductionPlanner:
+    """Expected error reduction over probe views (:func:`probe_gains`).
+
+    The network renders the utility of ``fusion.probes`` probe views
+    (:func:`probe_directions`, on the sphere of the hemisphere), each from its
+    ``max_references`` nearest collected images, over ``rays_per_view`` rays of the
+    ``resolution`` view; the candidates themselves are scored by geometry. Exact ties
+    (no candidate brings any probe nearer) fall back to ``max-view-distance``'s order.
+
+    Args:
+        renderer: An :class:`arm_nbv.nn.Renderer`.
+        hemisphere: The scene's :class:`~arm_nbv.views.Hemisphere`.
+        config: The planner preset.
+    """
+
+    name = "uncertainty-probes"
+    needs: frozenset[str] = frozenset({"renderer"})
+
+    uniform = False
+    """Weigh every probe alike, whatever ``fusion.probe_weights`` says."""
+
+    def __init__(self, renderer, hemisphere, config: PlannerConfig):
+        from .views import _poses
+
+        self.renderer = renderer
+        self.hemisphere = hemisphere
+        self.config = config
+        self.distance = MaxViewDistancePlanner(hemisphere)
+        self.probe_dirs = probe_directions(hemisphere, config.fusion.probes)
+        self.probe_poses = _poses(hemisphere, self.probe_dirs)
+
+    def select(self, candidates: Sequence, collection: Collection, rng: np.random.Generator) -> Ranking:
+        from .views import view_direction
+
+        t0 = time.perf_counter()
+        poses = _poses_of(candidates)
+        if len(poses) == 0:
+            return Ranking((), np.zeros(0), "expected_error_reduction_rad", None, 0.0)
+        cfg = self.config
+        if self.uniform or cfg.fusion.probe_weights == "uniform":
+            utility = np.ones(len(self.probe_dirs))
+        else:
+            encoded = collection.encoded(self.renderer, np.asarray(self.hemisphere.center, float),
+                                         float(self.hemisphere.radius))  # only the images new since the last step
+            utility = np.asarray(self.renderer.utility(encoded, self.probe_poses, max_references=cfg.max_references,
+                                                       rays_per_view=cfg.rays_per_view,
+                                                       resolution=tuple(cfg.resolution), steps=cfg.steps), float)
+        scores = probe_gains(view_direction(poses, self.hemisphere),
+                             view_direction(collection.pose_array, self.hemisphere), self.probe_dirs, utility)
+        gain, sums = self.distance.view_distances(poses, collection.pose_array)
+        fallback = np.argsort(_order_max_then_sum(gain, sums))  # position of each candidate in that order
+        order = tuple(int(i) for i in np.lexsort((fallback, -scores)))
+        return Ranking(order, scores, "expected_error_reduction_rad", None, time.perf_counter() - t0)
+
+
+class ProbeCoveragePlanner(ProbeErrorReductionPlanner):
+    """:class:`ProbeErrorReductionPlanner` with every probe weighted alike: the angle taken
+    off the probes' nearest views, from geometry alone (no network)."""
+
+    name = "probe-coverage"
+    needs: frozenset[str] = frozenset()
+    uniform = True
+
+    def __init__(self, hemisphere, config: PlannerConfig):
+        super().__init__(None, hemisphere, config)
+
+
+_STRATEGY_CLASSES = {"random": RandomPlanner, "max-view-distance": MaxViewDistancePlanner,
+                     "max-view-distance-paper": PaperMaxViewDistancePlanner, "uncertainty": UncertaintyPlanner,
+                     "uncertainty-coverage": UncertaintyCoveragePlanner,
+                     "uncertainty-probes": ProbeErrorReductionPlanner, "probe-coverage": ProbeCoveragePlanner}
+
+
+def strategy_needs(strategy: str) -> frozenset[str]:
+    """What strategy ``strategy`` needs to be built: ``{"renderer"}`` for those that ask
+    the network, empty for the geometric ones."""
+    try:
+        return _STRATEGY_CLASSES[strategy].needs
+    except KeyError:
+        raise ArmNbvError(f"unknown strategy '{strategy}'; known: {', '.join(STRATEGIES)}") from None
+
+
 def make_planner(config: PlannerConfig, hemisphere, renderer=None, occlusion=None):
-    """The strategy object of ``config``; ``uncertainty`` needs a ``renderer`` (and takes
-    the arm's ``occlusion``, :class:`UncertaintyPlanner`)."""
+    """The strategy object of ``config``; those whose ``needs`` hold ``"renderer"`` need one
+    (``uncertainty`` also takes the arm's ``occlusion``, :class:`UncertaintyPlanner`)."""
+    if "renderer" in strategy_needs(config.strategy) and renderer is None:
+        raise ArmNbvError(f"the '{config.strategy}' planner needs the renderer (arm_nbv.nn.Renderer)")
+    if config.strategy == "uncertainty-coverage":
+        return UncertaintyCoveragePlanner(renderer, hemisphere, config)
+    if config.strategy == "uncertainty-probes":
+        return ProbeErrorReductionPlanner(renderer, hemisphere, config)
+    if config.strategy == "probe-coverage":
+        return ProbeCoveragePlanner(hemisphere, config)
     if config.strategy == "random":
         return RandomPlanner()
     if config.strategy == "max-view-distance":
         return MaxViewDistancePlanner(hemisphere)
+    if config.strategy == "max-view-distance-paper":
+        return PaperMaxViewDistancePlanner(hemisphere)
     if config.strategy == "uncertainty":
         if renderer is None:
             raise ArmNbvError("the 'uncertainty' planner needs the renderer (arm_nbv.nn.Renderer)")

@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 
 from arm_nbv.camera import Intrinsics
-from arm_nbv.errors import ConfigError, UnknownNameError
+from arm_nbv.errors import ArmNbvError, ConfigError, UnknownNameError
 from arm_nbv.planners import (
     Collection,
     MaxViewDistancePlanner,
+    PaperMaxViewDistancePlanner,
     PlannerConfig,
     RandomPlanner,
     known_planners,
@@ -43,12 +44,17 @@ def _collection(directions):
     return col
 
 
+PAPER_PRESETS = ("uncertainty", "max-view-distance", "max-view-distance-paper", "random")
+
+
 def test_shipped_presets_are_the_papers_setting():
-    assert set(known_planners()) == {"uncertainty", "max-view-distance", "random"}
-    for name in known_planners():
+    assert set(PAPER_PRESETS) <= set(known_planners())
+    for name in PAPER_PRESETS:
         cfg = load_planner_config(name)
         assert cfg.strategy == name and cfg.name == name
         assert (cfg.initial_views, cfg.budget, cfg.candidates, cfg.max_angle_deg, cfg.max_references) == (2, 20, 50, 60.0, 5)
+    assert math.radians(load_planner_config("max-view-distance-paper").min_angle_deg) == pytest.approx(0.2, abs=1e-7)
+    assert load_planner_config("max-view-distance").min_angle_deg == 0.0
 
 
 def test_unknown_key_and_wrong_type_name_the_file_and_key(tmp_path):
@@ -121,6 +127,30 @@ def test_max_view_distance_breaks_ties_by_the_sum_of_angles():
     assert MaxViewDistancePlanner(HEMI).select(cands, col, np.random.default_rng(0)).order == (1, 2, 0)
 
 
+def test_paper_max_view_distance_is_the_mean_cosine_distance_to_the_near_views():
+    # on the horizon, so that the angles between directions are differences of azimuth
+    col = _collection([_direction(0, 0), _direction(120, 0)])
+    azimuths = [55, -57, 20, 240]
+    cands = _candidates([view_pose(HEMI, _direction(a, 0)) for a in azimuths])
+    ranking = PaperMaxViewDistancePlanner(HEMI).select(cands, col, np.random.default_rng(0))
+
+    def d(deg):
+        return 1.0 - math.cos(math.radians(deg))
+
+    # 55: both views within 0.6 (55°, 65°); -57: only the first (57°; 177° is beyond);
+    # 20: only the first (20°; 100° is beyond); 240: 120° from both, none near, the farthest
+    np.testing.assert_allclose(ranking.scores, [(d(55) + d(65)) / 2, d(57), d(20), 2.0], atol=1e-12)
+    assert ranking.order == (3, 0, 1, 2)
+    # farthest-point sampling prefers -57 (57° to its nearest view) over 55 (55°); the
+    # paper's mean of near distances prefers 55 (0.502 against 0.455)
+    mvd = MaxViewDistancePlanner(HEMI).select(cands[:2], col, np.random.default_rng(0))
+    paper = PaperMaxViewDistancePlanner(HEMI).select(cands[:2], col, np.random.default_rng(0))
+    assert mvd.best == 1 and paper.best == 0
+    # several candidates with no near view: the first of them wins, as argmax does
+    far = _candidates([view_pose(HEMI, _direction(a, 0)) for a in (20, 240, 250)])
+    assert PaperMaxViewDistancePlanner(HEMI).select(far, col, np.random.default_rng(0)).order == (1, 2, 0)
+
+
 def test_make_planner_needs_a_renderer_for_uncertainty():
     from arm_nbv.errors import ArmNbvError
 
@@ -129,9 +159,102 @@ def test_make_planner_needs_a_renderer_for_uncertainty():
         make_planner(cfg, HEMI)
     assert make_planner(PlannerConfig(strategy="random"), HEMI).name == "random"
     assert make_planner(PlannerConfig(strategy="max-view-distance"), HEMI).name == "max-view-distance"
+    assert make_planner(PlannerConfig(strategy="max-view-distance-paper"), HEMI).name == "max-view-distance-paper"
 
 
 def test_collection_refuses_images_of_the_wrong_size():
     col = Collection(CAM)
     with pytest.raises(ValueError, match="does not match"):
         col.add(np.zeros((10, 10, 3)), np.eye(4))
+
+
+def test_fused_scores_are_the_product_or_the_gate_by_hand():
+    from arm_nbv.planners import FusionConfig, fuse_scores
+
+    u = np.array([0.10, 0.20, 0.05, 0.16])
+    g = np.array([1.0, 0.5, 0.9, 0.8])  # [rad]
+    np.testing.assert_allclose(fuse_scores(u, g, FusionConfig("product", 1.0)), [0.5, 0.5, 0.225, 0.64])
+    np.testing.assert_allclose(fuse_scores(u, g, FusionConfig("product", 2.0)), [0.25, 0.5, 0.0625 * 0.9, 0.64 * 0.8])
+    # exponent 0 ranks by the gain alone
+    np.testing.assert_allclose(fuse_scores(u, g, FusionConfig("product", 0.0)), g)
+    # gate 0.8: 1.0, 0.9 and 0.8 rad are within 80 % of the largest gain; among them 0.16 is the most uncertain
+    gated = fuse_scores(u, g, FusionConfig("gate", gate=0.8))
+    np.testing.assert_allclose(gated, [1.5, 0.5, 1.25, 1.8])
+    assert list(np.argsort(-gated)) == [3, 0, 2, 1]
+    with pytest.raises(ConfigError, match="gate"):
+        load_planner_config("uncertainty-coverage", fusion={"rule": "gate", "gate": 1.5})
+
+
+class _FixedUtility:
+    """A stand-in for the renderer whose utility is a function of the candidate's azimuth."""
+
+    def __init__(self, utility_of):
+        self.utility_of = utility_of
+        self.calls = 0
+
+    def encode(self, images, poses, intrinsics, scene_center, scene_radius):
+        return len(images)
+
+    def utility(self, encoded, poses, **kwargs):
+        self.calls += 1
+        d = poses[:, :3, 3] - np.asarray(HEMI.center)
+        return np.array([self.utility_of(math.degrees(math.atan2(v[1], v[0]))) for v in d])
+
+
+def test_uncertainty_coverage_multiplies_utility_and_gain_and_hands_over():
+    from arm_nbv.planners import UncertaintyCoveragePlanner, strategy_needs
+
+    col = _collection([_direction(0, 0), _direction(120, 0)])
+    azimuths = [60, -100, -60]  # gains 60°, 100°, 60°
+    cands = _candidates([view_pose(HEMI, _direction(a, 0)) for a in azimuths])
+    renderer = _FixedUtility(lambda az: {60: 0.2, -100: 0.05, -60: 0.1}[round(az)])
+    cfg = load_planner_config("uncertainty-coverage")
+    planner = make_planner(cfg, HEMI, renderer)
+    assert isinstance(planner, UncertaintyCoveragePlanner) and strategy_needs(cfg.strategy) == {"renderer"}
+    ranking = planner.select(cands, col, np.random.default_rng(0))
+    np.testing.assert_allclose(ranking.scores, [1.0 * 0.6, 0.25 * 1.0, 0.5 * 0.6], atol=1e-9)
+    assert ranking.order == (0, 2, 1) and renderer.calls == 1
+    # from 2 views on, the gain alone: the -100° candidate, and the network is not run
+    handed = make_planner(load_planner_config("uncertainty-coverage", fusion={"handover_views": 2}), HEMI, renderer)
+    ranking = handed.select(cands, col, np.random.default_rng(0))
+    assert ranking.best == 1 and ranking.score_name == "view_distance_rad" and renderer.calls == 1
+    assert strategy_needs("max-view-distance") == frozenset() and strategy_needs("uncertainty") == {"renderer"}
+    with pytest.raises(ArmNbvError, match="needs the renderer"):
+        make_planner(cfg, HEMI)
+
+
+def test_probe_error_reduction_weighs_the_angle_taken_off_each_probe_by_its_utility():
+    from arm_nbv.planners import probe_directions, probe_gains
+
+    def flat(deg):
+        return _direction(deg, 0)
+
+    # one view taken at 0°; probes at 90° (utility 3) and 40° (utility 1); candidates at 80° and 30°
+    got = probe_gains(np.stack([flat(80), flat(30)]), np.stack([flat(0)]), np.stack([flat(90), flat(40)]),
+                      np.array([3.0, 1.0]))
+    # 80°: 90 → 10 (80° off), 40 stays (the candidate is 40° from it, no nearer); 30°: 90 → 60, 40 → 10
+    np.testing.assert_allclose(got, np.radians([(3 * 80 + 1 * 0) / 4, (3 * 30 + 1 * 30) / 4]), atol=1e-12)
+    probes = probe_directions(HEMI, 200)
+    elevations = np.degrees(np.arcsin(probes[:, 2]))
+    assert elevations.min() >= HEMI.min_elevation_deg and elevations.max() <= 90.0
+    # uniform in area: half the band's area lies below the elevation whose sine is the middle one
+    mid = np.degrees(np.arcsin((math.sin(math.radians(HEMI.min_elevation_deg)) + 1) / 2))
+    assert np.mean(elevations < mid) == pytest.approx(0.5, abs=0.01)
+
+
+def test_probe_coverage_is_uncertainty_probes_with_every_probe_alike_and_no_network():
+    from arm_nbv.planners import strategy_needs
+
+    col = _collection([_direction(0, 30), _direction(120, 30)])
+    cands = _candidates([view_pose(HEMI, _direction(a, e)) for a, e in ((60, 30), (-120, 40), (0, 80), (200, 15))])
+    control = make_planner(load_planner_config("probe-coverage"), HEMI)
+    assert strategy_needs("probe-coverage") == frozenset() and control.name == "probe-coverage"
+    uniform = make_planner(load_planner_config("uncertainty-probes", fusion={"probe_weights": "uniform"}), HEMI,
+                           _FixedUtility(lambda az: 1.0))
+    a = control.select(cands, col, np.random.default_rng(0))
+    b = uniform.select(cands, col, np.random.default_rng(0))
+    assert a.order == b.order and np.array_equal(a.scores, b.scores) and uniform.renderer.calls == 0
+    # weighted by a utility that is high only near azimuth 180°, the candidate there wins
+    weighted = make_planner(load_planner_config("uncertainty-probes"), HEMI, _FixedUtility(lambda az: 0.0))
+    weighted.renderer.utility_of = lambda az: 1.0 if abs(abs(az) - 180) < 40 else 1e-6
+    assert weighted.select(cands, col, np.random.default_rng(0)).best == 3
