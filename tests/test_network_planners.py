@@ -68,7 +68,7 @@ def test_a_network_preset_without_a_usable_checkpoint_fails_clearly(tmp_path: Pa
     bad.write_bytes(b"not a checkpoint")
     argv = ["run", "--object", "car", "--planner", "uncertainty-coverage", "--no-progress"]
     assert cli.main(argv + ["--model", str(bad), "--out", str(tmp_path / "a")]) == 2
-    assert "not a readable torch checkpoint" in capsys.readouterr().err
+    assert "broken.pt is not a torch checkpoint" in capsys.readouterr().err
     assert not (tmp_path / "a").exists()  # nothing written
     from arm_nbv.errors import ArmNbvError
     from arm_nbv.evaluation.planner_comparison import mission_specs
