@@ -276,5 +276,5 @@ def test_the_paired_report_of_a_sweep_matches_a_hand_computation(tmp_path):
     assert "dpsnr_field_random" not in figures
     assert "| uncertainty | 3 | 22.00 |" in (tmp_path / "table.md").read_text()
     assert (tmp_path / "plots" / "offline_field.png").stat().st_size > 1000
-    (only,) = paired_differences({"a": {1: 1.0}, "b": {1: 0.0}}, "b")
+    only = paired_differences({"a": {1: 1.0}, "b": {1: 0.0}}, "b")["a"]
     assert only.pairs == 1 and only.wins == 1 and math.isnan(only.se)

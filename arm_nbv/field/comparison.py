@@ -20,10 +20,11 @@ import math
 import os
 from collections import defaultdict
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from ..evaluation.paired import PairedDifference, paired_difference
 
 __all__ = ["FIELD_SEEDS", "FIELD_TEST_VIEWS", "FIELD_RESOLUTION", "mission_field_metrics", "paired_differences",
            "report"]
@@ -55,42 +56,15 @@ def mission_field_metrics(robot, scene, camera, seed: int, images: np.ndarray, c
     return out
 
 
-@dataclass(frozen=True)
-class Paired:
-    """One planner against the reference over paired missions."""
-
-    planner: str
-    pairs: int
-    mean: float
-    """Mean difference [dB]."""
-    se: float
-    lo: float
-    hi: float
-    """The 95 % interval [dB]."""
-    wins: int
-
-
-def _t975(dof: int) -> float:
-    if dof < 1:
-        return math.nan
-    from scipy import stats
-
-    return float(stats.t.ppf(0.975, dof))
-
-
-def paired_differences(scores: dict[str, dict[tuple, float]], reference: str) -> list[Paired]:
-    """``scores[planner][(object, robot, seed)]`` → each other planner against ``reference``."""
-    out = []
+def paired_differences(scores: dict[str, dict[tuple, float]], reference: str) -> dict[str, PairedDifference]:
+    """``scores[planner][(object, robot, seed)]`` → each other planner against ``reference``,
+    over the keys both have (:func:`arm_nbv.evaluation.paired.paired_difference`)."""
+    out = {}
     for planner, by_key in scores.items():
         if planner == reference:
             continue
         keys = sorted(set(by_key) & set(scores.get(reference, {})))
-        d = np.array([by_key[k] - scores[reference][k] for k in keys], float)
-        n = len(d)
-        mean = float(d.mean()) if n else math.nan
-        se = float(d.std(ddof=1) / math.sqrt(n)) if n > 1 else math.nan
-        half = _t975(n - 1) * se
-        out.append(Paired(planner, n, mean, se, mean - half, mean + half, int((d > 0).sum())))
+        out[planner] = paired_difference([by_key[k] for k in keys], [scores[reference][k] for k in keys])
     return out
 
 
@@ -116,7 +90,7 @@ def report(specs: Sequence, results_dir: str | os.PathLike, out: str | os.PathLi
     lines = ["", "### Offline voxel field fitted to each mission's images (mean over objects, seeds, field seeds "
              "and held-out views)", "", "| planner | missions | PSNR [dB] | SSIM | ΔPSNR vs " + reference +
              " [dB] | 95 % interval | ahead |", "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
-    paired = {p.planner: p for p in paired_differences(psnr, reference)}
+    paired = paired_differences(psnr, reference)
     for planner in planners:
         key = planner.replace("-", "_")
         vals = list(psnr.get(planner, {}).values())
