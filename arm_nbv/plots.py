@@ -4,9 +4,9 @@
 it was captured (one colour scale, one colour bar), and a 3D plot of the hemisphere with
 every candidate (coloured by reach verdict and utility, as ``arm-nbv view`` colours them),
 the chosen views and the camera path. ``mission.gif``: the wrist camera beside a
-third-person view along each motion and at each view, labelled. :func:`comparison_figure`
-draws the planner comparison's curves (:func:`comparison_curves` reads them from an
-``eval planners`` aggregation) and, given them, the paired differences between planners. All use matplotlib's Agg backend (no window).
+third-person view along each motion and at each view, labelled.
+All use matplotlib's Agg backend (no window). The planner comparison draws its own curves
+and paired differences (:mod:`arm_nbv.evaluation.planner_comparison`, ``plots/paired.png``).
 """
 
 from __future__ import annotations
@@ -14,7 +14,6 @@ from __future__ import annotations
 import io
 import logging
 import math
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -23,8 +22,7 @@ from .recorder import RunRecorder, atomic_write_bytes, image_to_uint8, read_imag
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Curve", "PairedDifference", "comparison_curves", "comparison_figure", "figure_png", "gif_frames", "summary_figure",
-           "write_gif", "write_summary"]
+__all__ = ["gif_frames", "summary_figure", "write_gif", "write_summary"]
 
 
 def _figure(*args, **kwargs):
@@ -241,98 +239,3 @@ def write_gif(run_dir: str | Path, path: str | Path | None = None, frame_s: floa
 
 
 # ------------------------------------------------------------------------- planner comparison
-@dataclass(frozen=True)
-class Curve:
-    """A metric against the number of views, mean ± spread (one planner, one group)."""
-
-    label: str
-    n_views: tuple[int, ...]
-    mean: np.ndarray
-    """``(K,)`` at each number of views."""
-    std: np.ndarray
-    """``(K,)`` the band drawn around it (±)."""
-
-
-@dataclass(frozen=True)
-class PairedDifference:
-    """``planner − reference`` of a metric, paired by object and seed, against the number of views.
-
-    The pairs share their test views and initial views, so the difference of a pair has
-    none of the spread between objects that the curves' bands carry.
-    """
-
-    planner: str
-    reference: str
-    n_views: tuple[int, ...]
-    mean: np.ndarray
-    """``(K,)`` mean difference over the pairs."""
-    lower: np.ndarray
-    """``(K,)`` lower edge of its band (e.g. mean − 1 standard error, or a confidence bound)."""
-    upper: np.ndarray
-    """``(K,)`` upper edge."""
-    n_pairs: int
-    band: str = "±1 standard error"
-    """What the band is, for the legend."""
-    metric: str = "PSNR [dB]"
-
-
-def comparison_figure(title: str, panels: dict[str, list[Curve]], paired: list[PairedDifference] = ()):
-    """The planner comparison's figure: one panel per metric (``{"PSNR [dB]": curves,
-    "SSIM": curves}``, mean ± band per planner), and, when ``paired`` differences are given,
-    a panel per metric they cover with each ``planner − reference`` curve, its band and
-    the zero line."""
-    metrics = list(dict.fromkeys(d.metric for d in paired))
-    n = len(panels) + len(metrics)
-    fig = _figure(figsize=(4.5 * n, 3.4), dpi=110)
-    axes = [fig.add_subplot(1, n, i + 1) for i in range(n)]
-    colors = {}
-    for ax, (name, curves) in zip(axes, panels.items()):
-        for c in curves:
-            x = np.asarray(c.n_views)
-            (line,) = ax.plot(x, c.mean, marker="o", ms=3, label=c.label, color=colors.get(c.label))
-            colors[c.label] = line.get_color()
-            ax.fill_between(x, c.mean - c.std, c.mean + c.std, color=line.get_color(), alpha=0.18, linewidth=0)
-        ax.set_ylabel(name)
-    for ax, metric in zip(axes[len(panels):], metrics):
-        ax.axhline(0.0, color="k", lw=0.8)
-        for d in (d for d in paired if d.metric == metric):
-            x = np.asarray(d.n_views)
-            (line,) = ax.plot(x, d.mean, marker="o", ms=3, color=colors.get(d.planner),
-                              label=f"{d.planner} − {d.reference} ({d.n_pairs} pairs)")
-            ax.fill_between(x, d.lower, d.upper, color=line.get_color(), alpha=0.18, linewidth=0)
-        bands = sorted({d.band for d in paired if d.metric == metric})
-        ax.set_ylabel(f"Δ {metric}, paired")
-        ax.set_title(f"band: {', '.join(bands)}", fontsize=8)
-    ticks = sorted({int(v) for curves in panels.values() for c in curves for v in c.n_views}
-                   | {int(v) for d in paired for v in d.n_views})
-    for ax in axes:
-        ax.set_xlabel("number of views")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
-        if ticks:
-            ax.set_xticks(ticks)
-    fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    return fig
-
-
-def figure_png(fig) -> bytes:
-    """A figure as PNG bytes (without a timestamp, so the same figure gives the same bytes)."""
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", metadata={"Software": None})
-    return buf.getvalue()
-
-
-def comparison_curves(comp, group: str) -> dict[str, list[Curve]]:
-    """``{"PSNR [dB]": [...], "SSIM": [...]}``: one :class:`Curve` per planner of group
-    ``group`` of an ``eval planners`` aggregation (``Comparison.stats[group][planner][n] =
-    (PSNR mean, std, SSIM mean, std, ...)``), mean ± standard deviation."""
-    out: dict[str, list[Curve]] = {"PSNR [dB]": [], "SSIM": []}
-    for planner in comp.planners:
-        st = comp.stats[group][planner]
-        xs = tuple(n for n in comp.points if n in st)
-        if not xs:
-            continue
-        for name, (m, s) in (("PSNR [dB]", (0, 1)), ("SSIM", (2, 3))):
-            out[name].append(Curve(planner, xs, np.array([st[n][m] for n in xs]), np.array([st[n][s] for n in xs])))
-    return out

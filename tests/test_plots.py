@@ -8,8 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from arm_nbv.plots import (Curve, PairedDifference, comparison_figure, figure_png, gif_frames, summary_figure,
-                           write_gif, write_summary)
+from arm_nbv.plots import gif_frames, summary_figure, write_gif, write_summary
 from arm_nbv.recorder import RunRecorder
 
 N_VIEWS = 5
@@ -92,43 +91,3 @@ def test_mission_default_renders_eight_frames_per_motion():
     from arm_nbv.mission import MissionConfig
 
     assert MissionConfig().motion_frames >= 8
-
-
-def test_comparison_figure_draws_the_paired_differences_and_their_bands():
-    x = (2, 4, 6)
-    curves = [Curve("uncertainty", x, np.array([15.0, 17.0, 18.0]), np.array([1.0, 1.2, 1.1])),
-              Curve("random", x, np.array([15.0, 16.5, 17.4]), np.array([1.0, 1.1, 1.0]))]
-    diff = PairedDifference("uncertainty", "random", x, np.array([0.0, 0.5, 0.6]), np.array([-0.1, 0.2, 0.3]),
-                            np.array([0.1, 0.8, 0.9]), n_pairs=18)
-    plain = comparison_figure("car", {"PSNR [dB]": curves})
-    assert len(plain.axes) == 1
-    fig = comparison_figure("car", {"PSNR [dB]": curves, "SSIM": curves}, [diff])
-    assert len(fig.axes) == 3
-    ax = fig.axes[2]
-    assert ax.get_ylabel() == "Δ PSNR [dB], paired"
-    lines = {line.get_label(): line for line in ax.get_lines()}
-    line = lines["uncertainty − random (18 pairs)"]
-    assert np.allclose(line.get_xdata(), x) and np.allclose(line.get_ydata(), diff.mean)
-    assert np.allclose([y for y in (line.get_ydata() for line in ax.get_lines()) if len(y) == 2][0], 0.0)  # zero line
-    band = ax.collections[0].get_paths()[0].vertices
-    assert np.isclose(band[:, 1].min(), diff.lower.min()) and np.isclose(band[:, 1].max(), diff.upper.max())
-    # the difference has the planner's colour in the curves
-    curve_colour = next(ln for ln in fig.axes[0].get_lines() if ln.get_label() == "uncertainty").get_color()
-    assert line.get_color() == curve_colour
-    assert [t.get_text() for t in ax.get_xticklabels()] == ["2", "4", "6"]
-    assert figure_png(fig) == figure_png(fig)  # same figure, same bytes
-
-
-def test_comparison_curves_read_an_aggregation():
-    from types import SimpleNamespace
-
-    from arm_nbv.plots import comparison_curves
-
-    stats = {"car": {"uncertainty": {2: (15.0, 1.0, 0.5, 0.1, 100, 3), 4: (17.0, 1.5, 0.6, 0.1, 100, 3)},
-                     "random": {2: (15.0, 1.0, 0.5, 0.1, 100, 3)}}}
-    comp = SimpleNamespace(planners=["uncertainty", "random"], points=[2, 4], stats=stats)
-    curves = comparison_curves(comp, "car")
-    psnr = {c.label: c for c in curves["PSNR [dB]"]}
-    assert psnr["uncertainty"].n_views == (2, 4) and np.allclose(psnr["uncertainty"].mean, [15.0, 17.0])
-    assert np.allclose(psnr["uncertainty"].std, [1.0, 1.5]) and psnr["random"].n_views == (2,)
-    assert np.allclose([c.mean for c in curves["SSIM"] if c.label == "uncertainty"][0], [0.5, 0.6])
