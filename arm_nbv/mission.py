@@ -280,7 +280,7 @@ class Mission:
     """
 
     def __init__(self, config: MissionConfig, run_dir: str | os.PathLike, gui: bool = False, device: str = "cpu",
-                 resume: bool = False):
+                 resume: bool = False, backend: str | None = None):
         from .motion import load_motion_settings
         from .robot import Robot
         from .scene import load_camera_config, load_scene
@@ -313,7 +313,7 @@ class Mission:
 
             _check_device(device)
 
-            self.renderer = Renderer(load_model(config.model, device=device), device=device)
+            self.renderer = Renderer(load_model(config.model, device=device), device=device, backend=backend)
         self._occlusion = None  # ArmOcclusion: the arm's share of a candidate view, built when a key asks for it
         p = config.planner
         if (p.strategy == "uncertainty" and p.utility_without_arm) or p.max_arm_fraction is not None \
@@ -728,6 +728,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gui", action="store_true", help="show the PyBullet window (needs a display)")
     parser.add_argument("--device", default="cpu", help="torch device of the uncertainty network: cpu, cuda, cuda:N "
                                                         "(default: cpu)")
+    parser.add_argument("--backend", default=None, metavar="NAME",
+                        help="runtime of the renderer's march: eager, torch, torch-compile, onnxruntime, openvino "
+                             "(default: $ARM_NBV_BACKEND, else the fastest installed one that agrees with eager)")
     parser.add_argument("--threads", type=int, default=None,
                         help="torch CPU threads of the network (default: torch's, one per core; on a loaded machine "
                              "1 avoids thread contention)")
@@ -889,7 +892,10 @@ def main(args: argparse.Namespace) -> int:
         from .viewer.command import LiveViewer
 
         viewer = LiveViewer(port=args.viewer_port)
-    mission = Mission(cfg, run_dir, gui=args.gui, device=args.device, resume=resume)
+    from .nn.backends import resolve_backend
+
+    backend = resolve_backend(args.backend)  # an unknown or uninstalled one is refused before anything is written
+    mission = Mission(cfg, run_dir, gui=args.gui, device=args.device, resume=resume, backend=backend)
     bar = None
     try:
         if viewer is not None:

@@ -234,3 +234,16 @@ def test_training_mode_marches_the_reference_function_with_its_gradients():
     assert grads[1]["encoder.stages.0.0.weight"].abs().max() > 0  # the features learn through the march
     for n, g in grads[1].items():
         assert torch.nn.functional.cosine_similarity(grads[0][n].flatten(), g.flatten(), dim=0) > 0.999, n
+
+
+def test_run_and_eval_refuse_an_unknown_backend_naming_the_installed_ones(tmp_path, capsys):
+    from arm_nbv import cli
+    from arm_nbv.nn.backends import installed_backends
+
+    out = tmp_path / "run"
+    assert cli.main(["run", "--backend", "tensorrt", "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "tensorrt" in err and all(name in err for name in installed_backends()), err
+    assert not out.exists()
+    assert cli.main(["eval", "planners", "--backend", "tensorrt", "--out", str(tmp_path / "eval")]) == 2
+    assert "tensorrt" in capsys.readouterr().err

@@ -824,6 +824,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--keep-runs", action="store_true",
                         help="keep each mission's run directory (images, steps.jsonl...) under OUT/runs "
                              "(about 2 MB per 20-view mission; local executors only)")
+    parser.add_argument("--backend", default=None, metavar="NAME",
+                        help="runtime of the renderer's march in every mission (eager, torch, torch-compile, "
+                             "onnxruntime, openvino; default: $ARM_NBV_BACKEND, else the fastest installed one that "
+                             "agrees with eager); handed to the local processes as $ARM_NBV_BACKEND")
     parser.add_argument("--offline-field", action="store_true",
                         help="also fit a voxel radiance field to each mission's images (2 seeds, about 3 min each on "
                              "one core) and report each planner against the first by its held-out PSNR")
@@ -866,6 +870,10 @@ def main(args: argparse.Namespace) -> int:
             raise ArmNbvError(f"--{name.replace('_', '-')} must be at least 1, got {getattr(args, name)}")
     if protocol.budget < 2:
         raise ArmNbvError(f"--budget must be at least 2 (the two initial views), got {protocol.budget}")
+    if args.backend is not None:
+        from ..nn.backends import resolve_backend
+
+        os.environ["ARM_NBV_BACKEND"] = resolve_backend(args.backend)  # the missions' processes inherit it
     if args.object:
         objects = list(args.object)
     else:
