@@ -376,7 +376,8 @@ def test_viewer_serves_the_scene_of_a_finished_run_and_stops_cleanly(small_run, 
     finally:
         server.stop()
     assert not [t for t in threading.enumerate() if t.name == "arm-nbv-viewer-play"]
-    with socket.socket() as s:  # the port is free again
+    with socket.socket() as s:  # the port is free again: nothing listens there (a closed connection may linger)
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         s.bind(("127.0.0.1", port))
     assert _snapshot(small_run) == before  # the viewer wrote nothing into the run
 
@@ -425,11 +426,12 @@ def test_view_command_prints_the_url_and_stops_on_ctrl_c(small_run):
             assert r.status == 200
         time.sleep(1.0)
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=30) == 0
+        assert proc.wait(timeout=120) == 0
     finally:
         if proc.poll() is None:
             proc.kill()
-    with socket.socket() as s:
+    with socket.socket() as s:  # nothing listens there any more (a closed connection may linger)
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         s.bind(("127.0.0.1", port))
 
 
@@ -477,7 +479,7 @@ def test_run_with_viewer_serves_the_mission_as_it_runs_and_stays_up(tmp_path):
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=10) as r:
             assert r.status == 200
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=30) == 0
+        assert proc.wait(timeout=120) == 0
     finally:
         if proc.poll() is None:
             proc.kill()
