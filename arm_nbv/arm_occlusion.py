@@ -42,14 +42,10 @@ class Occlusion:
 
 def _arm_triangles(robot) -> list[tuple[int, np.ndarray]]:
     """Every collision geometry of the arm as triangles ``(T, 3, 3)`` in its joint's frame."""
-    from scipy.spatial import ConvexHull
-
     from .assets import MESH_SUFFIXES, _read, _stamp
+    from .robot import geometry_triangles
 
     geom = robot.geom_model
-    unit = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], float)
-    box_tris = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1], [2, 3, 7], [2, 7, 6],
-                         [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
     out = []
     for i in range(robot.n_robot_geoms):
         ob = geom.geometryObjects[i]
@@ -64,21 +60,11 @@ def _arm_triangles(robot) -> list[tuple[int, np.ndarray]]:
             verts = np.concatenate([np.asarray(m.vertices, float) for m in meshes]) * np.asarray(ob.meshScale, float)
             offsets = np.cumsum([0] + [len(m.vertices) for m in meshes])
             tris = np.concatenate([np.asarray(m.faces, int) + o for m, o in zip(meshes, offsets)])
-        elif hasattr(g, "vertices") and hasattr(g, "num_tris") and g.num_tris > 0:
-            verts = np.asarray(g.vertices(), float)
-            tris = np.array([[t[0], t[1], t[2]] for t in (g.tri_indices(k) for k in range(g.num_tris))], int)
-        elif hasattr(g, "points") and getattr(g, "num_points", 0) >= 4:  # a link's convex hull
-            verts = np.asarray(g.points(), float)
-            tris = ConvexHull(verts).simplices
-        else:  # a primitive: its bounding box
-            if hasattr(g, "halfSide"):
-                half = np.asarray(g.halfSide, float)
-            elif hasattr(g, "radius"):
-                r = float(g.radius)
-                half = np.array([r, r, float(getattr(g, "halfLength", r))])
-            else:
+        else:
+            found = geometry_triangles(g)
+            if found is None:
                 continue
-            verts, tris = unit * half, box_tris
+            verts, tris = found
         M = ob.placement.homogeneous
         verts = verts @ M[:3, :3].T + M[:3, 3]
         out.append((int(ob.parentJoint), verts[tris]))

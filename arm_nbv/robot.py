@@ -28,7 +28,8 @@ from .presets import preset_names, preset_path
 
 log = logging.getLogger(__name__)
 
-__all__ = ["RobotConfig", "Robot", "CollisionChecker", "CollisionResult", "known_robots", "load_robot_config"]
+__all__ = ["RobotConfig", "Robot", "CollisionChecker", "CollisionResult", "known_robots", "load_robot_config",
+           "BOX_CORNERS", "BOX_TRIANGLES", "geometry_triangles"]
 
 
 @dataclass(frozen=True)
@@ -446,3 +447,38 @@ def _load_coal_mesh(ob: Mesh):
             raise AssetError(ob.path, f"mesh of obstacle '{ob.name}' has no triangles")
         _MESH_CACHE[key] = bvh
     return _MESH_CACHE[key]
+
+
+BOX_CORNERS = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], float)
+"""The 8 corners of the cube [-1, 1]³, ``(8, 3)``; scaled by half sizes, a box's vertices."""
+BOX_TRIANGLES = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1], [2, 3, 7], [2, 7, 6],
+                          [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+"""The 12 outward triangles of :data:`BOX_CORNERS`, ``(12, 3)`` vertex indices."""
+
+
+def geometry_triangles(geometry, fallback_half: float | None = None) -> tuple[np.ndarray, np.ndarray] | None:
+    """A coal collision geometry as ``(vertices (V, 3) [m], triangles (T, 3))`` in its own frame.
+
+    A mesh gives its triangles, a convex hull (a link's ``points``) the hull's faces, and a
+    primitive (``halfSide``, or ``radius`` with an optional ``halfLength``) its bounding
+    box. Any other geometry is a cube of half size ``fallback_half`` [m], or None.
+    """
+    g = geometry
+    if hasattr(g, "vertices") and hasattr(g, "num_tris") and g.num_tris > 0:
+        verts = np.asarray(g.vertices(), float)
+        return verts, np.array([[t[0], t[1], t[2]] for t in (g.tri_indices(k) for k in range(g.num_tris))], int)
+    if hasattr(g, "points") and getattr(g, "num_points", 0) >= 4:
+        from scipy.spatial import ConvexHull
+
+        verts = np.asarray(g.points(), float)
+        return verts, ConvexHull(verts).simplices
+    if hasattr(g, "halfSide"):
+        half = np.asarray(g.halfSide, float)
+    elif hasattr(g, "radius"):
+        r = float(g.radius)
+        half = np.array([r, r, float(getattr(g, "halfLength", r))])
+    elif fallback_half is not None:
+        half = np.full(3, float(fallback_half))
+    else:
+        return None
+    return BOX_CORNERS * half, BOX_TRIANGLES

@@ -42,7 +42,7 @@ from .. import config as config_io
 from ..camera import Intrinsics, look_at
 from ..errors import ArmNbvError, TrajectoryRejected
 from ..presets import preset_dir
-from ..robot import Robot
+from ..robot import BOX_CORNERS, Robot, geometry_triangles
 from ..scene import CameraConfig, Scene, load_camera_config, load_scene
 from .objects import SceneBodies, load_into
 from .render import LIGHTING, Lighting, render_view
@@ -453,16 +453,13 @@ class World:
         return out
 
     # ------------------------------------------------------------------ camera
-    _BOX_TRIANGLES = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1], [2, 3, 7], [2, 7, 6],
-                               [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
-
     def _build_view_geometry(self, margin: float = 0.01) -> None:
         """For :meth:`robot_in_view`: every collision geometry of the arm as triangles in its
         joint's frame, pushed out by ``margin`` [m] from its centre, with the 8 corners of
         their bounding box (a quick first test)."""
         robot = self.robot
         geom = robot.geom_model
-        unit = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], float)
+        unit = BOX_CORNERS
         cam_frame = robot.model.frames[robot.camera_frame_id]
         joint_to_camera = np.linalg.inv(cam_frame.placement.homogeneous)
         items = []
@@ -470,24 +467,7 @@ class World:
             ob = geom.geometryObjects[i]
             if ob.name.startswith("camera"):
                 continue  # the camera's own housing surrounds the lens
-            g = ob.geometry
-            if hasattr(g, "vertices") and hasattr(g, "num_tris") and g.num_tris > 0:
-                verts = np.asarray(g.vertices(), float)
-                tris = np.array([[t[0], t[1], t[2]] for t in (g.tri_indices(k) for k in range(g.num_tris))], int)
-            elif hasattr(g, "points") and getattr(g, "num_points", 0) >= 4:  # a link's convex hull
-                from scipy.spatial import ConvexHull
-
-                verts = np.asarray(g.points(), float)
-                tris = ConvexHull(verts).simplices
-            else:
-                if hasattr(g, "halfSide"):
-                    half = np.asarray(g.halfSide, float)
-                elif hasattr(g, "radius"):
-                    r = float(g.radius)
-                    half = np.array([r, r, float(getattr(g, "halfLength", r))])
-                else:
-                    half = np.full(3, 0.1)
-                verts, tris = unit * half, self._BOX_TRIANGLES
+            verts, tris = geometry_triangles(ob.geometry, fallback_half=0.1)
             M = ob.placement.homogeneous
             verts = verts @ M[:3, :3].T + M[:3, 3]
             exact = verts[tris]
