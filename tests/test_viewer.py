@@ -213,6 +213,14 @@ def test_run_does_not_import_viser_without_the_flag():
     assert out.stdout.strip() == "False"
 
 
+def _interactive_sigint() -> None:
+    """Ctrl-C as a terminal delivers it: a test run started in the background (``cmd &`` in a
+    script) hands its children SIGINT ignored, and Python then keeps it ignored."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -418,7 +426,7 @@ def test_view_command_prints_the_url_and_stops_on_ctrl_c(small_run):
     port = _free_port()
     proc = subprocess.Popen([sys.executable, "-m", "arm_nbv.cli", "view", str(small_run), "--port", str(port)],
                             cwd=Path(__file__).resolve().parents[1], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True, preexec_fn=_interactive_sigint)
     try:
         line = proc.stderr.readline()  # the first line arm-nbv prints is the URL
         assert f"at http://localhost:{port}" in line, line
@@ -466,7 +474,7 @@ def test_run_with_viewer_serves_the_mission_as_it_runs_and_stays_up(tmp_path):
                              "--planner", str(tmp_path / "small.yaml"), "--out", str(out), "--no-progress", "--no-gif",
                              "--no-summary", "--threads", "1", "--viewer", "--viewer-port", str(port)],
                             cwd=Path(__file__).resolve().parents[1], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+                            text=True, preexec_fn=_interactive_sigint)
     try:
         err = []
         for line in proc.stderr:  # the URL first, then (after the mission) that the viewer stays up
