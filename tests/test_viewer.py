@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from test_mission import SMALL as SMALL_MISSION
 
 from arm_nbv import cli
 from arm_nbv.viewer.colors import REACHABLE_UNSCORED, REASON_COLORS, candidate_colors, utility_range
@@ -248,21 +249,7 @@ def test_a_port_in_use_is_a_clear_error(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------ a real run, served
-SMALL = """\
-strategy: uncertainty
-initial_views: 2
-budget: 3
-candidates: 8
-max_angle_deg: 60.0
-max_references: 3
-resolution: [16, 16]
-rays_per_view: 36
-prescreen_rays: 9
-refine_top: 4
-map_resolution: [12, 12]
-max_samples: 40
-motion_attempts: 5
-"""
+SMALL = SMALL_MISSION.replace("budget: 4", "budget: 3")  # the mission tests' small preset, one view fewer
 
 
 @pytest.fixture(scope="module")

@@ -702,6 +702,13 @@ def _plot(comp: Comparison, group: str, path: Path) -> bytes:
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
     fig.suptitle(f"{group}: test views rendered from the collected images (mean ± std)", fontsize=10)
+    return _png(fig)
+
+
+def _png(fig) -> bytes:
+    """``fig`` as PNG bytes (no timestamp, so an unchanged plot writes the same file), then closed."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
@@ -735,11 +742,7 @@ def _paired_plot(comp: Comparison, paired: dict, reference: str) -> bytes:
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
     fig.suptitle(f"paired against {reference}: mean difference over object × seed pairs, 95 % interval", fontsize=10)
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
-    plt.close(fig)
-    return buf.getvalue()
+    return _png(fig)
 
 
 def _write_if_changed(path: Path, data: bytes) -> None:

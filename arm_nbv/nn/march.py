@@ -36,7 +36,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .network import UncertaintyNetwork, positional_encoding
+from .network import UncertaintyNetwork, positional_encoding, view_angle_features
 
 __all__ = ["FeatureTable", "MarchInputs", "Marcher", "feature_table"]
 
@@ -332,7 +332,7 @@ class Marcher(nn.Module):
         if cfg.out_reads_marcher:
             parts.append(h.reshape(V, R, -1))
         if cfg.out_reads_angles:
-            parts.append(_view_angles(x_ref, d_ref, valid, mask))
+            parts.append(view_angle_features(x_ref, d_ref, valid, mask))
         if cfg.out_reads_colours:
             parts.append(colours)
         if cfg.out_reads_place:
@@ -344,18 +344,6 @@ class Marcher(nn.Module):
         logvar = cfg.logvar_min + F.softplus(raw - cfg.logvar_min)
         logvar = cfg.logvar_max - F.softplus(cfg.logvar_max - logvar)
         return mu, logvar, t
-
-
-def _view_angles(x_ref: torch.Tensor, d_ref: torch.Tensor, valid: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """:meth:`UncertaintyNetwork.view_angles` from the final points ``(V, K, R, 3)`` and their validity."""
-    cos = (F.normalize(x_ref, dim=-1) * d_ref).sum(-1)  # (V, K, R)
-    seen = valid.to(cos.dtype)
-    count = seen.sum(1)
-    best = torch.where(valid, cos, torch.full_like(cos, -1.0)).amax(1)
-    best = torch.where(count > 0, best, torch.zeros_like(best))
-    mean = (cos * seen).sum(1) / count.clamp(min=1.0)
-    frac = count / mask.to(cos.dtype).sum(1, keepdim=True).clamp(min=1.0)
-    return torch.stack([best, mean, frac], -1)
 
 
 def march_references(model: UncertaintyNetwork, origins: torch.Tensor, directions: torch.Tensor, refs,

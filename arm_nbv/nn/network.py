@@ -371,14 +371,7 @@ class UncertaintyNetwork(nn.Module):
         x_ref = o_ref + t[:, None] * d_ref  # (V, K, R, 3); the reference camera is at the origin
         _, _, valid = project_points(x_ref, refs.intrinsics[:, :, None, :], refs.size())
         valid = valid & refs.mask[:, :, None]
-        cos = (F.normalize(x_ref, dim=-1) * d_ref).sum(-1)  # (V, K, R)
-        seen = valid.to(cos.dtype)
-        count = seen.sum(1)
-        best = torch.where(valid, cos, torch.full_like(cos, -1.0)).amax(1)
-        best = torch.where(count > 0, best, torch.zeros_like(best))
-        mean = (cos * seen).sum(1) / count.clamp(min=1.0)
-        frac = count / refs.mask.to(cos.dtype).sum(1, keepdim=True).clamp(min=1.0)
-        return torch.stack([best, mean, frac], -1)
+        return view_angle_features(x_ref, d_ref, valid, refs.mask)
 
     @staticmethod
     def place(origins: torch.Tensor, directions: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
@@ -436,3 +429,18 @@ class UncertaintyNetwork(nn.Module):
         logvar = cfg.logvar_min + F.softplus(raw - cfg.logvar_min)
         logvar = cfg.logvar_max - F.softplus(cfg.logvar_max - logvar)
         return mu, logvar, t[..., 0]
+
+
+def view_angle_features(x_ref: torch.Tensor, d_ref: torch.Tensor, valid: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """``(V, R, 3)``: per target ray, the largest and the mean cosine between it and each
+    reference camera's ray to the final point ``x_ref (V, K, R, 3)`` (0 when the point
+    projects into none), and the fraction of the references ``mask (V, K)`` it projects into
+    (``valid (V, K, R)``)."""
+    cos = (F.normalize(x_ref, dim=-1) * d_ref).sum(-1)  # (V, K, R)
+    seen = valid.to(cos.dtype)
+    count = seen.sum(1)
+    best = torch.where(valid, cos, torch.full_like(cos, -1.0)).amax(1)
+    best = torch.where(count > 0, best, torch.zeros_like(best))
+    mean = (cos * seen).sum(1) / count.clamp(min=1.0)
+    frac = count / mask.to(cos.dtype).sum(1, keepdim=True).clamp(min=1.0)
+    return torch.stack([best, mean, frac], -1)
