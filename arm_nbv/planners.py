@@ -148,10 +148,9 @@ class PlannerConfig:
     """LSTM marching steps at inference; null keeps the model's (the paper's 16)."""
     prescreen_rays: int | None = 64
     """Rays per candidate of a coarse first pass; only the ``refine_top`` best are scored
-    again with ``rays_per_view`` and the winner is chosen among them. Half the scoring
-    time; ``arm-nbv bench mission --fidelity 6`` (UR5, car, seed 0) found the full 60 × 60
-    winner in 3 of 6 steps this way, 4 of 6 with one fine pass (the top utilities are
-    near-ties). null: one fine pass over every candidate."""
+    again with ``rays_per_view`` and the winner is chosen among them (what this costs in
+    agreement with a full-resolution ranking: ``docs/renderer_speed.md``). null: one fine
+    pass over every candidate."""
     refine_top: int = 10
     """Candidates re-scored with ``rays_per_view`` after the pre-screen."""
     max_samples: int = 250

@@ -372,9 +372,9 @@ class CollisionChecker:
         self.model_data = robot.model.createData()
         self._pin = pin
         # Broad phase (coal's dynamic AABB tree over the same geometries and active pairs):
-        # it skips the pairs whose bounding boxes are apart, ~3× faster than testing every
-        # pair among a scene's obstacles; the narrow phase over all pairs then names the
-        # contact when there is one.
+        # it skips the pairs whose bounding boxes are apart (faster than testing every pair
+        # among a scene's obstacles: docs/motion.md); the narrow phase over all pairs then
+        # names the contact when there is one.
         self._broad_data = geometry_data()
         self._broad_model_data = robot.model.createData()
         self._broad = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(robot.model, geom, self._broad_data)

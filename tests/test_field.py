@@ -208,7 +208,7 @@ def test_twelve_views_fit_the_scene_and_six_fit_it_worse():
     assert p_full.mean() >= 25.0, p_full
     half = fit_scene(TRAIN[::2])
     p_half, _, _ = score(half, TEST, truth, INTR)
-    assert p_half.mean() < p_full.mean() - 0.3, (p_half, p_full)  # measured: 25.0 against 25.4 dB
+    assert p_half.mean() < p_full.mean() - 0.3, (p_half, p_full)  # figures: docs/measurements.md
     assert s_full.mean() > 0.8, s_full
 
 

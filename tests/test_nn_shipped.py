@@ -36,11 +36,8 @@ def test_uncertainty_ranks_the_error_on_held_out_objects(held_out):
     results = [calibrate_object(renderer, views, sets=40, references=3, resolution=24,
                                 rng=np.random.default_rng(k)) for k, views in enumerate(held_out)]
     assert all(v.split == "test" for v in held_out)
-    # Measured with the shipped model: 0.82 here (0.792 and 0.845), 0.88 on average over 20
-    # held-out objects (32 px, 100 sets); the models shipped before it scored 0.81 (the
-    # ranking term at weight 300), 0.80 (five schedules with the view term alone), 0.81
-    # (three), 0.72 (two) and 0.50 (one) here, and a model whose uncertainty says nothing
-    # scores 0 ± 0.16.
+    # 0.7 lies below what the shipped model scores on these sets and far above what an
+    # uninformative uncertainty scores (MODEL_CARD.md, "On smaller test sets").
     srcc = np.mean([r.srcc for r in results])
     assert srcc > 0.7, [r.srcc for r in results]
     # the renders beat copying the nearest reference

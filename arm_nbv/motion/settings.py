@@ -42,7 +42,7 @@ class MotionSettings:
     shortcut_checks: int = 1500
     """Collision checks the shortcutting may spend after its first greedy pass; once spent,
     every further shortcut is refused (the path stays valid). A count rather than a time
-    budget, so that a seed gives the same path on any machine (~20 µs per check)."""
+    budget, so that a seed gives the same path on any machine."""
     collision_resolution: float = 0.01
     """Largest motion [m] of any point of the arm between two checked states (see
     :mod:`arm_nbv.motion.sweep`): nothing at least this thick is passed through unnoticed."""

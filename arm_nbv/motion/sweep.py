@@ -274,8 +274,8 @@ class _EdgeValidator:
         self.n_checks = 0
         self.budget = math.inf  # segment checks beyond this count are refused (see _simplify)
         self.full = robot.collision_checker(self.obstacles)
-        # Culling one state costs about as much as narrow-phase checking ~60 far-apart
-        # pairs (~1.5 µs each); below that, single states are checked in full.
+        # Culling one state costs about as much as narrow-phase checking 60 far-apart pairs
+        # (docs/motion.md); below that, single states are checked in full.
         self.window_single = len(self.culled.first) > 60
 
     def report(self, q: np.ndarray):

@@ -12,8 +12,8 @@ zero velocity; each joint is capped by its velocity limit and by the speed from 
 could still stop, jerk-limited, within either adjacent segment's share of its travel; of
 that largest admissible velocity, the fraction (0, ¼, ½, ¾, 1) that makes the two
 adjacent Ruckig segments shortest is taken, waypoint by waypoint from stop-and-go, in two
-sweeps (so the duration never exceeds stopping at every waypoint; on OMPL paths in the
-``car`` scene it comes within ~1.07× of TOPPRA's, against ~1.35× when stopping).
+sweeps, so the duration never exceeds stopping at every waypoint (how close it comes to
+TOPPRA's time-optimal duration: ``docs/motion.md``).
 """
 
 from __future__ import annotations

@@ -15,7 +15,7 @@ function with the same weights, reorganised in three exact ways:
    it) gets weight 0 in the pooling (``w · valid``), so MLP_feat's output there is never
    used: the march evaluates MLP_feat only at the valid (point, reference) pairs and
    scatters the results back. Early in the march most points lie in front of every
-   reference's field of view (about 40 % of all pairs over a march are invalid).
+   reference's field of view (the share of valid pairs: ``docs/renderer_speed.md``).
 3. **One matrix product for MLP_feat's first layer.** The positional encoding, the ray
    direction and the raw colour of a point go through one ``addmm`` whose bias is the
    sampled feature, instead of three products and three additions.

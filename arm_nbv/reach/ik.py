@@ -60,8 +60,8 @@ class ReachOptions:
     neighbours (second pass)."""
     single_target_seeds: int = 24
     """Random starts of :func:`solve_ik` (one target: more can be afforded) when ``q_init``
-    gives no acceptable solution. From random starts DLS converges for ~80 % of UR5 and
-    ~45 % of Panda targets, and about half the Panda solutions collide with the arm."""
+    gives no acceptable solution; many, as a random start often fails to converge or ends
+    in a colliding solution (how often: ``docs/motion.md``)."""
     max_iterations: int = 60
     """DLS iterations per start."""
     first_pass_iterations: int = 25
