@@ -6,11 +6,8 @@
 # The object is normalised to a bounding sphere of 12 cm radius and stands on the table
 # 0.45 m in front of the base; the camera looks at it from a hemisphere of 0.4 m radius
 # (the paper's 2 m hemisphere around a ~0.6 m ShapeNet object, scaled to a UR5's reach).
-# Measured share of reachable views (arm_nbv.reach.filter from home, 150 views of
-# views.sample_global, seed 0, scene obstacles, camera housing included):
-#   car: UR5 0.81, Panda 0.75, UR10 0.92;  duck: UR5 0.76, Panda 0.69, UR10 0.93;
-#   random:000: UR5 0.81, Panda 0.74, UR10 0.92.
-# The unreachable ones are the far side at low elevation.
+# Most of the hemisphere is reachable for every shipped arm; the unreachable views are the
+# far side at low elevation (the shares: docs/missions.md, "The scene").
 object_radius: 0.12           # [m]
 object_xy: [0.45, 0.0]        # [m]
 object_clearance: 0.01        # [m] the arm keeps this far from the object (planning, reach, checks)
@@ -28,7 +25,8 @@ ground:
 # A room of plain walls around the object, drawn only (not collided with; beyond the reach of
 # all shipped arms but the UR10, see scene.WallsConfig). Without it low views
 # see past the floor into the renderer's empty, saturated white sky, where the network's
-# logit-normal uncertainty was ~2.5x its error. Every wall point lies within the camera's
+# logit-normal uncertainty did not follow its error (docs/missions.md, "The scene"). Every
+# wall point lies within the camera's
 # 3 m far plane from the hemisphere.
 walls:
   half_size: 1.5              # [m] from object_xy to each wall
@@ -36,10 +34,9 @@ walls:
   color: [0.62, 0.66, 0.7, 1.0]
 pedestal:
   size_xy: [0.3, 0.3]         # [m]
-# The table top and the floor carry sim/assets/checker.png: light greys 0.8 / 0.6. An earlier
-# 0.9 / 0.25 board of 5 cm squares aliased at the network's 32-64 px: copying the nearest
-# reference scored 8.9 dB on held-out objects (13.6 dB with this board), and the renderer
-# trained on it had its uncertainty follow the texture rather than the object.
+# The table top and the floor carry sim/assets/checker.png: light greys 0.8 / 0.6, in
+# squares large enough not to alias at the network's 32-64 px (a finer, higher-contrast
+# board did: docs/missions.md, "The scene").
 checker_square: 0.1           # [m] checkerboard square on the table top
 hemisphere:
   radius: 0.4                 # [m]

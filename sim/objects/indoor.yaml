@@ -2,7 +2,6 @@ description: a small indoor scene on the table (a coffee table with a mug and a 
 object_radius: 0.06
 hemisphere:
   radius: 0.42                  # [m] the group is larger than one object
-# Measured share of reachable views (as in scene.yaml): UR5 0.74, Panda 0.68, UR10 0.92.
 objects:
   - source: pybullet_data:table/table.urdf
     name: coffee_table
