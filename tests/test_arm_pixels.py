@@ -1,4 +1,4 @@
-"""benchmarks/arm_pixels.py on a short run: the figures it prints are those of their definitions."""
+"""experiments/arm_pixels.py on a short run: the figures it prints are those of their definitions."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pytest
 from arm_nbv import cli
 
 _SPEC = importlib.util.spec_from_file_location(
-    "arm_pixels", Path(__file__).resolve().parents[1] / "benchmarks" / "arm_pixels.py")
+    "arm_pixels", Path(__file__).resolve().parents[1] / "experiments" / "arm_pixels.py")
 arm_pixels = importlib.util.module_from_spec(_SPEC)
 _SPEC.loader.exec_module(arm_pixels)
 

@@ -1,4 +1,4 @@
-"""The image-part split of benchmarks/calibration_parts.py, on views whose geometry is known."""
+"""The image-part split of experiments/calibration_parts.py, on views whose geometry is known."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from arm_nbv.camera import Intrinsics, look_at
 from arm_nbv.data import ObjectViews
 
 _SPEC = importlib.util.spec_from_file_location(
-    "calibration_parts", Path(__file__).resolve().parents[1] / "benchmarks" / "calibration_parts.py")
+    "calibration_parts", Path(__file__).resolve().parents[1] / "experiments" / "calibration_parts.py")
 parts = importlib.util.module_from_spec(_SPEC)
 _SPEC.loader.exec_module(parts)
 

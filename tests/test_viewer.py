@@ -438,7 +438,7 @@ def test_screenshot_script_photographs_the_viewer_in_headless_chromium(small_run
 
     root = Path(__file__).resolve().parents[1]
     out = tmp_path / "viewer.png"
-    proc = subprocess.run([sys.executable, str(root / "benchmarks" / "viewer_screenshot.py"), str(small_run),
+    proc = subprocess.run([sys.executable, str(root / "experiments" / "viewer_screenshot.py"), str(small_run),
                            "--out", str(out), "--size", "800", "500", "--wait", "30"],
                           cwd=root, capture_output=True, text=True, timeout=400,
                           env={**os.environ, "PYTHONPATH": str(root)})

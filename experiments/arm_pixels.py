@@ -20,7 +20,7 @@ from the same pose, so the figures tell what references without the arm would gi
 
 The last line is JSON.
 
-    python benchmarks/arm_pixels.py --run runs/ur5_car --test-views 50 --resolution 32
+    python experiments/arm_pixels.py --run runs/ur5_car --test-views 50 --resolution 32
 """
 
 from __future__ import annotations

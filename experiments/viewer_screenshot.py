@@ -4,7 +4,7 @@ Starts the viewer on a free localhost port for a run directory (or an ``eval pla
 output), puts its timeline at a step, opens the page in ``chromium --headless`` through the DevTools protocol, waits for
 the scene to arrive and draw, and saves the page as a PNG::
 
-    python benchmarks/viewer_screenshot.py runs/demo --out docs/viewer.png --step 3 --motion 60
+    python experiments/viewer_screenshot.py runs/demo --out docs/viewer.png --step 3 --motion 60
 
 Needs Debian's ``chromium`` (``apt-get install -y chromium``) and viser (``pip install
 "arm-nbv[viewer]"``). Prints one JSON line: the file, its size, and how long each stage took.

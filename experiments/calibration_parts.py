@@ -31,8 +31,8 @@ viewing direction) as training mostly draws them, instead of anywhere as the pro
 does; ``--split train`` reads training objects. Together they tell a shift between the
 training's references and the test sets' from a failure to generalise to new objects.
 
-    python benchmarks/calibration_parts.py --data data/test_parts --objects 6 --resolution 32
-    python benchmarks/calibration_parts.py --data data/nbv64 --split train --nearest 10
+    python experiments/calibration_parts.py --data data/test_parts --objects 6 --resolution 32
+    python experiments/calibration_parts.py --data data/nbv64 --split train --nearest 10
 """
 
 from __future__ import annotations
