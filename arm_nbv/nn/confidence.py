@@ -22,8 +22,7 @@ import numpy as np
 import torch
 
 from .network import References, UncertaintyNetwork
-from .render import EncodedReferences, Renderer, RenderResult
-from .volume import _render_views
+from .render import EncodedReferences, Renderer
 
 __all__ = ["CONFIDENCE_WEIGHT", "confidence_from_head", "confidence_loss", "training_loss", "ConfidenceRenderer"]
 
@@ -54,21 +53,14 @@ def training_loss(model: UncertaintyNetwork, origins: torch.Tensor, directions: 
 
 class ConfidenceRenderer(Renderer):
     """:class:`~arm_nbv.nn.render.Renderer` for a network trained with the confidence
-    loss: colour ``sigmoid(μ)``, uncertainty ``1 − q`` ∈ (0, 1)."""
+    loss: colour ``sigmoid(μ)``, uncertainty ``1 − q`` ∈ (0, 1); ``render``'s ``samples``
+    and ``seed`` are unused (no colour draws)."""
 
     def __init__(self, model: UncertaintyNetwork, device: str | torch.device = "cpu", chunk_rays: int = 60_000):
         super().__init__(model, device=device, chunk_rays=chunk_rays)
 
-    @torch.inference_mode()
-    def render(self, encoded: EncodedReferences, target_poses: np.ndarray, resolution: tuple[int, int] | None = None,
-               intrinsics=None, reference_indices=None, max_references: int | None = 5, steps: int | None = None,
-               samples: int = 100, seed: int = 0) -> RenderResult:
-        """Colour, uncertainty (1 − confidence) and depth; ``samples``/``seed`` are unused."""
-        k = max(1, min(max_references or len(encoded), len(encoded)))
-
-        def evaluate(o, d, refs):
-            mu, logvar, t = self.model(o, d, refs, steps=steps)
-            return torch.sigmoid(mu), 1.0 - confidence_from_head(logvar), t
-
-        return _render_views(self, encoded, target_poses, resolution, intrinsics, reference_indices, max_references,
-                             self.chunk_rays // k, evaluate)
+    def _evaluate(self, origins: torch.Tensor, directions: torch.Tensor, refs: References,
+                  encoded: EncodedReferences, *, steps: int | None, samples: int,
+                  generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        mu, logvar, t = self.model(origins, directions, refs, steps=steps)
+        return torch.sigmoid(mu), 1.0 - confidence_from_head(logvar), t

@@ -319,14 +319,18 @@ class Renderer:
             steps: LSTM steps (default: the model's).
             samples: logit-normal draws per channel for colour and uncertainty.
             seed: seeds those draws.
+
+        The rays of every target view go through :meth:`_evaluate` in chunks of whole
+        views when several fit in :meth:`_rays_per_chunk`, else of part of one view.
         """
         targets, cam, h, w, idx, mask, norm = self._prepare_targets(encoded, target_poses, resolution, intrinsics,
                                                                      reference_indices, max_references)
         M, K = idx.shape
         R = h * w
         gen = torch.Generator(device=self.device).manual_seed(int(seed))
-        views_per_chunk = max(1, self.chunk_rays // max(1, R * K))
-        rays_per_chunk = R if views_per_chunk > 1 else max(1, self.chunk_rays // K)
+        budget = max(1, int(self._rays_per_chunk(K)))
+        views_per_chunk = max(1, budget // R)
+        rays_per_chunk = R if views_per_chunk > 1 else budget
         rgb_out = np.zeros((M, R, 3), np.float32)
         unc_out = np.zeros((M, R), np.float32)
         depth_out = np.zeros((M, R), np.float32)
@@ -343,19 +347,38 @@ class Renderer:
                 r1 = min(R, r0 + rays_per_chunk)
                 o = torch.from_numpy(all_o[v0:v1, r0:r1]).to(self.device)
                 d = torch.from_numpy(all_d[v0:v1, r0:r1]).to(self.device)
-                if self.backend.uses_references:
-                    mu, logvar, t = self.model(o, d, refs, steps=steps)
-                else:
-                    inputs = MarchInputs(o, d, refs.rotation, refs.translation, refs.intrinsics, refs.mask,
-                                         refs.index)
-                    mu, logvar, t = self.backend.march(inputs, encoded.feature_table(),
-                                                       self.config.steps if steps is None else int(steps))
-                rgb, unc = sample_colour(mu, logvar, samples, gen)
+                rgb, unc, t = self._evaluate(o, d, refs, encoded, steps=steps, samples=samples, generator=gen)
                 rgb_out[v0:v1, r0:r1] = rgb.cpu().numpy()
                 unc_out[v0:v1, r0:r1] = unc.cpu().numpy()
                 cos = (all_d[v0:v1, r0:r1] * axis[v0:v1, None, :]).sum(-1)
                 depth_out[v0:v1, r0:r1] = t.cpu().numpy() * cos * encoded.scene_radius
         return RenderResult(rgb_out.reshape(M, h, w, 3), unc_out.reshape(M, h, w), depth_out.reshape(M, h, w))
+
+    def _rays_per_chunk(self, references: int) -> int:
+        """Rays (of one or more views) evaluated together when each has ``references``
+        references: ``chunk_rays`` rays × references. A subclass whose evaluation costs
+        otherwise per ray overrides it."""
+        return self.chunk_rays // max(1, references)
+
+    def _evaluate(self, origins: torch.Tensor, directions: torch.Tensor, refs: References,
+                  encoded: EncodedReferences, *, steps: int | None, samples: int,
+                  generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """One chunk of :meth:`render`: rays ``(V, R, 3)`` (normalised frame) of ``V`` views
+        with their references ``refs`` → colour ``(V, R, 3)``, uncertainty ``(V, R)`` and
+        the distance along each ray ``(V, R)`` (normalised units).
+
+        This one marches (through the backend) and draws ``samples`` logit-normal colours
+        per channel from ``generator``; the other uncertainty methods' renderers override it.
+        """
+        if self.backend.uses_references:
+            mu, logvar, t = self.model(origins, directions, refs, steps=steps)
+        else:
+            inputs = MarchInputs(origins, directions, refs.rotation, refs.translation, refs.intrinsics, refs.mask,
+                                 refs.index)
+            mu, logvar, t = self.backend.march(inputs, encoded.feature_table(),
+                                               self.config.steps if steps is None else int(steps))
+        rgb, unc = sample_colour(mu, logvar, samples, generator)
+        return rgb, unc, t
 
     def utility(self, encoded: EncodedReferences, target_poses: np.ndarray, reference_indices=None,
                 max_references: int | None = 5, rays_per_view: int | None = 144,

@@ -42,7 +42,7 @@ from ..errors import CheckpointError, ConfigError
 from .checkpoint import write_atomically
 from .config import ModelConfig
 from .network import References, UncertaintyNetwork
-from .render import EncodedReferences, Renderer, RenderResult
+from .render import EncodedReferences, Renderer
 
 log = logging.getLogger(__name__)
 
@@ -220,40 +220,10 @@ def training_loss(model: VolumeNetwork, origins: torch.Tensor, directions: torch
     return volume_loss(model(origins, directions, refs, generator=generator), target)
 
 
-def _render_views(renderer: Renderer, encoded: EncodedReferences, target_poses: np.ndarray,
-                  resolution: tuple[int, int] | None, intrinsics, reference_indices, max_references: int | None,
-                  rays_per_chunk: int, evaluate) -> RenderResult:
-    """The ray loop shared by the baseline renderers: rays of every target view, chunked;
-    ``evaluate(o, d, refs) -> (rgb (v, r, 3), uncertainty (v, r), t (v, r))`` tensors."""
-    from ..camera import rays
-
-    targets, cam, h, w, idx, mask, norm = renderer._prepare_targets(encoded, target_poses, resolution, intrinsics,
-                                                                 reference_indices, max_references)
-    M, R = len(targets), h * w
-    rgb_out = np.zeros((M, R, 3), np.float32)
-    unc_out = np.zeros((M, R), np.float32)
-    depth_out = np.zeros((M, R), np.float32)
-    rays_per_chunk = max(1, int(rays_per_chunk))
-    for m in range(M):
-        o, d = rays(norm[m], cam)
-        o = o.reshape(-1, 3).astype(np.float32)
-        d = d.reshape(-1, 3).astype(np.float32)
-        refs = renderer._gather(encoded, idx[m : m + 1], mask[m : m + 1])
-        for r0 in range(0, R, rays_per_chunk):
-            r1 = min(R, r0 + rays_per_chunk)
-            ot = torch.from_numpy(o[None, r0:r1]).to(renderer.device)
-            dt = torch.from_numpy(d[None, r0:r1]).to(renderer.device)
-            rgb, unc, t = evaluate(ot, dt, refs)
-            rgb_out[m, r0:r1] = rgb[0].cpu().numpy()
-            unc_out[m, r0:r1] = unc[0].cpu().numpy()
-            cos = d[r0:r1] @ norm[m, :3, 2]
-            depth_out[m, r0:r1] = t[0].cpu().numpy() * cos * encoded.scene_radius
-    return RenderResult(rgb_out.reshape(M, h, w, 3), unc_out.reshape(M, h, w), depth_out.reshape(M, h, w))
-
-
 class VolumeRenderer(Renderer):
     """:class:`~arm_nbv.nn.render.Renderer` for a :class:`VolumeNetwork`: same ``encode``,
     ``render`` and ``utility``; the uncertainty is the per-pixel ray entropy [nats].
+    ``render``'s ``steps``, ``samples`` and ``seed`` are unused (no marcher, no colour draws).
 
     Args:
         model: the volume network (required: no volume model ships with the package).
@@ -266,21 +236,14 @@ class VolumeRenderer(Renderer):
         super().__init__(model, device=device)
         self.chunk_points = int(chunk_points)
 
-    @torch.inference_mode()
-    def render(self, encoded: EncodedReferences, target_poses: np.ndarray, resolution: tuple[int, int] | None = None,
-               intrinsics=None, reference_indices=None, max_references: int | None = 5, steps: int | None = None,
-               samples: int = 100, seed: int = 0) -> RenderResult:
-        """Colour, entropy and depth at ``target_poses (M, 4, 4)``; ``steps`` and
-        ``samples`` are ignored (no marcher, no colour draws), kept for the same call."""
-        k = max(1, min(max_references or len(encoded), len(encoded)))
-        per_chunk = self.chunk_points // (k * self.model.volume.total_samples)
+    def _rays_per_chunk(self, references: int) -> int:
+        return self.chunk_points // (max(1, references) * self.model.volume.total_samples)
 
-        def evaluate(o, d, refs):
-            out = self.model(o, d, refs, perturb=False)
-            return out.rgb, out.entropy, out.depth
-
-        return _render_views(self, encoded, target_poses, resolution, intrinsics, reference_indices, max_references,
-                             per_chunk, evaluate)
+    def _evaluate(self, origins: torch.Tensor, directions: torch.Tensor, refs: References,
+                  encoded: EncodedReferences, *, steps: int | None, samples: int,
+                  generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        out = self.model(origins, directions, refs, perturb=False)
+        return out.rgb, out.entropy, out.depth
 
 
 def save_volume_checkpoint(path: str | os.PathLike, model: VolumeNetwork, meta: dict[str, Any] | None = None,
