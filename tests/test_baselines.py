@@ -183,12 +183,16 @@ def test_every_method_trains_saves_and_loads_through_one_interface(method, tmp_p
     assert torch.equal(model.encoder.fuse.weight, reference.encoder.fuse.weight)
     assert torch.equal(model.mlp_feat[0].weight, reference.mlp_feat[0].weight)
     o, d, refs, y = _rays_and_refs(model)
-    loss, mse, depth = method_loss(method, model, o, d, refs, y)
+    terms = method_loss(method, model, o, d, refs, y)
+    depth = terms.depth
     assert depth.shape == (1, 10) and bool((depth >= SMALL.near - 1e-6).all() & (depth <= SMALL.far + 1e-6).all())
-    assert loss.requires_grad and 0 <= float(mse.detach()) <= 1
+    assert terms.loss.requires_grad and 0 <= float(terms.mse.detach()) <= 1
     if method == "ours":
         mu, logvar, _ = model(o, d, refs)
-        assert float(loss.detach()) == pytest.approx(float(logistic_normal_nll(mu, logvar, y).mean().detach()), rel=1e-6)
+        assert float(terms.loss.detach()) == pytest.approx(float(logistic_normal_nll(mu, logvar, y).mean().detach()),
+                                                           rel=1e-6)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        terms.loss = terms.mse
     save_method_checkpoint(method, tmp_path / "m.pt", model, {"note": "x"})
     assert method_of_checkpoint(tmp_path / "m.pt") == method
     images, ref_poses, target, intr = _scene()
@@ -291,3 +295,18 @@ def test_train_method_runs_the_shared_loop_and_resumes(method, tmp_path):
     assert again["steps"] == 4  # already finished: resumed at step 4, nothing left
     with pytest.raises(CheckpointError, match=f"trained with --method {method}"):
         train(cfg, data, out, progress=False, method="ours", resume=True)
+
+
+def test_the_method_registry_holds_the_three_methods_and_names_them_for_an_unknown_one():
+    from arm_nbv.errors import ArmNbvError
+    from arm_nbv.nn.methods import METHODS, REGISTRY, LossSettings, get_method
+
+    assert METHODS == ("ours", "entropy", "confidence") == tuple(REGISTRY)
+    assert all(get_method(m) is REGISTRY[m] and get_method(REGISTRY[m]) is REGISTRY[m] for m in METHODS)
+    with pytest.raises(ArmNbvError, match="unknown uncertainty method 'pixelnerf'; known: ours, entropy, confidence"):
+        get_method("pixelnerf")
+    views = LossSettings(view_weight=1.0)
+    get_method("ours").check_settings(views)  # the view terms calibrate ours only
+    with pytest.raises(ArmNbvError, match="confidence has its own loss"):
+        get_method("confidence").check_settings(views)
+

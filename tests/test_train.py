@@ -39,7 +39,7 @@ def test_loss_goes_down(data_dir):
     torch.set_num_threads(1)
     data = TrainingData(list_objects(data_dir), 16, 16, progress=False)
     trainer = Trainer(_cfg(), data, torch.device("cpu"))
-    losses = [trainer.train_step()[0] for _ in range(60)]
+    losses = [trainer.train_step().loss for _ in range(60)]
     assert np.all(np.isfinite(losses))
     assert np.mean(losses[-10:]) < np.mean(losses[:10]) - 0.5
 
@@ -213,7 +213,7 @@ def test_view_weight_adds_the_view_term_to_the_loss(data_dir):
         trainer = Trainer(_cfg(view_weight=w, seed=3), data, torch.device("cpu"))
         batch = trainer.sample_batch()
         torch.manual_seed(0)
-        losses[w] = trainer.forward(batch)[0].item()
+        losses[w] = trainer.forward(batch).loss.item()
         mu, logvar, _ = trainer.model(batch["origins"], batch["dirs"], trainer.references(batch))
     torch.manual_seed(0)  # the same draws as the forward above
     view = view_calibration_loss(mu, logvar, batch["target"], 64).mean().item()
@@ -242,7 +242,7 @@ def test_views_per_object_draw_each_object_that_many_times_and_the_rank_term_joi
                           data, torch.device("cpu"))
         batch = trainer.sample_batch()
         torch.manual_seed(0)
-        losses[w] = trainer.forward(batch)[0].item()
+        losses[w] = trainer.forward(batch).loss.item()
         mu, logvar, _ = trainer.model(batch["origins"], batch["dirs"], trainer.references(batch))
     torch.manual_seed(0)
     ratio = view_log_ratio(mu, logvar, batch["target"], 64)
@@ -285,7 +285,7 @@ def test_the_pair_ranking_term_costs_only_misordered_pairs_by_their_error_gap(da
                                rank_loss="pairs", seed=3), data, torch.device("cpu"))
         batch = trainer.sample_batch()
         torch.manual_seed(0)
-        losses[w] = trainer.forward(batch)[0].item()
+        losses[w] = trainer.forward(batch).loss.item()
         mu, logvar, _ = trainer.model(batch["origins"], batch["dirs"], trainer.references(batch))
     torch.manual_seed(0)
     log_unc, log_err = view_log_means(mu, logvar, batch["target"], 64)

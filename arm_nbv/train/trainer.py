@@ -28,6 +28,7 @@ import logging
 import math
 import os
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -36,9 +37,7 @@ import torch
 from .. import config as config_io
 from ..errors import ArmNbvError, CheckpointError
 from ..nn.checkpoint import model_from_checkpoint
-from ..nn.methods import build_model, check_method, read_method_checkpoint, save_method_checkpoint
-from ..nn.methods import training_loss as method_training_loss
-from ..nn.loss import logistic_normal_nll, view_log_means, view_pair_ranking_loss, view_ranking_loss
+from ..nn.methods import LossSettings, get_method, read_method_checkpoint, save_method_checkpoint
 from ..nn.network import GROWN_INPUTS, References, UncertaintyNetwork, initialise_from
 from ..nn.runtime import set_threads
 from .config import TrainConfig
@@ -47,7 +46,21 @@ from .parallel import average_over_processes, decide_together, share_weights, sp
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Trainer", "train"]
+__all__ = ["StepLoss", "Trainer", "train"]
+
+
+@dataclass(frozen=True)
+class StepLoss:
+    """One step's loss and the figures ``log.csv`` reads of it: tensors from
+    :meth:`Trainer.forward`, floats (averaged over the processes) from :meth:`Trainer.train_step`."""
+
+    loss: torch.Tensor | float
+    """What is minimised: the method's loss plus ``depth_weight`` × ``depth_l1``."""
+    mse: torch.Tensor | float
+    """Mean squared error of the colour (the log's ``psnr``)."""
+    depth_l1: torch.Tensor | float
+    """Mean absolute error of the distance along the rays against the rendered depth
+    (normalised units; the log's ``depth_l1``)."""
 
 
 def _check_split(cfg: TrainConfig, processes: int) -> None:
@@ -75,11 +88,10 @@ class Trainer:
         per = cfg.objects_per_batch // world
         self._mine = range(rank * per, (rank + 1) * per)  # this process's objects of every step
         torch.manual_seed(cfg.seed)
-        self.method = check_method(method)  # ours, or a baseline of Table I (arm_nbv.nn.methods)
-        if (cfg.view_weight > 0 or cfg.rank_weight > 0) and self.method != "ours":
-            raise ArmNbvError(f"--view-weight calibrates the logit-normal uncertainty of --method ours; "
-                              f"{self.method} has its own loss (use --view-weight 0)")
-        self.model = (model or build_model(method, cfg.model)).to(device).train()
+        self.method = get_method(method)  # ours, or a baseline of Table I (arm_nbv.nn.methods)
+        self.loss_settings = LossSettings.of(cfg)
+        self.method.check_settings(self.loss_settings)
+        self.model = (model or self.method.build_model(cfg.model)).to(device).train()
         if cfg.train_only:
             modules = dict(self.model.named_children())
             unknown = [m for m in cfg.train_only if m not in modules]
@@ -174,47 +186,33 @@ class Trainer:
             mask=torch.ones(S, K, dtype=torch.bool, device=self.device),
         )
 
-    def forward(self, batch) -> tuple[torch.Tensor, torch.Tensor]:
-        refs = self.references(batch)
-        if self.method == "ours":
-            mu, logvar, t = self.model(batch["origins"], batch["dirs"], refs)
-            loss = logistic_normal_nll(mu, logvar, batch["target"], beta=self.cfg.nll_beta).mean()
-            mse = ((torch.sigmoid(mu) - batch["target"]) ** 2).mean()
-            if self.cfg.view_weight > 0 or self.cfg.rank_weight > 0:
-                log_unc, log_err = view_log_means(mu, logvar, batch["target"], self.cfg.view_samples)
-                ratio = log_unc - log_err
-                loss = loss + self.cfg.view_weight * (ratio ** 2).mean()
-                if self.cfg.rank_weight > 0:
-                    group = self.cfg.views_per_object
-                    rank = (view_pair_ranking_loss(log_unc, log_err, group, self.cfg.rank_scale)
-                            if self.cfg.rank_loss == "pairs" else view_ranking_loss(ratio, group))
-                    loss = loss + self.cfg.rank_weight * rank
-        else:  # a baseline: its own network or loss, everything else alike
-            loss, mse, t = method_training_loss(self.method, self.model, batch["origins"], batch["dirs"], refs,
-                                                batch["target"])
-        depth_l1 = (t - batch["depth"]).abs().mean()
+    def forward(self, batch) -> StepLoss:
+        """The loss of a batch (:meth:`sample_batch`): the method's, plus the depth term."""
+        terms = self.method.loss_terms(self.model, batch["origins"], batch["dirs"], self.references(batch),
+                                       batch["target"], self.loss_settings)
+        depth_l1 = (terms.depth - batch["depth"]).abs().mean()
+        loss = terms.loss
         if self.cfg.depth_weight > 0:
             loss = loss + self.cfg.depth_weight * depth_l1
-        self._last_depth_l1 = depth_l1.item()
-        return loss, mse
+        return StepLoss(loss, terms.mse, depth_l1)
 
-    def train_step(self) -> tuple[float, float]:
+    def train_step(self) -> StepLoss:
+        """One optimisation step; its figures as floats (averaged over the processes)."""
         lr = self.lr_at(self.step)
         for g in self.optimizer.param_groups:
             g["lr"] = lr
         batch = self.sample_batch()
-        loss, mse = self.forward(batch)
+        step = self.forward(batch)
         self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        loss, mse = loss.item(), mse.item()
+        step.loss.backward()
+        figures = (step.loss.item(), step.mse.item(), step.depth_l1.item())
         if self.world > 1:
-            loss, mse, self._last_depth_l1 = average_over_processes(self._trainable,
-                                                                    (loss, mse, self._last_depth_l1), self.world)
+            figures = average_over_processes(self._trainable, figures, self.world)
         if self.cfg.grad_clip > 0:
             torch.nn.utils.clip_grad_norm_(self._trainable, self.cfg.grad_clip)
         self.optimizer.step()
         self.step += 1
-        return loss, mse
+        return StepLoss(*figures)
 
     def state(self) -> dict:
         return {"optimizer": self.optimizer.state_dict(), "rng": json.dumps(self.rng.bit_generator.state),
@@ -232,7 +230,7 @@ class Trainer:
 
 
 def _write_checkpoints(trainer: Trainer, out: Path, meta: dict) -> None:
-    m = trainer.method
+    m = trainer.method.name
     save_method_checkpoint(m, out / "last.pt", trainer.model, meta, optimizer=trainer.state(), step=trainer.step)
     save_method_checkpoint(m, out / "model.pt", trainer.model, meta, step=trainer.step)
 
@@ -360,11 +358,11 @@ def _train_process(rank: int, world: int, job: dict) -> dict:
                     _write_checkpoints(trainer, out, {**meta_base, "wall_s": elapsed_before + now - start,
                                                       "steps": trainer.step})
                 last_ckpt = now
-            loss, mse = trainer.train_step()
-            if not math.isfinite(loss):
-                raise ArmNbvError(f"the loss became {loss} at step {trainer.step}; lower --lr")
-            acc_loss, acc_mse, acc_n = acc_loss + loss, acc_mse + mse, acc_n + 1
-            acc_depth += trainer._last_depth_l1
+            figures = trainer.train_step()
+            if not math.isfinite(figures.loss):
+                raise ArmNbvError(f"the loss became {figures.loss} at step {trainer.step}; lower --lr")
+            acc_loss, acc_mse, acc_n = acc_loss + figures.loss, acc_mse + figures.mse, acc_n + 1
+            acc_depth += figures.depth_l1
             bar.update(1)
             if trainer.step % cfg.log_every == 0:
                 psnr = -10.0 * math.log10(max(acc_mse / acc_n, 1e-10))
