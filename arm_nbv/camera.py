@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Intrinsics", "look_at", "rotation_about_z", "rays", "project", "invert_pose"]
+__all__ = ["Intrinsics", "as_intrinsics", "look_at", "rotation_about_z", "rays", "project", "invert_pose"]
 
 
 @dataclass(frozen=True)
@@ -51,6 +51,35 @@ class Intrinsics:
 
     def to_dict(self) -> dict:
         return {"width": self.width, "height": self.height, "fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy}
+
+
+def as_intrinsics(value, width: int | None = None, height: int | None = None) -> Intrinsics:
+    """``value`` as :class:`Intrinsics`: an :class:`Intrinsics` as it is, a dict of its
+    fields (:meth:`Intrinsics.to_dict`), or, when the ``width`` × ``height`` of the images
+    is given, their 3×3 pinhole camera matrix ``K`` [px] (no skew).
+
+    Raises:
+        TypeError: for anything else (the message says what is accepted).
+    """
+    if isinstance(value, Intrinsics):
+        return value
+    if isinstance(value, dict):
+        try:
+            return Intrinsics(**value)
+        except TypeError:
+            raise TypeError(f"intrinsics given as a dict need exactly the keys width, height, fx, fy, cx, cy; "
+                            f"got {', '.join(map(str, value))}") from None
+    if width is not None and height is not None and not isinstance(value, (str, bytes)):
+        try:
+            K = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            K = np.zeros(0)
+        if K.shape == (3, 3) and np.all(np.isfinite(K)) and K[0, 0] > 0 and K[1, 1] > 0 \
+                and np.allclose(K[2], [0, 0, 1]) and K[1, 0] == 0 and K[0, 1] == 0:
+            return Intrinsics(int(width), int(height), float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]))
+    matrix = " or a 3×3 pinhole matrix [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] in pixels" if width is not None else ""
+    raise TypeError(f"intrinsics must be an arm_nbv.camera.Intrinsics (or a dict of its fields){matrix}, "
+                    f"got {type(value).__name__}")
 
 
 def rotation_about_z(angle: float) -> np.ndarray:

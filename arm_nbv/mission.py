@@ -42,6 +42,7 @@ from .geometry import angle_between_rotations
 from .planners import (Collection, PlannerConfig, RandomPlanner, Ranking, load_planner_config, make_planner,
                        strategy_needs)
 from .recorder import RunRecorder, check_resumable, quantize, read_image
+from .scorer import UtilityRenderer
 from .validation import check_checkpoint_file, check_positive_int, check_seed
 from .sim import import_pybullet_quietly  # re-exported
 
@@ -304,7 +305,7 @@ class Mission:
         self.intrinsics = camera.intrinsics
         self.motion_settings = load_motion_settings(config.motion)
         self.planner_config = config.planner
-        self.renderer = None
+        self.renderer: UtilityRenderer | None = None
         if "renderer" in strategy_needs(config.planner.strategy) or config.planner.save_uncertainty:
             from .nn import Renderer, load_model
 

@@ -55,6 +55,7 @@ from . import config as config_io
 from .camera import Intrinsics
 from .errors import ArmNbvError
 from .presets import preset_names, preset_path
+from .scorer import Ranking, UtilityRenderer, rank_by_utility
 
 log = logging.getLogger(__name__)
 
@@ -264,7 +265,7 @@ class Collection:
         """``(N, 4, 4)`` camera_to_world."""
         return np.stack(self.camera_to_world)
 
-    def encoded(self, renderer, scene_center, scene_radius: float):
+    def encoded(self, renderer: UtilityRenderer, scene_center, scene_radius: float):
         """The images encoded by ``renderer`` (:class:`arm_nbv.nn.EncodedReferences`) in the
         scene frame of ``scene_center`` [m] and ``scene_radius`` [m]: each image is encoded
         once, when it is first asked for, and its features stay with the collection."""
@@ -275,34 +276,6 @@ class Collection:
             cache = self._references[id(renderer)] = ReferenceCache(renderer)
         return cache.encoded(self.images, self.pose_array, self.intrinsics, np.asarray(scene_center, float),
                              float(scene_radius))
-
-
-@dataclass(frozen=True)
-class Ranking:
-    """A planner's verdict on the candidates it was given.
-
-    Attributes:
-        order: Positions in the candidate list, best first (every candidate once).
-        scores: ``(M,)`` the strategy's score per candidate (higher is better), in the
-            order the candidates were given.
-        score_name: What ``scores`` are ("utility", "view_distance_rad", "random").
-        uncertainty: ``(M, h, w)`` per-pixel uncertainty of each candidate when the
-            strategy rendered it, else ``None``.
-        score_s: Wall time the scoring took [s].
-    """
-
-    order: tuple[int, ...]
-    scores: np.ndarray
-    score_name: str
-    uncertainty: np.ndarray | None = None
-    score_s: float = 0.0
-
-    @property
-    def best(self) -> int:
-        return self.order[0]
-
-    def __len__(self) -> int:
-        return len(self.order)
 
 
 def _poses_of(candidates: Sequence) -> np.ndarray:
@@ -415,7 +388,7 @@ class UncertaintyPlanner:
     name = "uncertainty"
     needs: frozenset[str] = frozenset({"renderer"})
 
-    def __init__(self, renderer, hemisphere, config: PlannerConfig, occlusion=None):
+    def __init__(self, renderer: UtilityRenderer, hemisphere, config: PlannerConfig, occlusion=None):
         self.renderer = renderer
         self.hemisphere = hemisphere
         self.config = config
@@ -424,8 +397,6 @@ class UncertaintyPlanner:
     def select(self, candidates: Sequence, collection: Collection, rng: np.random.Generator,
                return_maps: bool = False) -> Ranking:
         import time
-
-        from .scorer import rank_by_utility
 
         t0 = time.perf_counter()
         center, radius = np.asarray(self.hemisphere.center, float), float(self.hemisphere.radius)
@@ -490,7 +461,7 @@ class UncertaintyCoveragePlanner:
     name = "uncertainty-coverage"
     needs: frozenset[str] = frozenset({"renderer"})
 
-    def __init__(self, renderer, hemisphere, config: PlannerConfig):
+    def __init__(self, renderer: UtilityRenderer, hemisphere, config: PlannerConfig):
         self.renderer = renderer
         self.hemisphere = hemisphere
         self.config = config
@@ -569,7 +540,7 @@ class ProbeErrorReductionPlanner:
     uniform = False
     """Weigh every probe alike, whatever ``fusion.probe_weights`` says."""
 
-    def __init__(self, renderer, hemisphere, config: PlannerConfig):
+    def __init__(self, renderer: UtilityRenderer, hemisphere, config: PlannerConfig):
         from .views import _poses
 
         self.renderer = renderer
@@ -630,7 +601,7 @@ def strategy_needs(strategy: str) -> frozenset[str]:
         raise ArmNbvError(f"unknown strategy '{strategy}'; known: {', '.join(STRATEGIES)}") from None
 
 
-def make_planner(config: PlannerConfig, hemisphere, renderer=None, occlusion=None):
+def make_planner(config: PlannerConfig, hemisphere, renderer: UtilityRenderer | None = None, occlusion=None):
     """The strategy object of ``config``; those whose ``needs`` hold ``"renderer"`` need one
     (``uncertainty`` also takes the arm's ``occlusion``, :class:`UncertaintyPlanner`)."""
     if "renderer" in strategy_needs(config.strategy) and renderer is None:

@@ -31,18 +31,23 @@ import logging
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 
 from .camera import Intrinsics
 from .errors import ArmNbvError, InputError
-from .planners import Ranking
 from .validation import check_obstacles, check_scene, check_score_inputs
+
+if TYPE_CHECKING:
+    from .nn.config import ModelConfig
+    from .nn.render import EncodedReferences, RenderResult
 
 log = logging.getLogger(__name__)
 
-__all__ = ["ReachableViewScorer", "ScoredView", "ScoreResult", "ScorerInputError", "rank_by_utility"]
+__all__ = ["Ranking", "ReachableViewScorer", "ScoredView", "ScoreResult", "ScorerInputError", "UtilityRenderer",
+           "rank_by_utility"]
 
 
 ScorerInputError = InputError
@@ -50,7 +55,75 @@ ScorerInputError = InputError
 checks are :mod:`arm_nbv.validation`'s."""
 
 
-def rank_by_utility(renderer, images: np.ndarray, camera_to_world: np.ndarray, intrinsics: Intrinsics,
+@runtime_checkable
+class UtilityRenderer(Protocol):
+    """What the scorer, the planners and the mission need of a renderer:
+    :class:`arm_nbv.nn.Renderer` is one, and so is the renderer of every uncertainty
+    method (:func:`arm_nbv.nn.methods.load_method_renderer`).
+
+    It encodes the images taken (once each: :class:`arm_nbv.nn.ReferenceCache` adds new
+    ones with ``encode_more``), scores candidate views by their mean uncertainty
+    (``utility``) and renders per-pixel uncertainty maps (``render``).
+    """
+
+    @property
+    def config(self) -> ModelConfig:
+        """The network's settings (recorded with a run)."""
+        ...
+
+    def encode(self, images: np.ndarray, camera_to_world: np.ndarray, intrinsics: Intrinsics,
+               scene_center: Sequence[float] | None = None, scene_radius: float | None = None) -> EncodedReferences:
+        """Reference ``images (N, H, W, 3)`` at ``camera_to_world (N, 4, 4)`` [m], encoded."""
+        ...
+
+    def encode_more(self, encoded: EncodedReferences, images: np.ndarray,
+                    camera_to_world: np.ndarray) -> EncodedReferences:
+        """``encoded`` with more images of the same camera and scene frame; only those are encoded."""
+        ...
+
+    def utility(self, encoded: EncodedReferences, target_poses: np.ndarray, reference_indices=None,
+                max_references: int | None = 5, rays_per_view: int | None = 144,
+                resolution: tuple[int, int] = (60, 60), steps: int | None = None, samples: int = 100,
+                seed: int = 0, intrinsics: Intrinsics | None = None) -> np.ndarray:
+        """Mean predicted uncertainty ``(M,)`` of each of ``target_poses (M, 4, 4)``."""
+        ...
+
+    def render(self, encoded: EncodedReferences, target_poses: np.ndarray, resolution: tuple[int, int] | None = None,
+               intrinsics: Intrinsics | None = None, reference_indices=None, max_references: int | None = 5,
+               steps: int | None = None, samples: int = 100, seed: int = 0) -> RenderResult:
+        """Colour, per-pixel uncertainty ``(M, h, w)`` and depth at ``target_poses (M, 4, 4)``."""
+        ...
+
+
+@dataclass(frozen=True)
+class Ranking:
+    """A planner's verdict on the candidates it was given.
+
+    Attributes:
+        order: Positions in the candidate list, best first (every candidate once).
+        scores: ``(M,)`` the strategy's score per candidate (higher is better), in the
+            order the candidates were given.
+        score_name: What ``scores`` are ("utility", "view_distance_rad", "random").
+        uncertainty: ``(M, h, w)`` per-pixel uncertainty of each candidate when the
+            strategy rendered it, else ``None``.
+        score_s: Wall time the scoring took [s].
+    """
+
+    order: tuple[int, ...]
+    scores: np.ndarray
+    score_name: str
+    uncertainty: np.ndarray | None = None
+    score_s: float = 0.0
+
+    @property
+    def best(self) -> int:
+        return self.order[0]
+
+    def __len__(self) -> int:
+        return len(self.order)
+
+
+def rank_by_utility(renderer: UtilityRenderer, images: np.ndarray, camera_to_world: np.ndarray, intrinsics: Intrinsics,
                     candidate_poses: np.ndarray, *, scene_center: np.ndarray | None, scene_radius: float | None,
                     max_references: int = 5, resolution: tuple[int, int] = (60, 60), rays_per_view: int | None = 144,
                     steps: int | None = None, return_maps: bool = False, prescreen_rays: int | None = None,
@@ -226,6 +299,8 @@ class ReachableViewScorer:
         refine_top: Candidates re-scored finely after the pre-screen.
         reach_options: :class:`arm_nbv.reach.ReachOptions` (None: the defaults).
         device: torch device of the network.
+        renderer: A :class:`UtilityRenderer` to score with, in place of one built from
+            ``model`` (for example another uncertainty method's).
         backend: Runtime of the renderer's march (:mod:`arm_nbv.nn.backends`); None or
             ``"auto"``: the fastest installed one that agrees with ``"eager"``.
     """
@@ -234,8 +309,8 @@ class ReachableViewScorer:
                  scene_radius: float | None = None, intrinsics=None, max_references: int = 5,
                  resolution: tuple[int, int] = (60, 60),
                  rays_per_view: int | None = 144, steps: int | None = None, prescreen_rays: int | None = 64,
-                 refine_top: int = 10, reach_options=None, device: str = "cpu", renderer=None,
-                 backend: str | None = None):
+                 refine_top: int = 10, reach_options=None, device: str = "cpu",
+                 renderer: UtilityRenderer | None = None, backend: str | None = None):
         from .robot import Robot
 
         self.robot = robot if isinstance(robot, Robot) else Robot(str(robot))

@@ -284,20 +284,14 @@ def check_checkpoint_file(path, argument: str = "--model") -> Path:
 # ------------------------------------------------------------------ scorer
 def check_intrinsics(intrinsics, width: int, height: int, argument: str = "intrinsics"):
     """An :class:`arm_nbv.camera.Intrinsics`, or a 3×3 camera matrix ``K`` [px] of the
-    ``width`` × ``height`` images."""
-    from .camera import Intrinsics
+    ``width`` × ``height`` images (:func:`arm_nbv.camera.as_intrinsics`)."""
+    from .camera import as_intrinsics
 
-    if isinstance(intrinsics, Intrinsics):
-        return intrinsics
     try:
-        K = np.asarray(intrinsics, dtype=float) if not isinstance(intrinsics, (str, bytes)) else np.zeros(0)
-    except (TypeError, ValueError):
-        K = np.zeros(0)
-    if K.shape == (3, 3) and np.all(np.isfinite(K)) and K[0, 0] > 0 and K[1, 1] > 0 \
-            and np.allclose(K[2], [0, 0, 1]) and K[1, 0] == 0 and K[0, 1] == 0:
-        return Intrinsics(int(width), int(height), float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]))
-    raise InputError(argument, "expected an arm_nbv.camera.Intrinsics (e.g. Intrinsics.from_fov(w, h, fov_deg)) "
-                     "or a 3×3 pinhole matrix [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] in pixels")
+        return as_intrinsics(intrinsics, width, height)
+    except TypeError:
+        raise InputError(argument, "expected an arm_nbv.camera.Intrinsics (e.g. Intrinsics.from_fov(w, h, fov_deg)) "
+                         "or a 3×3 pinhole matrix [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] in pixels") from None
 
 
 def check_score_inputs(robot, scene_center, images, camera_to_world_poses, candidate_poses, q_now, intrinsics):

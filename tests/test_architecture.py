@@ -188,6 +188,7 @@ def rules(package: str = PACKAGE) -> list[Rule]:
     return [
         Rule("the scorer never imports the simulator", (f"{p}.scorer",), simulator),
         Rule("the scorer never imports the command line", (f"{p}.scorer",), _command_line(p)),
+        Rule("the scorer never imports the planners", (f"{p}.scorer",), _under(f"{p}.planners")),
         Rule("nn/ knows no robot", (f"{p}.nn",), robot),
         Rule("reach/ and motion/ need no torch", (f"{p}.reach", f"{p}.motion"), torch),
         Rule("planning geometry never comes from PyBullet", (f"{p}.reach", f"{p}.motion"), simulator),
@@ -225,6 +226,8 @@ def test_the_graph_holds_the_imports_the_rules_are_about():
     assert "pinocchio" in import_chains(GRAPH, "arm_nbv.reach")
     assert {"pybullet", "arm_nbv.motion"} <= set(import_chains(GRAPH, "arm_nbv.sim.world"))
     assert GRAPH["arm_nbv.mission"].command and not GRAPH["arm_nbv.scorer"].command
+    # The planners rank through the scorer: with the rule above, no cycle between the two.
+    assert "arm_nbv.scorer" in GRAPH["arm_nbv.planners"].eager
 
 
 # A small package that breaks every rule, each in a way the graph must see: an import in
@@ -255,6 +258,7 @@ def test_the_rules_catch_a_package_that_breaks_them():
         "the scorer never imports the simulator": [
             "pkg.scorer -> pkg.sim", "pkg.scorer -> pkg.sim -> pybullet", "pkg.scorer -> pkg.sim.world"],
         "the scorer never imports the command line": ["pkg.scorer -> pkg.planners -> pkg.run"],
+        "the scorer never imports the planners": ["pkg.scorer -> pkg.planners"],
         "nn/ knows no robot": [
             "pkg.nn.render -> pkg.views -> pkg.reach", "pkg.nn.render -> pkg.views -> pkg.reach -> pkg.robot",
             "pkg.nn.render -> pkg.views -> pkg.reach -> pkg.robot -> pinocchio",
@@ -282,7 +286,7 @@ def test_a_package_getattr_is_followed_only_when_the_package_is_imported():
 @pytest.mark.parametrize("imported, absent", [
     ("arm_nbv.motion, arm_nbv.reach", ["torch", "pybullet", "arm_nbv.nn", "arm_nbv.sim"]),
     ("arm_nbv.nn", ["pinocchio", "pybullet", "arm_nbv.robot", "arm_nbv.reach", "arm_nbv.motion", "arm_nbv.sim"]),
-    ("arm_nbv.scorer", ["pybullet", "arm_nbv.sim", "arm_nbv.cli", "arm_nbv.mission"]),
+    ("arm_nbv.scorer", ["pybullet", "arm_nbv.sim", "arm_nbv.cli", "arm_nbv.mission", "arm_nbv.planners"]),
 ])
 def test_importing_a_stage_loads_none_of_what_it_must_not_know(imported, absent):
     # The same rules at run time: what the graph cannot see (a dependency that imports

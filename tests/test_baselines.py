@@ -310,3 +310,15 @@ def test_the_method_registry_holds_the_three_methods_and_names_them_for_an_unkno
     with pytest.raises(ArmNbvError, match="confidence has its own loss"):
         get_method("confidence").check_settings(views)
 
+
+def test_the_renderer_of_every_method_is_what_the_scorer_and_planners_need():
+    from arm_nbv.nn.render import Renderer
+    from arm_nbv.nn.volume import volume_twin
+    from arm_nbv.planners import Ranking as planners_ranking
+    from arm_nbv.scorer import Ranking, UtilityRenderer
+
+    model = UncertaintyNetwork(SMALL).eval()
+    for renderer in (Renderer(model), ConfidenceRenderer(model), VolumeRenderer(volume_twin(model))):
+        assert isinstance(renderer, UtilityRenderer), type(renderer).__name__
+    assert not isinstance(model, UtilityRenderer)  # a network alone does not encode or score
+    assert planners_ranking is Ranking

@@ -81,3 +81,18 @@ def test_invert_pose_of_one_and_of_a_stack():
     stack = np.stack([T, np.eye(4), look_at([0, 1, 0], [0, 0, 0])])
     inv = invert_pose(stack)
     np.testing.assert_allclose(inv @ stack, np.broadcast_to(np.eye(4), (3, 4, 4)), atol=1e-12)
+
+
+def test_as_intrinsics_takes_intrinsics_their_dict_or_with_the_image_size_a_camera_matrix():
+    from arm_nbv.camera import as_intrinsics
+
+    k = Intrinsics(64, 48, 50.0, 51.0, 32.5, 24.0)
+    assert as_intrinsics(k) is k
+    assert as_intrinsics(k.to_dict()) == k
+    assert as_intrinsics(k.K, 64, 48) == k
+    with pytest.raises(TypeError, match="got ndarray"):
+        as_intrinsics(k.K)  # a matrix needs the image size
+    with pytest.raises(TypeError, match="3×3 pinhole matrix"):
+        as_intrinsics(np.eye(3) * [1, 1, 0], 64, 48)  # the last row is not (0, 0, 1)
+    with pytest.raises(TypeError, match="exactly the keys width, height, fx, fy, cx, cy; got width, f"):
+        as_intrinsics({"width": 64, "f": 50.0})

@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 import torch
 
-from ..camera import Intrinsics, invert_pose, rays
+from ..camera import Intrinsics, as_intrinsics, invert_pose, rays
 from .backends import Backend
 from .checkpoint import load_model
 from .loss import sample_colour
@@ -158,14 +158,6 @@ def nearest_references(reference_poses: np.ndarray, target_poses: np.ndarray, ce
     return np.argsort(angle, axis=1, kind="stable")[:, :k]
 
 
-def _as_intrinsics(intrinsics) -> Intrinsics:
-    if isinstance(intrinsics, Intrinsics):
-        return intrinsics
-    if isinstance(intrinsics, dict):
-        return Intrinsics(**intrinsics)
-    raise TypeError(f"intrinsics must be an arm_nbv.camera.Intrinsics, got {type(intrinsics).__name__}")
-
-
 class Renderer:
     """Encodes references once and renders or scores many target views with them.
 
@@ -204,7 +196,7 @@ class Renderer:
                scene_center: Sequence[float] | None = None, scene_radius: float | None = None) -> EncodedReferences:
         """Encode reference ``images (N, H, W, 3)`` (float [0, 1] or uint8) taken at
         ``camera_to_world (N, 4, 4)`` [m] with ``intrinsics`` (of the given images)."""
-        intrinsics = _as_intrinsics(intrinsics)
+        intrinsics = as_intrinsics(intrinsics)
         poses = np.asarray(camera_to_world, dtype=float)
         images = np.asarray(images)
         if poses.ndim != 3 or poses.shape[1:] != (4, 4):
@@ -259,7 +251,7 @@ class Renderer:
             targets = targets[None]
         if targets.ndim != 3 or targets.shape[1:] != (4, 4):
             raise ValueError(f"target poses must be (M, 4, 4) camera_to_world, got shape {targets.shape}")
-        cam = _as_intrinsics(intrinsics) if intrinsics is not None else encoded.source_intrinsics
+        cam = as_intrinsics(intrinsics) if intrinsics is not None else encoded.source_intrinsics
         h, w = (cam.height, cam.width) if resolution is None else (int(resolution[0]), int(resolution[1]))
         if h < 1 or w < 1:
             raise ValueError(f"resolution must be positive (h, w), got {resolution}")
@@ -451,7 +443,7 @@ class ReferenceCache:
     def _known(self, images, poses, intrinsics, scene_center, scene_radius) -> int:
         """How many leading images are encoded already (0 when the cache does not apply)."""
         enc = self._encoded
-        if enc is None or len(enc) > len(poses) or enc.source_intrinsics != _as_intrinsics(intrinsics):
+        if enc is None or len(enc) > len(poses) or enc.source_intrinsics != as_intrinsics(intrinsics):
             return 0
         if not (np.array_equal(enc.scene_center, np.asarray(scene_center, dtype=float))
                 and enc.scene_radius == float(scene_radius)):
