@@ -78,6 +78,7 @@ __all__ = [
     "ProbeErrorReductionPlanner",
     "probe_directions",
     "probe_gains",
+    "probe_weights",
     "ProbeCoveragePlanner",
 ]
 
@@ -107,10 +108,17 @@ class FusionConfig:
     probe_weights: Literal["utility", "uniform"] = "utility"
     """``uncertainty-probes``: weigh each probe by the network's utility there, or all
     alike (geometry alone, a control: the network is not run)."""
+    probe_exponent: float = 1.0
+    """``uncertainty-probes``: weigh probe ``j`` by ``(u_j / max u) ** probe_exponent``; 1
+    is proportional to the utility, larger values put the weight on the probes the network
+    finds hardest (its utilities span a narrow range late in a mission while their order
+    still follows the error), 0 weighs every probe alike."""
 
     def __post_init__(self):
         if self.probes < 1:
             raise ValueError(f"fusion.probes must be at least 1, got {self.probes}")
+        if not self.probe_exponent >= 0:
+            raise ValueError(f"fusion.probe_exponent must be >= 0, got {self.probe_exponent}")
         if not self.utility_exponent >= 0:
             raise ValueError(f"fusion.utility_exponent must be >= 0, got {self.utility_exponent}")
         if not 0.0 <= self.gate <= 1.0:
@@ -519,6 +527,16 @@ def probe_gains(candidate_dirs: np.ndarray, taken_dirs: np.ndarray, probe_dirs: 
     return gain @ weights
 
 
+def probe_weights(utility: np.ndarray, exponent: float) -> np.ndarray:
+    """``(P,)`` probe weights ``(u / max u) ** exponent`` from the utilities ``u (P,)``
+    (negative utilities count as 0; all-zero utilities weigh every probe alike)."""
+    u = np.clip(np.asarray(utility, float), 0.0, None)
+    top = u.max() if len(u) else 0.0
+    if top <= 0:
+        return np.ones(len(u))
+    return (u / top) ** float(exponent)
+
+
 class ProbeErrorReductionPlanner:
     """Expected error reduction over probe views (:func:`probe_gains`).
 
@@ -566,6 +584,7 @@ class ProbeErrorReductionPlanner:
             utility = np.asarray(self.renderer.utility(encoded, self.probe_poses, max_references=cfg.max_references,
                                                        rays_per_view=cfg.rays_per_view,
                                                        resolution=tuple(cfg.resolution), steps=cfg.steps), float)
+            utility = probe_weights(utility, cfg.fusion.probe_exponent)
         scores = probe_gains(view_direction(poses, self.hemisphere),
                              view_direction(collection.pose_array, self.hemisphere), self.probe_dirs, utility)
         gain, sums = self.distance.view_distances(poses, collection.pose_array)
