@@ -1,0 +1,22 @@
+# uncertainty-probes with the probes weighted by (u / max u) ** 10 (fusion.probe_exponent)
+# Expected error reduction over probe views: the network predicts the utility (mean
+# uncertainty, from the 5 nearest images) of 48 probe views spread evenly over the
+# hemisphere; a reachable candidate scores the utility-weighted angle it takes off the
+# probes' nearest views.
+strategy: uncertainty-probes
+initial_views: 2
+budget: 20
+candidates: 50
+min_angle_deg: 0.0
+max_angle_deg: 60.0
+max_references: 5         # nearest collected images per probe view (N)
+resolution: [60, 60]      # (height, width) [px] of the probes' uncertainty rendering
+rays_per_view: 64         # rays averaged per probe view
+steps: null
+max_samples: 250
+motion_attempts: 5
+save_uncertainty: true
+map_resolution: [30, 30]
+fusion:
+  probes: 48
+  probe_exponent: 10
