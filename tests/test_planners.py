@@ -258,3 +258,28 @@ def test_probe_coverage_is_uncertainty_probes_with_every_probe_alike_and_no_netw
     weighted = make_planner(load_planner_config("uncertainty-probes"), HEMI, _FixedUtility(lambda az: 0.0))
     weighted.renderer.utility_of = lambda az: 1.0 if abs(abs(az) - 180) < 40 else 1e-6
     assert weighted.select(cands, col, np.random.default_rng(0)).best == 3
+
+
+def test_probe_exponent_sharpens_the_probe_weights_towards_the_hardest_probes():
+    from arm_nbv.planners import probe_weights
+
+    np.testing.assert_allclose(probe_weights(np.array([0.1, 0.2, 0.4]), 2.0), [1 / 16, 1 / 4, 1.0], rtol=1e-12)
+    np.testing.assert_allclose(probe_weights(np.array([0.1, 0.2, 0.4]), 0.0), [1.0, 1.0, 1.0])
+    np.testing.assert_allclose(probe_weights(np.array([-0.3, 0.5]), 1.0), [0.0, 1.0])  # negatives count as 0
+    np.testing.assert_allclose(probe_weights(np.zeros(3), 4.0), [1.0, 1.0, 1.0])  # nothing to weigh by
+    # one view taken at 0°; probes at 90° (utility 1) and 40° (utility 4); candidates at 80° and 30°:
+    # 80° takes 80° off the 90° probe and nothing off the 40° one, 30° takes 30° off each;
+    # weighted by the utility the 30° candidate wins, with every probe alike (exponent 0) the 80° one
+    def flat(deg):
+        return _direction(deg, 0)
+
+    from arm_nbv.planners import probe_gains
+
+    cands, taken, probes = np.stack([flat(80), flat(30)]), np.stack([flat(0)]), np.stack([flat(90), flat(40)])
+    u = np.array([1.0, 4.0])
+    np.testing.assert_allclose(probe_gains(cands, taken, probes, probe_weights(u, 1.0)),
+                               np.radians([80 / 5, (30 + 4 * 30) / 5]), atol=1e-12)
+    np.testing.assert_allclose(probe_gains(cands, taken, probes, probe_weights(u, 0.0)),
+                               np.radians([80 / 2, 60 / 2]), atol=1e-12)
+    with pytest.raises(ValueError, match="probe_exponent"):
+        load_planner_config("uncertainty-probes", fusion={"probe_exponent": -1.0})
