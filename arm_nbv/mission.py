@@ -586,8 +586,8 @@ class Mission:
         timings["map_s"] = time.perf_counter() - t
 
         t = time.perf_counter()
-        world.rng = rngs["noise"]  # the camera noise of step k, whether the run was resumed or not
-        cap = world.capture()
+        noise = rngs["noise"]  # the camera noise of step k, whether the run was resumed or not
+        cap = world.capture(noise)
         q_final = np.asarray(getattr(execution, "q_final", cap.q), float)
         third = world.third_person_image(320, 240) if self.config.third_person else None
         timings["capture_s"] = time.perf_counter() - t
@@ -597,7 +597,7 @@ class Mission:
         if third is not None and self.config.motion_frames > 0:
             for j, t_j in enumerate(np.linspace(0.0, trajectory.duration, self.config.motion_frames + 2)[1:-1]):
                 world.set_configuration(trajectory.sample(float(t_j))[0])
-                frames.append(self.recorder.write_frame(k, j, world.capture().rgb, world.third_person_image(320, 240)))
+                frames.append(self.recorder.write_frame(k, j, world.capture(noise).rgb, world.third_person_image(320, 240)))
             world.set_configuration(q_final)
         timings["frames_s"] = time.perf_counter() - t
 

@@ -916,14 +916,3 @@ def _place(raw: tuple[_RawPart, ...], spec: ObjectSpec, obj_name: str, cfg: Scen
     log.debug("object '%s' from %s: %d parts, scale %.4g", obj_name, spec.source, len(out), s)
     return out
 
-
-def checker_texture(n_squares: int = 8, pixels_per_square: int = 16,
-                    colors=((0.8, 0.8, 0.8), (0.6, 0.6, 0.6))) -> np.ndarray:
-    """A checkerboard image ``(H, W, 3)`` uint8 with ``n_squares`` × ``n_squares`` squares."""
-    n = n_squares * pixels_per_square
-    ij = (np.arange(n) // pixels_per_square)
-    mask = (ij[:, None] + ij[None, :]) % 2 == 0
-    a = np.asarray(colors[0], float)
-    b = np.asarray(colors[1], float)
-    img = np.where(mask[..., None], a, b)
-    return np.round(img * 255).astype(np.uint8)

@@ -294,12 +294,6 @@ def test_camera_config():
         sc.load_camera_config(fovy=30.0)
 
 
-def test_checker_texture():
-    img = sc.checker_texture(4, 2)
-    assert img.shape == (8, 8, 3) and img.dtype == np.uint8
-    assert (img[0, 0] != img[0, 2]).all() and (img[0, 0] == img[2, 2]).all()
-
-
 def test_a_changed_user_mesh_is_read_again(tmp_path):
     import os
 

@@ -23,7 +23,7 @@ from arm_nbv.geometry import angle_between_rotations
 from arm_nbv.robot import Robot
 from arm_nbv.scene import load_camera_config, load_scene
 from arm_nbv.sim import ExecutionStatus, World
-from arm_nbv.sim.objects import load_into, recolor, remove
+from arm_nbv.sim.objects import load_into, remove
 from arm_nbv.sim.render import linearize_depth, render_view
 from arm_nbv.sim.world import ExecutionSettings, SimError
 
@@ -155,21 +155,13 @@ def test_every_catalogue_object_covers_a_sensible_share_of_the_image(client, cam
         assert rgb[mask].mean() > 0.08
 
 
-def test_recolor_is_seeded_and_changes_the_object(client, camera):
-    scene = load_scene("mug")
+def test_remove_takes_the_scene_out_of_the_client(client):
     p.resetSimulation(physicsClientId=client)
-    bodies = load_into(client, scene)
-    T = _view(scene, 40, 200)
-    before, _, seg = render_view(client, T, camera.intrinsics)
-    mask = np.isin(seg, bodies.object_ids)
-    a = recolor(bodies, np.random.default_rng(7))
-    after, _, _ = render_view(client, T, camera.intrinsics)
-    b = recolor(bodies, np.random.default_rng(7))
-    assert a == b
-    assert np.abs(after[mask] - before[mask]).mean() > 0.05
-    assert np.abs(after[~mask] - before[~mask]).max() < 1e-6
+    bodies = load_into(client, load_scene("mug"))
+    assert p.getNumBodies(physicsClientId=client) == len(bodies.names) > 0
     remove(bodies)
-    assert not bodies.names
+    assert not bodies.names and not bodies.part_bodies
+    assert p.getNumBodies(physicsClientId=client) == 0
 
 
 def test_user_mesh_loads_and_renders(tmp_path, client, camera):

@@ -79,7 +79,7 @@ from ..sweep import MissionSpec, Outcome, load_results, make_executor, run_sweep
 log = logging.getLogger(__name__)
 
 __all__ = ["DEFAULT_PLANNERS", "DEFAULT_EXTRA_OBJECTS", "TestViews", "capture_test_views", "PlannerMission",
-           "evaluate_collection", "mission_specs", "aggregate", "write_outputs", "default_objects", "add_arguments",
+           "evaluate_collection", "mission_specs", "aggregate", "write_outputs", "add_arguments",
            "main", "Protocol", "PROTOCOLS", "DEFAULT_REFERENCE", "paired_against", "MISSION_FROM"]
 
 DEFAULT_PLANNERS = ("uncertainty", "max-view-distance", "random")
@@ -98,11 +98,6 @@ HELD_OUT = "held-out"
 """Word of ``--objects`` that stands for the held-out (test-split) objects of the training data."""
 TEST_VIEW_STREAM = 7_100_001
 """Second word of the seed sequence of the test views (keeps them apart from the mission's draws)."""
-
-
-def default_objects() -> list[str]:
-    """The held-out objects of the data split, then ``car`` and ``indoor``."""
-    return _held_out() + list(DEFAULT_EXTRA_OBJECTS)
 
 
 def _held_out() -> list[str]:

@@ -26,7 +26,7 @@ from ..scene import ObjectPart, Scene, primitive_mesh_path
 
 log = logging.getLogger(__name__)
 
-__all__ = ["SceneBodies", "load_into", "remove", "recolor", "checker_texture_path"]
+__all__ = ["SceneBodies", "load_into", "remove", "checker_texture_path"]
 
 _QUAD_LIFT = 5e-4  # [m] the textured quad floats this far above the face it decorates
 _TEXTURE_SQUARES = 8  # squares per side in sim/assets/checker.png
@@ -260,31 +260,3 @@ def remove(bodies: SceneBodies) -> None:
     bodies.decorations.clear()
     bodies.names.clear()
 
-
-def recolor(bodies: SceneBodies, rng: np.random.Generator, per_part: bool = False,
-            saturation: tuple[float, float] = (0.3, 1.0), value: tuple[float, float] = (0.35, 1.0)) -> list[tuple]:
-    """Give the object parts random colours (training-data augmentation).
-
-    Colours are drawn in HSV (hue uniform, saturation and value in the given ranges) from
-    ``rng``; one colour per object, or one per part with ``per_part``. Textures stay and are
-    tinted by the colour.
-
-    Returns:
-        The RGBA applied to each part, in ``part_bodies`` order.
-    """
-    import colorsys
-
-    applied = []
-    per_object: dict[str, tuple] = {}
-    names = [bodies.names[b] for b in bodies.part_bodies]
-    for body, name in zip(bodies.part_bodies, names):
-        key = name if per_part else name.split("/")[0]
-        if key not in per_object:
-            h = rng.uniform(0.0, 1.0)
-            s = rng.uniform(*saturation)
-            v = rng.uniform(*value)
-            per_object[key] = (*colorsys.hsv_to_rgb(h, s, v), 1.0)
-        rgba = per_object[key]
-        p.changeVisualShape(body, -1, rgbaColor=list(rgba), physicsClientId=bodies.client_id)
-        applied.append(rgba)
-    return applied

@@ -269,7 +269,7 @@ class World:
             raise SimError(f"noise_std must be >= 0, got {self.noise_std}")
         self.settings = settings if settings is not None else load_execution_settings()
         self.lighting = lighting
-        self.rng = np.random.default_rng(seed)
+        self._noise_rng = np.random.default_rng(seed)
         self.client_id = self._connect(gui)
         self.gui = gui
         cid = self.client_id
@@ -548,8 +548,9 @@ class World:
                 return True
         return False
 
-    def capture(self) -> Capture:
-        """Render the wrist camera at the robot's current state.
+    def capture(self, rng: np.random.Generator | None = None) -> Capture:
+        """Render the wrist camera at the robot's current state; the sensor noise is drawn
+        from ``rng`` (the world's own generator, seeded by ``seed``, when ``None``).
 
         The pose is read from PyBullet's link state and the image rendered from exactly
         that pose before returning (nothing is asynchronous).
@@ -566,7 +567,7 @@ class World:
         rgb, depth, seg = render_view(client, camera_to_world, self.intrinsics, self.camera.near, self.camera.far,
                                       self.lighting)
         if self.noise_std > 0:
-            rgb = np.clip(rgb + self.rng.normal(0.0, self.noise_std, rgb.shape), 0.0, 1.0).astype(np.float32)
+            rgb = np.clip(rgb + (self._noise_rng if rng is None else rng).normal(0.0, self.noise_std, rgb.shape), 0.0, 1.0).astype(np.float32)
         mask = np.isin(seg, bodies.object_ids)
         arm = (seg == self.robot_id) if client == self.client_id else np.zeros(seg.shape, bool)
         if client == self.client_id and self._housing_id is not None:
