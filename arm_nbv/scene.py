@@ -22,8 +22,11 @@ Object sources:
   resolved from the template ``sim/objects/random.yaml``;
 * a path to a user's mesh (``.obj``, ``.stl``, ``.ply``, ``.off``, ``.glb``, ``.gltf``)
   or ``.urdf`` (relative paths are taken from the working directory, or from the YAML file
-  that names them). Meshes are read through trimesh, every material its own part
-  (:mod:`arm_nbv.assets`).
+  that names them).
+
+Reading the sources is :mod:`arm_nbv.assets`' (meshes through trimesh, every material its
+own part; URDF visuals; the points that bound them); this module orients, normalises and
+places what it reads.
 
 Frames: world = robot base at the origin, z up; the object stands in front of the robot
 (+x). Units: metres, degrees only in keys named ``*_deg``.
@@ -33,20 +36,19 @@ from __future__ import annotations
 
 import logging
 import os
-import re
-import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field, replace
-from typing import Literal
 from functools import lru_cache
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
 from . import config as config_io
-from .assets import MESH_SUFFIXES, Y_UP_SUFFIXES, mesh_pieces, mesh_vertices
-from .errors import AssetError, ConfigError, UnknownNameError
+from .assets import (MESH_SUFFIXES, PYBULLET_PREFIX, RANDOM_PATTERN, USER_SUFFIXES, Y_UP_SUFFIXES, RawPart,
+                     bounding_sphere, local_points, mesh_vertices, primitive_mesh_path, raw_parts, resolve_source)
+from .errors import AssetError, ConfigError
 from .geometry import Box, Mesh, Obstacle, pose_matrix
-from .presets import preset_dir, preset_names
+from .presets import known_presets, load_preset, preset_dir, resolve_preset
 
 log = logging.getLogger(__name__)
 
@@ -66,13 +68,15 @@ __all__ = [
     "load_camera_config",
     "known_objects",
     "MESH_SUFFIXES",
+    "USER_SUFFIXES",
     "mesh_vertices",
+    "primitive_mesh_path",
+    "resolve_source",
+    "source_rotation",
+    "part_obstacle",
 ]
 
 UP_AXES = ("z", "y", "x")
-USER_SUFFIXES = MESH_SUFFIXES + (".urdf",)
-RANDOM_PATTERN = re.compile(r"^random:(\d{3})$")
-PYBULLET_PREFIX = "pybullet_data:"
 
 Rgba = tuple[float, float, float, float]
 
@@ -425,19 +429,10 @@ def part_obstacle(part: ObjectPart, clearance: float = 0.0) -> Obstacle:
     return Mesh(name, str(primitive_mesh_path(part.kind)), part.size, part.part_to_world, clearance)
 
 
-def primitive_mesh_path(kind: str) -> Path:
-    """The shipped unit mesh for a primitive: ``cylinder`` (radius 1, length 1 along z)
-    or ``sphere`` (radius 1)."""
-    if kind not in ("cylinder", "sphere"):
-        raise ValueError(f"no unit mesh for primitive '{kind}'")
-    return preset_dir("sim") / "assets" / f"unit_{kind}.obj"
-
-
 # ------------------------------------------------------------------------------ loading
 def known_objects() -> list[str]:
     """Catalogue names (``sim/objects/*.yaml`` minus the template) plus ``random:000``–``random:999``."""
-    names = [n for n in preset_names("sim", "objects") if n != "random"]
-    return names + ["random:000–random:999"]
+    return known_presets("object")
 
 
 def _scene_defaults_path() -> Path:
@@ -496,10 +491,7 @@ def load_scene_config(name_or_path: str | os.PathLike, up: str | None = None, si
                "description": f"user mesh {path}"}
         sources.append(str(path))
     else:
-        if text == "random" or text not in preset_names("sim", "objects"):
-            raise UnknownNameError("object", text, known_objects(),
-                                   hint=f"or give a path to a {', '.join(USER_SUFFIXES)} file")
-        p = preset_dir("sim") / "objects" / f"{text}.yaml"
+        p = resolve_preset("object", text, hint=f"or give a path to a {', '.join(USER_SUFFIXES)} file")
         top = config_io.load_yaml(p)
         top.setdefault("name", text)
         sources.append(str(p))
@@ -542,11 +534,7 @@ def _relative_source(obj, base: Path):
 
 def load_camera_config(path: str | os.PathLike | None = None, **overrides) -> CameraConfig:
     """The wrist camera's image settings from ``sim/camera.yaml`` (or ``path``)."""
-    path = Path(path) if path is not None else preset_dir("sim") / "camera.yaml"
-    data = config_io.load_yaml(path)
-    data.update(overrides)
-    data["source"] = str(path)
-    return config_io.from_dict(CameraConfig, data, source=str(path))
+    return load_preset(CameraConfig, "camera", path, overrides)
 
 
 def load_scene(name_or_path: str | os.PathLike | SceneConfig = "car", **overrides) -> Scene:
@@ -573,7 +561,7 @@ def _resolve(cfg: SceneConfig, stamps: tuple = ()) -> Scene:
     used_names: set[str] = set()
     tops: dict[str, float] = {}
     for spec, stamp in zip(cfg.objects, stamps or (None,) * len(cfg.objects)):
-        raw = _raw_parts(spec.source, cfg.source, stamp)
+        raw = raw_parts(spec.source, cfg.source, stamp)
         obj_name = spec.name or _default_name(spec.source)
         base = obj_name
         k = 1
@@ -598,7 +586,7 @@ def _resolve(cfg: SceneConfig, stamps: tuple = ()) -> Scene:
                        cfg.pedestal.color)
     g = cfg.ground
     ground = Box("ground", (g.size, g.size, 0.02), pose_matrix((0.0, 0.0, g.z - 0.01)), (0.8, 0.8, 0.8, 1.0))
-    center, radius = _bounding_sphere(np.concatenate([_part_world_points(p) for p in parts]))
+    center, radius = bounding_sphere(np.concatenate([_part_world_points(p) for p in parts]))
     center.setflags(write=False)
     return Scene(cfg, tuple(parts), table, tuple(legs or ()), pedestal, ground, center, radius, support_z)
 
@@ -625,236 +613,10 @@ def _default_name(source: str) -> str:
     return Path(source.removeprefix(PYBULLET_PREFIX)).stem
 
 
-# --------------------------------------------------------------- raw parts from files
-@dataclass(frozen=True)
-class _RawPart:
-    """A part in the source's own frame (before orientation and normalisation)."""
-
-    link: str
-    kind: str
-    path: str
-    scale: tuple[float, float, float]
-    size: tuple[float, float, float]
-    pose: np.ndarray  # part_to_source (4, 4)
-    rgba: Rgba | None
-    textured: bool
-
-
-def _pybullet_data_dir() -> Path:
-    try:
-        import pybullet_data  # a data-only package: no simulator is imported
-    except ImportError:  # pragma: no cover - pybullet is a dependency
-        raise AssetError("pybullet_data", "the pybullet package (which ships pybullet_data) is not installed") from None
-    return Path(pybullet_data.getDataPath())
-
-
-def resolve_source(source: str, origin: str = "") -> Path:
-    """The file a source string names (see the module docstring)."""
-    m = RANDOM_PATTERN.match(source)
-    if m:
-        nnn = m.group(1)
-        return _pybullet_data_dir() / "random_urdfs" / nnn / f"{nnn}.urdf"
-    if source.startswith(PYBULLET_PREFIX):
-        rel = source[len(PYBULLET_PREFIX):].lstrip("/")
-        path = _pybullet_data_dir() / rel
-        if not path.is_file():
-            raise AssetError(str(path), f"pybullet_data has no file '{rel}' (named in {origin or 'the scene'})")
-        return path
-    path = Path(source).expanduser()
-    if not path.is_file():
-        raise AssetError(source, f"no such file (named in {origin or 'the scene'}); give an existing "
-                         f"{', '.join(USER_SUFFIXES)} file, or one of the known objects: {', '.join(known_objects())}")
-    return path.resolve()
-
-
-@lru_cache(maxsize=256)
-def _raw_parts(source: str, origin: str = "", stamp: float | None = None) -> tuple[_RawPart, ...]:
-    path = resolve_source(source, origin)
-    suffix = path.suffix.lower()
-    if suffix == ".urdf":
-        parts = _urdf_parts(path)
-    elif suffix in MESH_SUFFIXES:
-        parts = _mesh_parts("mesh", path, (1.0, 1.0, 1.0), np.eye(4))
-    else:
-        raise AssetError(str(path), f"unsupported file type '{path.suffix}'; use one of {', '.join(USER_SUFFIXES)}")
-    if not parts:
-        raise AssetError(str(path), "the URDF has no visual geometry (nothing to see)")
-    return tuple(parts)
-
-
-def _mesh_parts(link: str, path: Path, scale, pose: np.ndarray, rgba: Rgba | None = None) -> list[_RawPart]:
-    """A mesh file's parts: one per material (:func:`arm_nbv.assets.mesh_pieces`). A
-    colour ``rgba`` (a URDF's material) paints the whole mesh, as PyBullet does; an OBJ or
-    STL it paints stays one part, the file itself."""
-    pieces = mesh_pieces(path)
-    if rgba is not None and path.suffix.lower() in (".obj", ".stl"):
-        return [_RawPart(link, "mesh", str(path), tuple(scale), (0, 0, 0), pose, rgba, pieces[0].textured)]
-    return [_RawPart(link, "mesh", piece.path, tuple(scale), (0, 0, 0), pose, rgba or piece.rgba, piece.textured)
-            for piece in pieces]
-
-
-def _floats(text: str | None, n: int, default: tuple[float, ...], where: str) -> tuple[float, ...]:
-    if text is None:
-        return default
-    try:
-        vals = tuple(float(v) for v in text.split())
-    except ValueError:
-        raise AssetError(where, f"expected {n} numbers, got '{text}'") from None
-    if len(vals) == 1 and n == 3:
-        vals = vals * 3
-    if len(vals) != n:
-        raise AssetError(where, f"expected {n} numbers, got '{text}'")
-    return vals
-
-
-def _origin(el, where: str) -> np.ndarray:
-    o = el.find("origin") if el is not None else None
-    if o is None:
-        return np.eye(4)
-    return pose_matrix(_floats(o.get("xyz"), 3, (0.0, 0.0, 0.0), where), _floats(o.get("rpy"), 3, (0.0, 0.0, 0.0), where))
-
-
-def _urdf_parts(path: Path) -> list[_RawPart]:
-    """Visual geometry of every link of a URDF, posed at the joints' zero positions."""
-    where = str(path)
-    try:
-        root = ET.parse(path).getroot()
-    except (ET.ParseError, OSError) as exc:
-        raise AssetError(where, f"not a readable URDF ({exc})") from None
-    if root.tag != "robot":
-        raise AssetError(where, f"not a URDF: the root element is <{root.tag}>, expected <robot>")
-    materials: dict[str, Rgba] = {}
-    for mat in root.findall("material"):
-        c = mat.find("color")
-        if mat.get("name") and c is not None and c.get("rgba"):
-            materials[mat.get("name")] = _floats(c.get("rgba"), 4, (1, 1, 1, 1), where)
-    links = {ln.get("name"): ln for ln in root.findall("link")}
-    parent_of: dict[str, tuple[str, np.ndarray]] = {}
-    for j in root.findall("joint"):
-        parent = j.find("parent")
-        child = j.find("child")
-        if parent is None or child is None:
-            raise AssetError(where, f"joint '{j.get('name')}' lacks a parent or child")
-        parent_of[child.get("link")] = (parent.get("link"), _origin(j, where))
-
-    @lru_cache(maxsize=None)
-    def link_to_root(name: str) -> tuple[float, ...]:
-        if name not in parent_of:
-            return tuple(np.eye(4).ravel())
-        parent, T = parent_of[name]
-        return tuple((np.reshape(link_to_root(parent), (4, 4)) @ T).ravel())
-
-    parts = []
-    for lname, link in links.items():
-        T_link = np.reshape(link_to_root(lname), (4, 4))
-        for vis in link.findall("visual"):
-            geom = vis.find("geometry")
-            if geom is None or len(geom) == 0:
-                continue
-            g = geom[0]
-            rgba = None
-            mat = vis.find("material")
-            if mat is None:
-                mat = geom.find("material")  # misplaced in some files (racecar's laser)
-            if mat is not None:
-                c = mat.find("color")
-                if c is not None and c.get("rgba"):
-                    rgba = _floats(c.get("rgba"), 4, (1, 1, 1, 1), where)
-                elif mat.get("name") in materials:
-                    rgba = materials[mat.get("name")]
-            pose = T_link @ _origin(vis, where)
-            if g.tag == "mesh":
-                mpath = _mesh_path(path, g.get("filename", ""))
-                if mpath.suffix.lower() not in MESH_SUFFIXES:
-                    raise AssetError(str(mpath), f"mesh format '{mpath.suffix}' (in {path.name}, link '{lname}') is "
-                                     f"not supported; convert it to one of {', '.join(MESH_SUFFIXES)}")
-                if not mpath.is_file():
-                    raise AssetError(str(mpath), f"mesh named by {path.name} (link '{lname}') does not exist")
-                scale = _floats(g.get("scale"), 3, (1.0, 1.0, 1.0), where)
-                parts += _mesh_parts(lname, mpath, scale, pose, rgba)
-            elif g.tag == "box":
-                size = _floats(g.get("size"), 3, (1.0, 1.0, 1.0), where)
-                parts.append(_RawPart(lname, "box", "", (1, 1, 1), size, pose, rgba, False))
-            elif g.tag == "cylinder":
-                r, length = float(g.get("radius", 0)), float(g.get("length", 0))
-                parts.append(_RawPart(lname, "cylinder", "", (1, 1, 1), (r, r, length), pose, rgba, False))
-            elif g.tag == "sphere":
-                r = float(g.get("radius", 0))
-                parts.append(_RawPart(lname, "sphere", "", (1, 1, 1), (r, r, r), pose, rgba, False))
-    return parts
-
-
-def _mesh_path(urdf: Path, filename: str) -> Path:
-    """The file a URDF's ``<mesh filename>`` names: relative to the URDF, absolute,
-    ``file://`` or ``package://<package>/<path>`` (the package is looked for as a folder
-    above the URDF, then the path relative to the URDF's folder and its parent)."""
-    if filename.startswith("file://"):
-        return Path(filename[len("file://"):])
-    m = re.match(r"^package://([^/]+)/(.*)$", filename)
-    if m:
-        package, rest = m.groups()
-        candidates = [parent / rest for parent in urdf.resolve().parents if parent.name == package]
-        candidates += [urdf.parent / rest, urdf.parent.parent / rest]
-        for c in candidates:
-            if c.is_file():
-                return c.resolve()
-        return candidates[0] if candidates else urdf.parent / rest
-    p = Path(filename)
-    return p if p.is_absolute() else (urdf.parent / p).resolve()
-
-
-_PRIMITIVE_POINTS: dict[str, np.ndarray] = {}
-
-
-def _primitive_points(kind: str) -> np.ndarray:
-    """Points on the surface of the unit primitive (enough to bound it)."""
-    if kind not in _PRIMITIVE_POINTS:
-        if kind == "box":
-            pts = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)])
-        elif kind == "cylinder":
-            a = np.linspace(0, 2 * np.pi, 32, endpoint=False)
-            ring = np.stack([np.cos(a), np.sin(a)], -1)
-            pts = np.concatenate([np.c_[ring, np.full(32, -0.5)], np.c_[ring, np.full(32, 0.5)]])
-        else:
-            g = np.random.default_rng(0).normal(size=(256, 3))  # fixed point set, not a random choice of the scene
-            pts = g / np.linalg.norm(g, axis=1, keepdims=True)
-        _PRIMITIVE_POINTS[kind] = pts
-    return _PRIMITIVE_POINTS[kind]
-
-
-def _local_points(kind: str, path: str, scale, size) -> np.ndarray:
-    if kind == "mesh":
-        return mesh_vertices(path) * np.asarray(scale, float)
-    return _primitive_points(kind) * np.asarray(size, float)
-
-
 def _part_world_points(p: ObjectPart) -> np.ndarray:
-    pts = _local_points(p.kind, p.path, p.scale, p.size)
+    pts = local_points(p.kind, p.path, p.scale, p.size)
     T = p.pose
     return pts @ T[:3, :3].T + T[:3, 3]
-
-
-def _bounding_sphere(points: np.ndarray) -> tuple[np.ndarray, float]:
-    """Centre and radius of a sphere enclosing ``points`` (Ritter's algorithm, refined)."""
-    pts = np.asarray(points, float)
-    lo, hi = pts.min(0), pts.max(0)
-    center = (lo + hi) / 2
-    radius = float(np.max(np.linalg.norm(pts - center, axis=1)))
-    # Ritter: start from the two far points, grow to include everything; keep the smaller
-    a = pts[np.argmax(np.linalg.norm(pts - pts[0], axis=1))]
-    b = pts[np.argmax(np.linalg.norm(pts - a, axis=1))]
-    c2, r2 = (a + b) / 2, float(np.linalg.norm(b - a) / 2)
-    d = np.linalg.norm(pts - c2, axis=1)
-    for i in np.flatnonzero(d > r2):
-        di = float(np.linalg.norm(pts[i] - c2))
-        if di > r2:
-            new_r = (r2 + di) / 2
-            c2 = c2 + (di - new_r) / di * (pts[i] - c2)
-            r2 = new_r
-    r2 = float(np.max(np.linalg.norm(pts - c2, axis=1)))
-    if r2 < radius:
-        center, radius = c2, r2
-    return center, radius
 
 
 _UP_ROTATIONS = {"z": (0.0, 0.0, 0.0), "y": (90.0, 0.0, 0.0), "x": (0.0, -90.0, 0.0)}  # rpy [deg] taking the axis to +z
@@ -873,17 +635,17 @@ def source_rotation(spec: ObjectSpec) -> np.ndarray:
     return R_yaw @ R_rpy @ R_up
 
 
-def _place(raw: tuple[_RawPart, ...], spec: ObjectSpec, obj_name: str, cfg: SceneConfig,
+def _place(raw: tuple[RawPart, ...], spec: ObjectSpec, obj_name: str, cfg: SceneConfig,
            support_z: float) -> list[ObjectPart]:
     """Orient, normalise to the bounding-sphere radius and stand the object on the support."""
     R0 = source_rotation(spec)
     pts = []
     for r in raw:
         T = R0 @ r.pose
-        local = _local_points(r.kind, r.path, r.scale, r.size)
+        local = local_points(r.kind, r.path, r.scale, r.size)
         pts.append(local @ T[:3, :3].T + T[:3, 3])
     pts = np.concatenate(pts)
-    center, radius = _bounding_sphere(pts)
+    center, radius = bounding_sphere(pts)
     if radius <= 1e-9:
         raise AssetError(spec.source, "the object has no extent (all its geometry is one point)")
     target = spec.radius if spec.radius is not None else (spec.size / 2 if spec.size is not None else cfg.object_radius)

@@ -15,6 +15,7 @@ import sys
 import numpy as np
 import pytest
 
+from arm_nbv import assets
 from arm_nbv import scene as sc
 from arm_nbv.errors import ArmNbvError, AssetError, ConfigError, UnknownNameError
 from arm_nbv.geometry import Box, Mesh
@@ -61,14 +62,14 @@ def test_catalogue_objects_are_normalised_and_stand_on_the_table(name):
         extent = op.max(0) - op.min(0)
         # the minimal enclosing radius is between half the largest extent and half the diagonal
         assert extent.max() / 2 - 1e-9 <= r <= np.linalg.norm(extent) / 2 + 1e-9
-        centre = sc._bounding_sphere(op)[0]
+        centre = assets.bounding_sphere(op)[0]
         assert np.max(np.linalg.norm(op - centre, axis=1)) == pytest.approx(r, rel=1e-9)
         if not spec.stands_on:
             assert op[:, 2].min() == pytest.approx(cfg.table.top_z, abs=1e-9)
         xy = (op.min(0) + op.max(0))[:2] / 2
         np.testing.assert_allclose(xy, np.add(cfg.object_xy, spec.offset), atol=1e-9)
     # the hemisphere is centred on the whole group's bounding sphere
-    np.testing.assert_allclose(s.object_center, sc._bounding_sphere(pts)[0], atol=1e-12)
+    np.testing.assert_allclose(s.object_center, assets.bounding_sphere(pts)[0], atol=1e-12)
     assert np.max(np.linalg.norm(pts - s.object_center, axis=1)) == pytest.approx(s.object_radius, rel=1e-9)
     assert s.object_radius <= 0.3  # fits within the hemisphere of every scene
 

@@ -19,10 +19,11 @@ import numpy as np
 import pybullet as p
 from scipy.spatial.transform import Rotation
 
+from ..assets import primitive_mesh_path
 from ..errors import AssetError
 from ..geometry import Box
 from ..presets import preset_dir
-from ..scene import ObjectPart, Scene, primitive_mesh_path
+from ..scene import ObjectPart, Scene
 
 log = logging.getLogger(__name__)
 
