@@ -51,8 +51,8 @@ from arm_nbv import recorder
 from arm_nbv.sim import world
 if stage == "capture":
     real = world.World.capture
-    def capture(self):
-        out = real(self)
+    def capture(self, rng=None):
+        out = real(self, rng)
         if due():
             die()
         return out

@@ -1,8 +1,10 @@
 """The PyBullet side of arm-nbv: scenes in a simulator, the wrist camera, execution.
 
 ``arm_nbv.sim.render`` and ``arm_nbv.sim.objects`` render scenes without a robot (the
-training-data generator uses them); :class:`World` adds the arm, captures from the wrist
-camera and executes trajectories.
+training-data generator uses them); :class:`World` (``sim/world.py``) adds the arm and
+captures from the wrist camera; ``sim/visibility.py`` tells whether the arm can be in the
+picture (numpy and the robot model, no simulator); ``sim/execution.py`` follows a
+trajectory, kinematically or with physics.
 """
 
 from __future__ import annotations
@@ -10,7 +12,20 @@ from __future__ import annotations
 import os
 import sys
 
-__all__ = ["import_pybullet_quietly", "World", "Capture", "ExecutionResult", "ExecutionStatus", "Contact"]
+from ..errors import ArmNbvError
+
+__all__ = ["import_pybullet_quietly", "SimError", "World", "Capture", "ExecutionResult", "ExecutionStatus", "Contact",
+           "ExecutionSettings", "load_execution_settings", "execute", "ArmVisibility"]
+
+_LAZY = {"World": "world", "Capture": "world", "ExecutionResult": "execution", "ExecutionStatus": "execution",
+         "Contact": "execution", "ExecutionSettings": "execution", "load_execution_settings": "execution",
+         "execute": "execution", "ArmVisibility": "visibility"}
+"""Names imported on first use, with their module: the world pulls in the robot and motion modules."""
+
+
+class SimError(ArmNbvError, ValueError):
+    """The simulator was asked for something it cannot do (wrong configuration size,
+    no display for a GUI, an unknown execution mode)."""
 
 
 def import_pybullet_quietly() -> None:
@@ -37,9 +52,14 @@ def import_pybullet_quietly() -> None:
 import_pybullet_quietly()  # before any module of this package imports it
 
 
-def __getattr__(name):  # World pulls in the robot and motion modules: import it on first use
-    if name in __all__[1:]:
-        from . import world
-
-        return getattr(world, name)
-    raise AttributeError(f"module 'arm_nbv.sim' has no attribute '{name}'")
+def __getattr__(name):
+    module = _LAZY.get(name)
+    if module == "world":
+        from . import world as found
+    elif module == "execution":
+        from . import execution as found
+    elif module == "visibility":
+        from . import visibility as found
+    else:
+        raise AttributeError(f"module 'arm_nbv.sim' has no attribute '{name}'")
+    return getattr(found, name)

@@ -1,4 +1,4 @@
-"""The simulated world: the arm, its wrist camera, the scene, and trajectory execution.
+"""The simulated world: the arm, its wrist camera and the scene in PyBullet.
 
 :class:`World` connects a PyBullet client (DIRECT by default, GUI on request), loads
 the same example-robot-data URDF that :class:`~arm_nbv.robot.Robot` plans with, fixed at
@@ -8,44 +8,32 @@ table and object parts, the same geometry the planner's coal model checks).
 * :meth:`World.capture` renders the wrist camera. Its pose is computed from PyBullet's
   link state of the tool frame times the YAML's ``tool_to_camera``; the image is rendered
   synchronously from that pose, so the image and the pose returned with it always agree.
-  The segmentation comes with it: the object's pixels and the arm's.
-* :meth:`World.execute` follows a trajectory that :func:`arm_nbv.motion.check` accepted,
-  either kinematically (joint states set sample by sample at the simulation rate) or with
-  physics (``POSITION_CONTROL`` motors stepped at the simulation rate, gravity on), and
-  reports every contact between the robot and the scene with where and when it happened,
-  the tracking error, and whether it ended within the goal tolerance. Under physics it
-  also measures, at every simulation step, how far the arm strays from the commanded
-  one (joint origins and camera, by Pinocchio's forward kinematics of both
-  configurations; to first order a link's displacement is affine along it, so a point on
-  the segment between two of them strays no farther than they do, and the link's radius
-  adds only its rotation's share) and how close it comes to the object; it stops where the stray
-  exceeds ``tracking_margin``, the margin the mission added to the object's clearance.
-
-Execution settings are in ``sim/world.yaml`` (:class:`ExecutionSettings`).
+  The segmentation comes with it: the object's pixels and the arm's. Whether the arm can
+  be in the picture at all is :mod:`arm_nbv.sim.visibility`'s.
+* :meth:`World.execute` follows a checked trajectory (:mod:`arm_nbv.sim.execution`).
 """
 
 from __future__ import annotations
 
-import enum
 import logging
 import os
 import sys
-import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pybullet as p
 from scipy.spatial.transform import Rotation
 
-from .. import config as config_io
 from ..camera import Intrinsics, look_at
-from ..errors import ArmNbvError, TrajectoryRejected
-from ..presets import preset_dir
-from ..robot import BOX_CORNERS, Robot, geometry_triangles
+from ..robot import Robot
 from ..scene import CameraConfig, Scene, load_camera_config, load_scene
+from . import SimError
+from .execution import (Contact, ExecutionResult, ExecutionSettings, ExecutionStatus, execute,
+                        load_execution_settings)
 from .objects import SceneBodies, load_into
 from .render import LIGHTING, Lighting, render_view
+from .visibility import ArmVisibility
 
 log = logging.getLogger(__name__)
 
@@ -59,65 +47,6 @@ __all__ = [
     "SimError",
     "load_execution_settings",
 ]
-
-
-class SimError(ArmNbvError, ValueError):
-    """The simulator was asked for something it cannot do (wrong configuration size,
-    no display for a GUI, an unknown execution mode)."""
-
-
-@dataclass(frozen=True)
-class ExecutionSettings:
-    """How :meth:`World.execute` follows a trajectory (``sim/world.yaml``)."""
-
-    time_step: float = 1.0 / 240.0
-    """Simulation period [s] (PyBullet's default 240 Hz); kinematic mode samples at it too."""
-    goal_tolerance: float = 0.01
-    """Largest joint error [rad] at the end for the goal to count as reached."""
-    kinematic_goal_tolerance: float = 1e-6
-    """The same for kinematic execution, which sets the joints exactly [rad]."""
-    contact_distance: float = 0.0
-    """A robot–scene pair closer than this [m] counts as a contact (0: touching or
-    penetrating; negative values tolerate that much penetration)."""
-    position_gain: float = 0.5
-    """PyBullet motor position gain (``POSITION_CONTROL``)."""
-    velocity_gain: float = 1.0
-    """PyBullet motor velocity gain."""
-    settle_time: float = 0.5
-    """Longest time [s] the motors hold the goal after the trajectory's end (physics)."""
-    gravity: float = 9.81
-    """Gravity [m/s²] along −z in physics mode."""
-    stop_on_contact: bool = True
-    """Stop executing at the first contact (the robot stays where it touched)."""
-    tracking_margin: float = 0.01
-    """[m] How far the simulated arm may stray from the commanded one in physics mode: the
-    mission plans ``--execution physics`` motions with the object's clearance widened by
-    this much, and execution stops (``ExecutionStatus.LEFT_TUBE``) when any joint origin
-    or the camera strays farther, so that the arm never uses up the clearance itself."""
-    distance_probe: float = 0.1
-    """[m] Physics mode: object distances beyond this are not resolved
-    (``ExecutionResult.object_distance`` is then ``inf``); each simulation step costs more
-    the more of the object lies within it."""
-    source: str = ""
-    """File it was read from."""
-
-    def __post_init__(self):
-        if self.time_step <= 0 or self.goal_tolerance <= 0 or self.kinematic_goal_tolerance <= 0:
-            raise ValueError("time_step and goal tolerances must be positive")
-        if self.settle_time < 0:
-            raise ValueError(f"settle_time must be >= 0 [s], got {self.settle_time}")
-        if not 0.0 <= self.tracking_margin < 0.5 or not self.distance_probe > 0:
-            raise ValueError(f"need 0 <= tracking_margin < 0.5 and distance_probe > 0 [m], got "
-                             f"{self.tracking_margin} and {self.distance_probe}")
-
-
-def load_execution_settings(path: str | os.PathLike | None = None, **overrides) -> ExecutionSettings:
-    """Execution settings from ``sim/world.yaml`` (or ``path``)."""
-    path = Path(path) if path is not None else preset_dir("sim") / "world.yaml"
-    data = config_io.load_yaml(path)
-    data.update(overrides)
-    data["source"] = str(path)
-    return config_io.from_dict(ExecutionSettings, data, source=str(path))
 
 
 @dataclass(frozen=True, eq=False)
@@ -149,98 +78,6 @@ class Capture:
         return float(np.mean(self.arm_mask)) if self.arm_mask is not None else 0.0
 
 
-class ExecutionStatus(enum.Enum):
-    """How an execution ended."""
-
-    SUCCESS = "success"
-    """Followed to the end, touched nothing, ended within the goal tolerance."""
-    CONTACT = "contact"
-    """The robot touched the scene (see ``contacts``)."""
-    GOAL_MISSED = "goal_missed"
-    """Touched nothing but ended farther than the tolerance from the goal."""
-    LEFT_TUBE = "left_tube"
-    """Physics mode: the simulated arm strayed farther than ``tracking_margin`` from the
-    commanded one, out of what the pre-execution check covered; it stopped there."""
-
-
-@dataclass(frozen=True)
-class Contact:
-    """One contact point between a robot link and a scene body."""
-
-    time: float
-    """Trajectory time [s] of the sample where it was detected."""
-    robot_link: str
-    """The robot link (URDF name)."""
-    body: str
-    """The scene body (``table``, ``ground``, ``pedestal``, ``object:<part>``)."""
-    position: tuple[float, float, float]
-    """Contact point on the robot, world frame [m]."""
-    distance: float
-    """Signed distance [m] (negative = penetration)."""
-
-    def __str__(self) -> str:
-        x, y, z = self.position
-        return (f"{self.robot_link} touched {self.body} at t={self.time:.3f} s, "
-                f"({x:.3f}, {y:.3f}, {z:.3f}) m, distance {self.distance * 1e3:.1f} mm")
-
-
-@dataclass
-class _Tracking:
-    """What an execution loop measured so far."""
-
-    contacts: list = field(default_factory=list)
-    tracking: float = 0.0  # [rad]
-    tracking_m: float = 0.0  # [m]
-    object_distance: float = float("inf")  # [m]
-    sim_time: float = 0.0  # [s]
-    left_at: float | None = None  # [s] trajectory time at which the arm left the tube
-
-
-@dataclass(frozen=True, eq=False)
-class ExecutionResult:
-    """Outcome of :meth:`World.execute`.
-
-    Attributes:
-        status: How it ended.
-        contacts: Contacts found (the samples where they happened; empty on success).
-        tracking_error: Largest joint error [rad] between commanded and simulated
-            configuration during the motion (0 in kinematic mode).
-        tracking_error_m: Largest distance [m] between where a joint origin or the camera
-            is and where the commanded configuration puts it (0 in kinematic mode).
-        object_distance: Physics mode: smallest distance [m] between the arm (camera
-            housing included) and the object during the motion, as PyBullet measures it;
-            ``inf`` beyond ``distance_probe``. NaN in kinematic mode (not measured: the
-            arm is where the checked trajectory puts it).
-        goal_error: Largest joint error [rad] at the end with respect to the trajectory's end.
-        q_final: ``(nq,)`` configuration [rad] the robot ended at.
-        simulated_time: Simulated seconds (trajectory plus settling).
-        wall_time: Wall-clock seconds the execution took.
-        mode: ``"kinematic"`` or ``"physics"``.
-        message: One line for logs.
-    """
-
-    status: ExecutionStatus
-    contacts: tuple[Contact, ...]
-    tracking_error: float
-    goal_error: float
-    q_final: np.ndarray
-    simulated_time: float
-    wall_time: float
-    mode: str
-    message: str = ""
-    tracking_error_m: float = 0.0
-    object_distance: float = float("nan")
-
-    @property
-    def ok(self) -> bool:
-        return self.status is ExecutionStatus.SUCCESS
-
-    @property
-    def realtime_factor(self) -> float:
-        """Simulated seconds per wall-clock second."""
-        return self.simulated_time / self.wall_time if self.wall_time > 0 else float("inf")
-
-
 class World:
     """PyBullet world of one robot and one scene.
 
@@ -270,6 +107,7 @@ class World:
         self.settings = settings if settings is not None else load_execution_settings()
         self.lighting = lighting
         self._noise_rng = np.random.default_rng(seed)
+        self._visibility: ArmVisibility | None = None
         self.client_id = self._connect(gui)
         self.gui = gui
         cid = self.client_id
@@ -453,100 +291,14 @@ class World:
         return out
 
     # ------------------------------------------------------------------ camera
-    def _build_view_geometry(self, margin: float = 0.01) -> None:
-        """For :meth:`robot_in_view`: every collision geometry of the arm as triangles in its
-        joint's frame, pushed out by ``margin`` [m] from its centre, with the 8 corners of
-        their bounding box (a quick first test)."""
-        robot = self.robot
-        geom = robot.geom_model
-        unit = BOX_CORNERS
-        cam_frame = robot.model.frames[robot.camera_frame_id]
-        joint_to_camera = np.linalg.inv(cam_frame.placement.homogeneous)
-        items = []
-        for i in range(robot.n_robot_geoms):
-            ob = geom.geometryObjects[i]
-            if ob.name.startswith("camera"):
-                continue  # the camera's own housing surrounds the lens
-            verts, tris = geometry_triangles(ob.geometry, fallback_half=0.1)
-            M = ob.placement.homogeneous
-            verts = verts @ M[:3, :3].T + M[:3, 3]
-            exact = verts[tris]
-            centre = (verts.min(0) + verts.max(0)) / 2
-            out = verts - centre
-            norm = np.linalg.norm(out, axis=1, keepdims=True)
-            verts = verts + margin * out / np.maximum(norm, 1e-12)
-            tri_pts = verts[tris]  # (T, 3, 3) in the joint frame
-            lo, hi = verts.min(0), verts.max(0)
-            corners = lo + (unit + 1) / 2 * (hi - lo)
-            if ob.parentJoint == cam_frame.parentJoint:
-                # rigid with the camera: seen always or never, decided once on the exact
-                # geometry (no margin: a hand's fingers pass close to the field of view)
-                if not self._triangles_in_view(exact, joint_to_camera):
-                    continue
-            items.append((int(ob.parentJoint), corners, tri_pts))
-        self._view_geometry = items
-        self._pin_data = robot.model.createData()
-
-    def _triangles_in_view(self, tri_pts: np.ndarray, to_camera: np.ndarray) -> bool:
-        """Whether any triangle ``(T, 3, 3)`` (mapped by ``to_camera``) overlaps the image:
-        each triangle is clipped by the near plane and its projection bounded by a box."""
-        K, near = self.intrinsics, self.camera.near
-        P = tri_pts @ to_camera[:3, :3].T + to_camera[:3, 3]
-        z = P[..., 2]
-        front = z >= near
-        keep = front.any(1)
-        if not keep.any():
-            return False
-        P, z, front = P[keep], z[keep], front[keep]
-        pts = [np.where(front[..., None], P, np.nan)]
-        for i, j in ((0, 1), (1, 2), (2, 0)):
-            a, b = P[:, i], P[:, j]
-            za, zb = z[:, i], z[:, j]
-            cross = front[:, i] != front[:, j]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                s_ = (near - za) / (zb - za)
-                q = a + s_[:, None] * (b - a)
-            pts.append(np.where(cross[:, None], q, np.nan)[:, None])
-        Q = np.concatenate(pts, 1)  # (T, 6, 3): front vertices and near-plane crossings
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = K.fx * Q[..., 0] / Q[..., 2] + K.cx
-            v = K.fy * Q[..., 1] / Q[..., 2] + K.cy
-        u0, u1 = np.nanmin(u, 1), np.nanmax(u, 1)
-        v0, v1 = np.nanmin(v, 1), np.nanmax(v, 1)
-        m = 2.0  # [px]
-        hit = (u1 >= -m) & (u0 <= K.width + m) & (v1 >= -m) & (v0 <= K.height + m)
-        return bool(hit.any())
-
     def robot_in_view(self, camera_to_world: np.ndarray | None = None) -> bool:
-        """Whether a link of the arm may appear in the wrist camera's image.
-
-        Every collision geometry of the arm (Pinocchio's model of the same URDF PyBullet
-        draws), pushed out by 1 cm, is tested against the view frustum: first its bounding
-        box in its joint's frame against the frustum's planes, then, if that cannot rule
-        it out, each of its triangles, clipped by the near plane, by the box around its
-        projection. Conservative: ``True`` can be a false alarm, ``False`` is certain up
-        to the margin."""
-        import pinocchio as pin
-
-        if not hasattr(self, "_view_geometry"):
-            self._build_view_geometry()
+        """Whether a link of the arm may appear in the wrist camera's image (at its current
+        pose, or at ``camera_to_world``) at the current configuration: conservative, see
+        :class:`arm_nbv.sim.visibility.ArmVisibility` (margin 1 cm)."""
+        if self._visibility is None:
+            self._visibility = ArmVisibility(self.robot, self.intrinsics, self.camera.near)
         T = self.camera_pose() if camera_to_world is None else np.asarray(camera_to_world, float)
-        pin.forwardKinematics(self.robot.model, self._pin_data, self.configuration())
-        world_to_camera = np.linalg.inv(T) @ self.robot.base_to_world
-        K, near = self.intrinsics, self.camera.near
-        for j, corners, tri_pts in self._view_geometry:
-            M = world_to_camera @ self._pin_data.oMi[j].homogeneous
-            c = corners @ M[:3, :3].T + M[:3, 3]
-            x, y, z = c[:, 0], c[:, 1], c[:, 2]
-            if np.all(z < near):
-                continue
-            if np.all(x < -K.cx * z / K.fx) or np.all(x > (K.width - K.cx) * z / K.fx):
-                continue
-            if np.all(y < -K.cy * z / K.fy) or np.all(y > (K.height - K.cy) * z / K.fy):
-                continue
-            if self._triangles_in_view(tri_pts, M):
-                return True
-        return False
+        return self._visibility.in_view(self.configuration(), T)
 
     def capture(self, rng: np.random.Generator | None = None) -> Capture:
         """Render the wrist camera at the robot's current state; the sensor noise is drawn
@@ -586,72 +338,8 @@ class World:
 
     # --------------------------------------------------------------- execution
     def execute(self, trajectory, mode: str = "kinematic", verify: bool = True) -> ExecutionResult:
-        """Follow ``trajectory`` (an :class:`arm_nbv.motion.Trajectory`).
-
-        Args:
-            trajectory: The timed trajectory; it must start at the robot's current configuration.
-            mode: ``"kinematic"`` (joint states set sample by sample) or ``"physics"``
-                (position-controlled motors stepped at the simulation rate).
-            verify: Run :func:`arm_nbv.motion.check` first and refuse a failing trajectory.
-                ``False`` skips it (to test the simulator's own contact detection).
-
-        Returns:
-            The outcome; contacts and a missed goal are values, not exceptions.
-
-        Raises:
-            TrajectoryRejected: ``verify`` and the pre-execution check failed.
-            SimError: an unknown mode, a trajectory for another robot, or one that does not
-                start where the robot is.
-        """
-        if mode not in ("kinematic", "physics"):
-            raise SimError(f"execution mode must be 'kinematic' or 'physics', got '{mode}'")
-        s = self.settings
-        if verify:
-            from .. import motion
-
-            report = motion.check(trajectory, self.robot, self.scene.obstacles, s.time_step)
-            if not report.ok:
-                raise TrajectoryRejected(report)
-        t, q, qd, _ = trajectory.sample_uniform(s.time_step)
-        q = np.asarray(q, float)
-        qd = np.asarray(qd, float)
-        if q.ndim != 2 or q.shape[1] != self.robot.nq:
-            raise SimError(f"trajectory has {q.shape[-1]} joints, {self.robot.config.name} has {self.robot.nq}")
-        q_goal = np.asarray(trajectory.q_end, float)
-        offset = float(np.max(np.abs(self.configuration() - q[0])))
-        if offset > s.goal_tolerance:
-            raise SimError(f"the trajectory starts {offset:.4f} rad away from the robot's configuration "
-                           f"(tolerance {s.goal_tolerance:g} rad); plan from World.configuration()")
-        start = time.perf_counter()
-        if mode == "kinematic":
-            track = self._execute_kinematic(t, q, qd)
-            tol = s.kinematic_goal_tolerance
-        else:
-            track = self._execute_physics(t, q, qd, q_goal)
-            tol = s.goal_tolerance
-        contacts = track.contacts
-        wall = time.perf_counter() - start
-        q_final = self.configuration()
-        goal_error = float(np.max(np.abs(q_final - q_goal)))
-        if contacts:
-            status = ExecutionStatus.CONTACT
-            first = contacts[0]
-            message = f"contact: {first}" + (f" (+{len(contacts) - 1} more points)" if len(contacts) > 1 else "")
-        elif track.left_at is not None:
-            status = ExecutionStatus.LEFT_TUBE
-            message = (f"stopped at t={track.left_at:.3f} s: the arm strayed {track.tracking_m * 1e3:.1f} mm from the "
-                       f"commanded motion (tracking_margin {s.tracking_margin * 1e3:.1f} mm)")
-        elif goal_error > tol:
-            status = ExecutionStatus.GOAL_MISSED
-            message = f"ended {goal_error:.4f} rad from the goal (tolerance {tol:g} rad)"
-        else:
-            status = ExecutionStatus.SUCCESS
-            message = (f"reached the goal ({goal_error:.2e} rad), max tracking error {track.tracking:.2e} rad / "
-                       f"{track.tracking_m * 1e3:.2f} mm, closest to the object {track.object_distance * 1e3:.1f} mm")
-        log.info("execute (%s): %s", mode, message)
-        return ExecutionResult(status, tuple(contacts), float(track.tracking), goal_error, q_final,
-                               float(track.sim_time), wall, mode, message, float(track.tracking_m),
-                               float(track.object_distance))
+        """Follow ``trajectory``: :func:`arm_nbv.sim.execution.execute` in this world."""
+        return execute(self, trajectory, mode, verify)
 
     def object_distance(self) -> float:
         """Smallest distance [m] between the arm (camera housing included, its static base
@@ -667,87 +355,6 @@ class World:
                 for c in p.getClosestPoints(self._housing_id, body, distance=probe, physicsClientId=cid):
                     best = min(best, float(c[8]))
         return best
-
-    def _key_points(self, q: np.ndarray) -> np.ndarray:
-        """``(njoints, 3)`` [m] world positions of every joint origin and of the camera at ``q``
-        (Pinocchio's model of the arm PyBullet simulates)."""
-        import pinocchio as pin
-
-        robot = self.robot
-        if not hasattr(self, "_track_data"):
-            self._track_data = robot.model.createData()
-        data = self._track_data
-        pin.forwardKinematics(robot.model, data, q)
-        pin.updateFramePlacement(robot.model, data, robot.camera_frame_id)
-        pts = [data.oMi[j].translation for j in range(1, robot.model.njoints)]
-        pts.append(data.oMf[robot.camera_frame_id].translation)
-        return np.asarray(pts, float)
-
-    def _execute_kinematic(self, t, q, qd) -> "_Tracking":
-        track = _Tracking(object_distance=float("nan"))
-        for k in range(len(t)):
-            self.set_configuration(q[k], qd[k])
-            found = self.contacts(t[k])
-            if found:
-                track.contacts.extend(found)
-                if self.settings.stop_on_contact:
-                    break
-        self.set_configuration(self.configuration())  # zero velocities: the robot stands still
-        track.sim_time = float(t[-1]) if len(t) else 0.0
-        return track
-
-    def _execute_physics(self, t, q, qd, q_goal) -> "_Tracking":
-        cid, s, body, idx = self.client_id, self.settings, self.robot_id, self.joint_indices
-        n = len(idx)
-        p.setGravity(0, 0, -s.gravity, physicsClientId=cid)
-        kp, kv = [s.position_gain] * n, [s.velocity_gain] * n
-        track = _Tracking()
-
-        def follow(k_time: float, q_cmd: np.ndarray) -> bool:
-            """One simulated step's bookkeeping; whether execution must stop."""
-            q_sim = self.configuration()
-            track.tracking = max(track.tracking, float(np.max(np.abs(q_sim - q_cmd))))
-            stray = float(np.max(np.linalg.norm(self._key_points(q_sim) - self._key_points(q_cmd), axis=1)))
-            track.tracking_m = max(track.tracking_m, stray)
-            track.object_distance = min(track.object_distance, self.object_distance())
-            found = self.contacts(k_time)
-            if found:
-                track.contacts.extend(found)
-                return s.stop_on_contact
-            if s.tracking_margin > 0 and stray > s.tracking_margin:
-                track.left_at = k_time
-                return True
-            return False
-
-        try:
-            self.set_configuration(q[0], qd[0])
-            for k in range(1, len(t)):
-                p.setJointMotorControlArray(body, idx, p.POSITION_CONTROL, targetPositions=list(q[k]),
-                                            targetVelocities=list(qd[k]), forces=self.max_forces,
-                                            positionGains=kp, velocityGains=kv, physicsClientId=cid)
-                p.stepSimulation(physicsClientId=cid)
-                self._sync_housing()
-                track.sim_time += s.time_step
-                if follow(float(t[k]), q[k]):
-                    return track
-            # hold the goal until the joints settle within tolerance (or settle_time runs out)
-            zeros = [0.0] * n
-            for _ in range(int(round(s.settle_time / s.time_step))):
-                if np.max(np.abs(self.configuration() - q_goal)) < 0.1 * s.goal_tolerance:
-                    break
-                p.setJointMotorControlArray(body, idx, p.POSITION_CONTROL, targetPositions=list(q_goal),
-                                            targetVelocities=zeros, forces=self.max_forces,
-                                            positionGains=kp, velocityGains=kv, physicsClientId=cid)
-                p.stepSimulation(physicsClientId=cid)
-                self._sync_housing()
-                track.sim_time += s.time_step
-                if follow(float(t[-1]) + track.sim_time, q_goal):
-                    break
-            return track
-        finally:
-            p.setGravity(0, 0, 0, physicsClientId=cid)
-            p.setJointMotorControlArray(body, idx, p.VELOCITY_CONTROL, forces=[0.0] * n, physicsClientId=cid)
-            self.set_configuration(self.configuration())
 
     # --------------------------------------------------------------- lifetime
     def close(self) -> None:
