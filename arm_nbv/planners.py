@@ -46,15 +46,13 @@ import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 from typing import Literal
 
 import numpy as np
 
-from . import config as config_io
 from .camera import Intrinsics
 from .errors import ArmNbvError
-from .presets import preset_names, preset_path
+from .presets import known_presets, load_preset
 from .scorer import Ranking, UtilityRenderer, rank_by_utility
 
 log = logging.getLogger(__name__)
@@ -217,24 +215,14 @@ class PlannerConfig:
 
 def known_planners() -> list[str]:
     """Names of the planner presets shipped in ``planners/`` (motion settings excluded)."""
-    return [n for n in preset_names("planners") if n != "motion"]
+    return known_presets("planner")
 
 
 def load_planner_config(name_or_path: str | os.PathLike, **overrides) -> PlannerConfig:
     """Read a planner preset by name (``uncertainty``) or path; ``overrides`` replace keys
     (``budget=4``) and are checked like the file's own."""
-    path = Path(name_or_path)
-    if path.suffix not in (".yaml", ".yml"):
-        if str(name_or_path) == "motion":
-            from .errors import UnknownNameError
-
-            raise UnknownNameError("planner", "motion", known_planners(), "'motion' holds the motion-planning settings")
-        path = preset_path("planners", str(name_or_path), "planner")
-    data = config_io.load_yaml(path)
-    data.setdefault("name", path.stem)
-    data.update({k: v for k, v in overrides.items() if v is not None})
-    data["source"] = str(path)
-    return config_io.from_dict(PlannerConfig, data, source=str(path))
+    given = {k: v for k, v in overrides.items() if v is not None}
+    return load_preset(PlannerConfig, "planner", name_or_path, given, name_key="name")
 
 
 @dataclass

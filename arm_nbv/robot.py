@@ -16,15 +16,13 @@ from __future__ import annotations
 import logging
 import os
 from dataclasses import dataclass, field
-from functools import cached_property
 from pathlib import Path
 
 import numpy as np
 
-from . import config as config_io
-from .errors import AssetError, ConfigError, UnknownNameError
+from .errors import AssetError, ConfigError
 from .geometry import Box, Mesh, Obstacle, Pose
-from .presets import preset_names, preset_path
+from .presets import known_presets, load_preset
 
 log = logging.getLogger(__name__)
 
@@ -74,18 +72,13 @@ class RobotConfig:
 
 def known_robots() -> list[str]:
     """Names of the robot presets shipped in ``robots/``."""
-    return preset_names("robots")
+    return known_presets("robot")
 
 
 def load_robot_config(name_or_path: str | os.PathLike) -> RobotConfig:
     """Read a robot preset by name (``ur5``) or by path to a YAML file."""
-    path = Path(name_or_path)
-    if path.suffix not in (".yaml", ".yml"):
-        path = preset_path("robots", str(name_or_path), "robot")
-    data = config_io.load_yaml(path)
-    data.setdefault("name", path.stem)
-    cfg = config_io.from_dict(RobotConfig, data, source=str(path))
-    return _validate(cfg, str(path))
+    cfg = load_preset(RobotConfig, "robot", name_or_path, name_key="name")
+    return _validate(cfg, cfg.source)
 
 
 def _validate(cfg: RobotConfig, source: str) -> RobotConfig:

@@ -9,7 +9,7 @@ import yaml
 from arm_nbv import config as config_io
 from arm_nbv.errors import ArmNbvError, ConfigError, UnknownNameError
 from arm_nbv.geometry import Pose
-from arm_nbv.presets import preset_dir, preset_names, preset_path
+from arm_nbv.presets import KINDS, known_presets, load_preset, preset_dir, preset_names, preset_path, resolve_preset
 from arm_nbv.robot import known_robots, load_robot_config
 
 
@@ -155,3 +155,31 @@ def test_a_model_with_continuous_joints_is_refused_by_name(tmp_path):
     with pytest.raises(ConfigError, match="continuous") as info:
         Robot(load_robot_config(path))
     assert info.value.key == "loader" and "kinova.yaml" in str(info.value)
+
+
+def test_one_loader_resolves_every_kind_of_preset(tmp_path):
+    from arm_nbv.motion import MotionSettings
+    from arm_nbv.planners import PlannerConfig
+    from arm_nbv.scene import CameraConfig
+
+    assert set(KINDS) == {"planner", "motion settings", "robot", "object", "camera", "execution"}
+    assert resolve_preset("camera") == preset_dir("sim") / "camera.yaml"
+    assert resolve_preset("object", "mug") == preset_dir("sim") / "objects" / "mug.yaml"
+    assert "motion" not in known_presets("planner") and "uncertainty" in known_presets("planner")
+    assert known_presets("camera") == ["camera"] and known_presets("object")[-1] == "random:000–random:999"
+    with pytest.raises(UnknownNameError, match="'motion' holds the motion-planning settings"):
+        resolve_preset("planner", "motion")
+    with pytest.raises(UnknownNameError, match="unknown camera 'world'; known cameras: camera"):
+        resolve_preset("camera", "world")  # a file of the folder, but not a camera
+    with pytest.raises(UnknownNameError, match="unknown object 'random'"):
+        resolve_preset("object", "random")  # the template
+    with pytest.raises(ValueError, match="preset kind"):
+        resolve_preset("sofa", "x")
+    cfg = load_preset(PlannerConfig, "planner", "uncertainty", {"budget": 3}, name_key="name")
+    assert (cfg.name, cfg.budget, cfg.source) == ("uncertainty", 3, str(preset_dir("planners") / "uncertainty.yaml"))
+    assert load_preset(MotionSettings, "motion settings").source.endswith("motion.yaml")
+    path = tmp_path / "cam.yaml"
+    path.write_text("fov_deg: 40.0\nfovy: 3\n")
+    with pytest.raises(ConfigError) as info:
+        load_preset(CameraConfig, "camera", path)
+    assert info.value.key == "fovy" and str(path) in str(info.value)

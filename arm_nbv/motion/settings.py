@@ -5,14 +5,12 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Literal
 
 import numpy as np
 
-from .. import config as config_io
 from ..errors import ArmNbvError, ConfigError
-from ..presets import preset_path
+from ..presets import load_preset
 
 
 PLANNERS = ("rrt_connect", "rrt", "rrt_star", "bit_star", "prm")
@@ -90,13 +88,7 @@ class MotionSettings:
 def load_motion_settings(path_or_name: str | os.PathLike = "motion", **overrides) -> MotionSettings:
     """Read motion settings by preset name (``motion``) or path; ``overrides`` replace keys
     (``time_limit=0.2``) and are checked like the file's own."""
-    path = Path(path_or_name)
-    if path.suffix not in (".yaml", ".yml"):
-        path = preset_path("planners", str(path_or_name), "motion settings")
-    data = config_io.load_yaml(path)
-    data.update(overrides)
-    data["source"] = str(path)
-    return config_io.from_dict(MotionSettings, data, source=str(path))
+    return load_preset(MotionSettings, "motion settings", path_or_name, overrides)
 
 
 class MotionInputError(ArmNbvError, ValueError):
