@@ -23,6 +23,7 @@ import numpy as np
 from .errors import AssetError, ConfigError
 from .geometry import Box, Mesh, Obstacle, Pose
 from .presets import known_presets, load_preset
+from .validation import LIMIT_TOL, check_q
 
 log = logging.getLogger(__name__)
 
@@ -173,7 +174,7 @@ class Robot:
         self.home = np.array(config.home, float)
         if np.any(self.lower > self.upper):
             raise ConfigError(config.source, "lower_limits", "a lower position limit exceeds its upper limit")
-        if np.any(self.home < self.lower - 1e-9) or np.any(self.home > self.upper + 1e-9):
+        if np.any(self.home < self.lower - LIMIT_TOL) or np.any(self.home > self.upper + LIMIT_TOL):
             raise ConfigError(config.source, "home", f"home {list(self.home)} lies outside the position limits")
         self.base_to_world = config.base_pose.matrix
         self.world_to_base = np.linalg.inv(self.base_to_world)
@@ -240,11 +241,7 @@ class Robot:
 
     # -------------------------------------------------------------- kinematics
     def _q(self, q) -> np.ndarray:
-        q = np.asarray(q, float)
-        if q.shape != (self.nq,):
-            raise ValueError(f"a configuration of {self.config.name} has {self.nq} joint values "
-                             f"({', '.join(self.joint_names)}), got shape {q.shape}")
-        return q
+        return check_q("q", q, self)
 
     def camera_pose(self, q: np.ndarray) -> np.ndarray:
         """``camera_to_world`` (4×4, OpenCV axes) at configuration ``q`` [rad]."""
@@ -283,7 +280,7 @@ class Robot:
         R = self.base_to_world[:3, :3]
         return np.vstack([R @ J[:3], R @ J[3:]])
 
-    def within_limits(self, q: np.ndarray, tol: float = 1e-9) -> bool:
+    def within_limits(self, q: np.ndarray, tol: float = LIMIT_TOL) -> bool:
         q = np.asarray(q, float)
         return bool(np.all(q >= self.lower - tol) and np.all(q <= self.upper + tol))
 

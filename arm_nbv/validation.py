@@ -1,8 +1,16 @@
-"""Checks of what users hand to arm-nbv: scorer arguments, command-line values, obstacles.
+"""Checks of what users hand to arm-nbv: poses, joint vectors, scorer arguments,
+command-line values, obstacles.
 
 Every check raises :class:`~arm_nbv.errors.InputError` naming the argument and, where the
-mistake can be recognised, what would be right. Camera poses get the most care, because
-a pose in another convention is still a valid-looking 4×4 matrix:
+mistake can be recognised, what would be right; a module with its own input error (the
+motion verbs' ``MotionInputError``, the simulator's ``SimInputError``) passes it as
+``error``, a subclass of ``InputError``. Each check has one tolerance, here:
+:data:`ROTATION_TOL` for a rotation block, :data:`LIMIT_TOL` for a joint limit.
+
+Joint vectors (:func:`check_q`, :func:`check_joint_vector`) have the robot's number of
+joints and are finite; :func:`limit_violation` says which joint is outside its limits.
+Camera poses get the most care, because a pose in another convention is still a
+valid-looking 4×4 matrix:
 
 * **Rigid.** The rotation block is orthonormal with determinant +1 (a determinant of −1
   is a mirrored frame) and the last row is ``[0, 0, 0, 1]`` (a last *column* of
@@ -30,11 +38,14 @@ from pathlib import Path
 
 import numpy as np
 
+from .camera import as_intrinsics
 from .errors import InputError
+from .geometry import Box, Mesh
 
-__all__ = ["PLAUSIBLE_REACH_FACTOR", "MAX_OFF_AXIS_DEG", "OPENGL_TO_OPENCV", "check_images", "check_poses",
-           "check_poses_look_at", "check_obstacles", "check_q", "check_seed", "check_positive_int",
-           "check_checkpoint_file", "check_intrinsics", "check_scene", "check_score_inputs", "robot_reach"]
+__all__ = ["PLAUSIBLE_REACH_FACTOR", "MAX_OFF_AXIS_DEG", "OPENGL_TO_OPENCV", "ROTATION_TOL", "LIMIT_TOL",
+           "check_images", "check_pose_array", "check_poses", "check_poses_look_at", "check_obstacles", "check_q",
+           "check_joint_vector", "limit_violation", "check_seed", "check_positive_int", "check_checkpoint_file",
+           "check_intrinsics", "check_scene", "check_score_inputs", "robot_reach"]
 
 PLAUSIBLE_REACH_FACTOR = 10.0
 """A camera farther than this many robot reaches from the base is taken for a unit error."""
@@ -42,7 +53,11 @@ MAX_OFF_AXIS_DEG = 60.0
 """Largest angle [deg] between a camera's optical axis and the direction to the scene centre."""
 OPENGL_TO_OPENCV = np.diag([1.0, -1.0, -1.0, 1.0])
 """``camera_to_world_opencv = camera_to_world_opengl @ OPENGL_TO_OPENCV`` (its own inverse)."""
-_ROTATION_TOL = 1e-4
+ROTATION_TOL = 1e-4
+"""Largest entry of ``|RᵀR − I|`` of a rotation block taken as orthonormal."""
+LIMIT_TOL = 1e-9
+"""[rad] How far past a joint limit a value still counts as within it (rounding)."""
+_LAST_ROW_TOL = 1e-9
 
 
 # ------------------------------------------------------------------- images
@@ -89,27 +104,35 @@ def robot_reach(robot) -> float:
     return total + float(np.linalg.norm(model.frames[robot.camera_frame_id].placement.translation))
 
 
-def _as_pose_array(argument: str, poses) -> np.ndarray:
+def check_pose_array(argument: str, poses, error: type[InputError] = InputError) -> np.ndarray:
+    """``(N, 4, 4)`` finite, proper rigid transforms (a single 4×4 is taken as N = 1; an
+    empty ``(0, …)`` array as none)."""
     try:
         a = np.asarray(poses, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise InputError(argument, f"expected (N, 4, 4) camera_to_world matrices ({exc})") from None
+        raise error(argument, f"expected camera_to_world matrices of shape (N, 4, 4) ({exc})") from None
+    if a.ndim == 3 and a.shape[0] == 0:
+        return a.reshape(0, 4, 4)
     if a.shape == (4, 4):
         a = a[None]
     if a.ndim != 3 or a.shape[1:] != (4, 4):
-        raise InputError(argument, f"expected (N, 4, 4) camera_to_world matrices, got shape {a.shape}")
+        raise error(argument, f"expected camera_to_world matrices of shape (N, 4, 4), got shape {a.shape}")
+    finite = np.isfinite(a).all(axis=(1, 2))
+    if not finite.all():
+        raise error(argument, f"matrix {int(np.argmin(finite))} contains NaN or infinite values")
+    R = a[:, :3, :3]
+    bad = (np.abs(a[:, 3] - [0.0, 0.0, 0.0, 1.0]).max(axis=1) > _LAST_ROW_TOL) \
+        | (np.abs(np.swapaxes(R, 1, 2) @ R - np.eye(3)).max(axis=(1, 2)) > ROTATION_TOL) \
+        | (np.linalg.det(R) < 0)
+    for i in np.flatnonzero(bad)[:1]:
+        _check_rigid(argument, int(i), a[i], error)
     return a
 
 
 def check_poses(argument: str, poses, robot=None) -> np.ndarray:
-    """``(N, 4, 4)`` proper rigid transforms (a single 4×4 is taken as N = 1); with
-    ``robot``, translations in metres within a plausible distance of its base."""
-    a = _as_pose_array(argument, poses)
-    if not np.all(np.isfinite(a)):
-        bad = int(np.argmax(~np.isfinite(a).all(axis=(1, 2))))
-        raise InputError(argument, f"matrix {bad} contains NaN or infinite values")
-    for i, T in enumerate(a):
-        _check_rigid(argument, i, T)
+    """``(N, 4, 4)`` proper rigid transforms (:func:`check_pose_array`); with ``robot``,
+    translations in metres within a plausible distance of its base."""
+    a = check_pose_array(argument, poses)
     if robot is not None and len(a):
         base = np.asarray(robot.base_to_world, float)[:3, 3]
         reach = robot_reach(robot)
@@ -124,25 +147,25 @@ def check_poses(argument: str, poses, robot=None) -> np.ndarray:
     return a
 
 
-def _check_rigid(argument: str, i: int, T: np.ndarray) -> None:
+def _check_rigid(argument: str, i: int, T: np.ndarray, error: type[InputError] = InputError) -> None:
     R = T[:3, :3]
-    if np.abs(T[3] - [0.0, 0.0, 0.0, 1.0]).max() > 1e-9:
-        transposed = np.abs(T[:, 3] - [0.0, 0.0, 0.0, 1.0]).max() <= 1e-9
-        raise InputError(argument, f"matrix {i} is not a rigid transform: its last row is {T[3].tolist()}, not "
-                         "[0, 0, 0, 1]" + ("; it looks transposed: pass T.T (row-major 4×4, translation in the "
-                                           "last column)" if transposed else ""))
+    if np.abs(T[3] - [0.0, 0.0, 0.0, 1.0]).max() > _LAST_ROW_TOL:
+        transposed = np.abs(T[:, 3] - [0.0, 0.0, 0.0, 1.0]).max() <= _LAST_ROW_TOL
+        raise error(argument, f"matrix {i} is not a rigid transform: its last row is {T[3].tolist()}, not "
+                    "[0, 0, 0, 1]" + ("; it looks transposed: pass T.T (row-major 4×4, translation in the "
+                                      "last column)" if transposed else ""))
     gram = R.T @ R
     err = float(np.abs(gram - np.eye(3)).max())
-    if err > _ROTATION_TOL:
+    if err > ROTATION_TOL:
         scale = np.sqrt(np.clip(np.diag(gram), 0.0, None))
         hint = ""
-        if np.all(scale > 0) and np.abs(gram / np.outer(scale, scale) - np.eye(3)).max() <= _ROTATION_TOL:
+        if np.all(scale > 0) and np.abs(gram / np.outer(scale, scale) - np.eye(3)).max() <= ROTATION_TOL:
             hint = f"; its columns are orthogonal but scaled by {np.round(scale, 6).tolist()}: remove the scale"
-        raise InputError(argument, f"matrix {i} is not a rigid transform: its rotation block is not orthonormal "
-                         f"(|RᵀR − I| = {err:.2g}){hint}")
+        raise error(argument, f"matrix {i} is not a rigid transform: its rotation block is not orthonormal "
+                    f"(|RᵀR − I| = {err:.2g}){hint}")
     if np.linalg.det(R) < 0:
-        raise InputError(argument, f"matrix {i} is a reflection (its rotation block has determinant −1): a "
-                         "left-handed camera frame; flip one axis to make it a rotation")
+        raise error(argument, f"matrix {i} is a reflection (its rotation block has determinant −1): a "
+                    "left-handed camera frame; flip one axis to make it a rotation")
 
 
 def _off_axis_deg(poses: np.ndarray, center: np.ndarray) -> np.ndarray:
@@ -205,8 +228,6 @@ def _check_axes_meet_in_front(argument: str, poses: np.ndarray) -> None:
 # ---------------------------------------------------------------- obstacles
 def check_obstacles(obstacles, argument: str = "obstacles") -> tuple:
     """A tuple of :class:`arm_nbv.geometry.Box` / ``Mesh`` values."""
-    from .geometry import Box, Mesh
-
     if obstacles is None:
         return ()
     if isinstance(obstacles, (Box, Mesh)):
@@ -228,20 +249,39 @@ def check_obstacles(obstacles, argument: str = "obstacles") -> tuple:
     return out
 
 
-# --------------------------------------------------------------- scalars
-def check_q(argument: str, q, robot) -> np.ndarray:
-    """``(nq,)`` finite joint values [rad] of ``robot``."""
+# ------------------------------------------------------------ joint vectors
+def check_joint_vector(argument: str, q, n: int, names=(), error: type[InputError] = InputError) -> np.ndarray:
+    """``(n,)`` finite joint values [rad] (any shape of ``n`` values is flattened);
+    ``names`` (the joints') go into the error."""
+    named = f" ({', '.join(names)})" if len(names) else ""
     try:
         a = np.asarray(q, dtype=float).reshape(-1)
     except (TypeError, ValueError):
-        a = None
-    if a is None or a.shape != (robot.nq,) or not np.all(np.isfinite(a)):
-        shape = "?" if a is None else a.shape
-        raise InputError(argument, f"expected {robot.nq} finite joint values [rad] "
-                         f"({', '.join(robot.joint_names)}), got shape {shape}")
+        raise error(argument, f"expected {n} joint values [rad]{named}, got {q!r}") from None
+    if a.shape != (n,):
+        raise error(argument, f"expected {n} joint values [rad]{named}, got {a.size} (shape {np.shape(q)})")
+    if not np.all(np.isfinite(a)):
+        raise error(argument, f"the {n} joint values must be finite, got {a.tolist()}")
     return a
 
 
+def check_q(argument: str, q, robot, error: type[InputError] = InputError) -> np.ndarray:
+    """``(nq,)`` finite joint values [rad] of ``robot``."""
+    return check_joint_vector(argument, q, robot.nq, robot.joint_names, error)
+
+
+def limit_violation(robot, q: np.ndarray, tol: float = LIMIT_TOL) -> str:
+    """``''`` when ``q`` [rad] is within ``robot``'s position limits, else which joint is
+    out and by how much."""
+    for i, name in enumerate(robot.joint_names):
+        if q[i] < robot.lower[i] - tol:
+            return f"{name} = {q[i]:.4f} rad is below its lower limit {robot.lower[i]:.4f} rad"
+        if q[i] > robot.upper[i] + tol:
+            return f"{name} = {q[i]:.4f} rad is above its upper limit {robot.upper[i]:.4f} rad"
+    return ""
+
+
+# --------------------------------------------------------------- scalars
 def check_seed(seed, argument: str = "--seed") -> int:
     """A seed numpy's ``SeedSequence`` takes: an integer ≥ 0."""
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
@@ -285,8 +325,6 @@ def check_checkpoint_file(path, argument: str = "--model") -> Path:
 def check_intrinsics(intrinsics, width: int, height: int, argument: str = "intrinsics"):
     """An :class:`arm_nbv.camera.Intrinsics`, or a 3×3 camera matrix ``K`` [px] of the
     ``width`` × ``height`` images (:func:`arm_nbv.camera.as_intrinsics`)."""
-    from .camera import as_intrinsics
-
     try:
         return as_intrinsics(intrinsics, width, height)
     except TypeError:

@@ -256,7 +256,7 @@ def test_third_person_image_shows_arm_and_object(ur5_world):
 
 def test_world_input_errors(ur5):
     with World(ur5, "duck") as w:
-        with pytest.raises(SimError, match="6 values"):
+        with pytest.raises(SimError, match="6 joint values"):
             w.set_configuration(np.zeros(5))
         with pytest.raises(SimError, match="mode"):
             w.execute(None, mode="teleport")

@@ -106,11 +106,11 @@ def check(trajectory: Trajectory, robot, obstacles=(), dt: float = SIM_DT,
     """
     settings = settings or load_motion_settings()
     if not isinstance(trajectory, Trajectory):
-        raise MotionInputError(f"check needs a motion.Trajectory, got {type(trajectory).__name__}")
+        raise MotionInputError("trajectory", f"check needs a motion.Trajectory, got {type(trajectory).__name__}")
     if trajectory.nq != robot.nq:
-        raise MotionInputError(f"trajectory has {trajectory.nq} joints, {robot!r} has {robot.nq}")
+        raise MotionInputError("trajectory", f"trajectory has {trajectory.nq} joints, {robot!r} has {robot.nq}")
     if not dt > 0:
-        raise MotionInputError(f"dt must be positive [s], got {dt}")
+        raise MotionInputError("dt", f"must be positive [s], got {dt}")
     dt = min(dt, SIM_DT)
     names = robot.joint_names
     failures: list[CheckFailure] = []

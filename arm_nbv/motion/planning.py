@@ -11,7 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ConfigError
-from .settings import PLANNERS, MotionSettings, _as_configuration, _limit_violation, _limits, load_motion_settings
+from ..validation import check_q, limit_violation
+from .settings import PLANNERS, MotionInputError, MotionSettings, _limits, load_motion_settings
 from .sweep import _EdgeValidator
 from .timing import _estimated_duration
 
@@ -146,15 +147,15 @@ def plan(robot, q_start, q_goal, obstacles=(), settings: MotionSettings | None =
             they reached when the time limit ran out.
     """
     settings = settings or load_motion_settings()
-    q_start = _as_configuration(robot, q_start, "q_start")
-    q_goal = _as_configuration(robot, q_goal, "q_goal")
+    q_start = check_q("q_start", q_start, robot, MotionInputError)
+    q_goal = check_q("q_goal", q_goal, robot, MotionInputError)
     rng = rng if rng is not None else np.random.default_rng(settings.seed)
     empty = np.zeros((0, robot.nq))
     t0 = time.perf_counter()
     edge = _EdgeValidator(robot, obstacles, settings.collision_resolution)
 
     for status, name, q in ((PlanStatus.START_INVALID, "start", q_start), (PlanStatus.GOAL_INVALID, "goal", q_goal)):
-        why = _limit_violation(robot, q)
+        why = limit_violation(robot, q)
         if not why and not edge.state_free(q):
             hit = edge.report(q)
             pair = " and ".join(hit.pair) if hit.pair else "two bodies"

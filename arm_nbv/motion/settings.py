@@ -1,5 +1,6 @@
-"""Motion settings (``planners/motion.yaml``), the checks every motion verb makes of its
-inputs, and the limits a trajectory is timed with."""
+"""Motion settings (``planners/motion.yaml``), the error every motion verb raises for a
+malformed input (its checks are :mod:`arm_nbv.validation`'s), and the limits a trajectory
+is timed with."""
 
 from __future__ import annotations
 
@@ -7,9 +8,7 @@ import os
 from dataclasses import dataclass
 from typing import Literal
 
-import numpy as np
-
-from ..errors import ArmNbvError, ConfigError
+from ..errors import ConfigError, InputError
 from ..presets import load_preset
 
 
@@ -91,32 +90,9 @@ def load_motion_settings(path_or_name: str | os.PathLike = "motion", **overrides
     return load_preset(MotionSettings, "motion settings", path_or_name, overrides)
 
 
-class MotionInputError(ArmNbvError, ValueError):
+class MotionInputError(InputError):
     """A configuration, path or trajectory handed to :mod:`arm_nbv.motion` is malformed
-    (wrong shape, not finite, for another robot)."""
-
-
-def _as_configuration(robot, q, name: str) -> np.ndarray:
-    try:
-        arr = np.asarray(q, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise MotionInputError(f"{name} must be {robot.nq} joint values [rad], got {q!r}") from None
-    if arr.shape != (robot.nq,):
-        raise MotionInputError(f"{name} must have {robot.nq} joint values ({', '.join(robot.joint_names)}), "
-                               f"got {arr.size}")
-    if not np.all(np.isfinite(arr)):
-        raise MotionInputError(f"{name} must be finite, got {list(arr)}")
-    return arr
-
-
-def _limit_violation(robot, q: np.ndarray, tol: float = 1e-9) -> str:
-    """'' when ``q`` is within the position limits, else which joint is out and by how much."""
-    for i, name in enumerate(robot.joint_names):
-        if q[i] < robot.lower[i] - tol:
-            return f"{name} = {q[i]:.4f} rad is below its lower limit {robot.lower[i]:.4f} rad"
-        if q[i] > robot.upper[i] + tol:
-            return f"{name} = {q[i]:.4f} rad is above its upper limit {robot.upper[i]:.4f} rad"
-    return ""
+    (wrong shape, not finite, for another robot); ``argument`` names it."""
 
 
 def _limits(robot, settings: MotionSettings):

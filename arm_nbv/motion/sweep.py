@@ -33,7 +33,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .settings import MotionInputError, _as_configuration
+from ..validation import check_q
+from .settings import MotionInputError
 
 if TYPE_CHECKING:
     from .trajectory import Trajectory
@@ -64,11 +65,11 @@ def _levers(robot) -> _Levers:
         return cached
     model = robot.model
     if model.nq != model.nv:
-        raise MotionInputError(f"{robot!r} has joints with nq != nv (continuous or free joints); "
+        raise MotionInputError("robot", f"{robot!r} has joints with nq != nv (continuous or free joints); "
                                "joint-space planning supports revolute and prismatic joints only")
     for j in range(1, model.njoints):
         if model.joints[j].nq not in (0, 1):
-            raise MotionInputError(f"joint '{model.names[j]}' has {model.joints[j].nq} coordinates; "
+            raise MotionInputError("robot", f"joint '{model.names[j]}' has {model.joints[j].nq} coordinates; "
                                    "only one-coordinate joints are supported")
     geoms = robot.geom_model.geometryObjects
     levers = np.zeros((robot.n_robot_geoms, robot.nq))
@@ -350,8 +351,8 @@ def first_collision_on_segment(robot, q_a, q_b, obstacles=(), resolution: float 
     resolution of the module docstring, or None when the whole line is free. ``q_a``
     itself is not checked.
     """
-    q_a = _as_configuration(robot, q_a, "q_a")
-    q_b = _as_configuration(robot, q_b, "q_b")
+    q_a = check_q("q_a", q_a, robot, MotionInputError)
+    q_b = check_q("q_b", q_b, robot, MotionInputError)
     return _EdgeValidator(robot, obstacles, resolution).first_collision(q_a, q_b)
 
 

@@ -63,8 +63,8 @@ class Trajectory:
         self.nq = len(self._starts)
         for s, c in zip(self._starts, self._coefficients):
             if s.ndim != 1 or c.shape != (len(s), 4) or len(s) == 0 or s[0] != 0.0 or np.any(np.diff(s) < 0):
-                raise MotionInputError("trajectory pieces are malformed: per joint, start times must begin at 0 "
-                                       "and increase, with one (p, v, a, j) row each")
+                raise MotionInputError("pieces", "trajectory pieces are malformed: per joint, start times must "
+                                       "begin at 0 and increase, with one (p, v, a, j) row each")
 
     # ------------------------------------------------------------------ evaluation
     @property
@@ -115,7 +115,7 @@ class Trajectory:
         last sample is the end configuration at rest.
         """
         if not dt > 0:
-            raise MotionInputError(f"dt must be positive [s], got {dt}")
+            raise MotionInputError("dt", f"must be positive [s], got {dt}")
         k = int(math.ceil(self.duration / dt - 1e-9))
         t = np.arange(k + 1) * dt
         return (t, *self.sample(t))
@@ -213,16 +213,17 @@ _TRAJECTORY_KEYS = ("piece_joint", "piece_start", "piece_coefficients", "duratio
 def _as_path(path, robot) -> np.ndarray:
     if isinstance(path, PlanResult):
         if not path.ok:
-            raise MotionInputError(f"cannot time a failed plan ({path.status.value}: {path.message})")
+            raise MotionInputError("path", f"cannot time a failed plan ({path.status.value}: {path.message})")
         path = path.path
     try:
         w = np.asarray(path, float)
     except (TypeError, ValueError):
-        raise MotionInputError(f"a path must be an (M, {robot.nq}) array of waypoints [rad]") from None
+        raise MotionInputError("path", f"a path must be an (M, {robot.nq}) array of waypoints [rad]") from None
     if w.ndim != 2 or w.shape[1] != robot.nq or len(w) < 1:
-        raise MotionInputError(f"a path must be an (M, {robot.nq}) array of waypoints [rad], got shape {w.shape}")
+        raise MotionInputError("path", f"a path must be an (M, {robot.nq}) array of waypoints [rad], got shape "
+                               f"{w.shape}")
     if not np.all(np.isfinite(w)):
-        raise MotionInputError("a path must be finite")
+        raise MotionInputError("path", "a path must be finite")
     keep = [0] + [k for k in range(1, len(w)) if np.max(np.abs(w[k] - w[k - 1])) > 1e-12]
     if keep[-1] != len(w) - 1:  # the last waypoint (the goal) is kept exactly
         keep[-1] = len(w) - 1
@@ -277,8 +278,8 @@ def time_parametrize(path, robot, settings: MotionSettings | None = None, obstac
             seg = _ruckig_segment(w[k], v[k], w[k + 1], v[k + 1], vmax, amax, jmax)
             if seg is None:
                 if not np.any(v[k]) and not np.any(v[k + 1]):
-                    raise MotionInputError(f"Ruckig found no rest-to-rest motion from waypoint {k} to {k + 1} "
-                                           f"(limits {list(vmax)}, {list(amax)}, {list(jmax)})")
+                    raise MotionInputError("path", f"Ruckig found no rest-to-rest motion from waypoint {k} to "
+                                           f"{k + 1} (limits {list(vmax)}, {list(amax)}, {list(jmax)})")
                 for end in (k, k + 1):  # Ruckig refused the blend: stop there
                     if np.any(v[end]):
                         v[end] = 0.0

@@ -30,7 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..robot import CollisionResult, Robot
-from .ik import _CONTINUE_ERROR, Reason, ReachOptions, _check_poses, _check_q, _Solver
+from ..validation import check_pose_array, check_q
+from .ik import _CONTINUE_ERROR, Reason, ReachOptions, _Solver
 from .kinematics import _kinematics
 
 log = logging.getLogger(__name__)
@@ -140,8 +141,8 @@ def filter(
     """
     options = options or ReachOptions()
     rng = rng if rng is not None else np.random.default_rng(0)
-    poses = _check_poses(candidate_poses)
-    q_now = _check_q(robot, q_now, "q_now")
+    poses = check_pose_array("candidate_poses", candidate_poses)
+    q_now = check_q("q_now", q_now, robot)
     checker = robot.collision_checker(tuple(obstacles))
     solver = _Solver(robot, _kinematics(robot), options)
     N, nq = len(poses), robot.nq

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..robot import CollisionChecker, Robot
+from ..validation import check_pose_array, check_q
 from .kinematics import BatchKinematics, _kinematics
 
 
@@ -298,29 +299,6 @@ class _Solver:
         return q, e_p_n, e_o_n
 
 
-def _check_poses(poses: np.ndarray) -> np.ndarray:
-    poses = np.asarray(poses, float)
-    if poses.ndim == 3 and poses.shape[0] == 0:
-        return poses.reshape(0, 4, 4)
-    if poses.ndim == 2:
-        poses = poses[None]
-    if poses.ndim != 3 or poses.shape[1:] != (4, 4):
-        raise ValueError(f"candidate poses must have shape (N, 4, 4), got {poses.shape}")
-    if not np.all(np.isfinite(poses)):
-        raise ValueError("candidate poses contain NaN or infinite values")
-    R = poses[:, :3, :3]
-    if np.max(np.abs(R @ np.swapaxes(R, -1, -2) - np.eye(3)), initial=0.0) > 1e-6:
-        raise ValueError("candidate poses must be rigid transforms (orthonormal rotation blocks)")
-    return poses
-
-
-def _check_q(robot: Robot, q: np.ndarray, name: str) -> np.ndarray:
-    q = np.asarray(q, float).reshape(-1)
-    if q.shape != (robot.nq,):
-        raise ValueError(f"{name} must have {robot.nq} joint values ({', '.join(robot.joint_names)}), got {q.shape[0]}")
-    return q
-
-
 def solve_ik(
     robot: Robot,
     camera_to_world: np.ndarray,
@@ -349,8 +327,8 @@ def solve_ik(
     """
     options = options or ReachOptions()
     rng = rng if rng is not None else np.random.default_rng(0)
-    target = _check_poses(camera_to_world)[0]
-    q_init = _check_q(robot, q_init, "q_init")
+    target = check_pose_array("camera_to_world", camera_to_world)[0]
+    q_init = check_q("q_init", q_init, robot)
     solver = _Solver(robot, _kinematics(robot), options)
     checker: CollisionChecker | None = robot.collision_checker(tuple(obstacles)) if obstacles is not None else None
     T = robot.world_to_base @ target

@@ -12,9 +12,9 @@ from __future__ import annotations
 import os
 import sys
 
-from ..errors import ArmNbvError
+from ..errors import ArmNbvError, InputError
 
-__all__ = ["import_pybullet_quietly", "SimError", "World", "Capture", "ExecutionResult", "ExecutionStatus", "Contact",
+__all__ = ["import_pybullet_quietly", "SimError", "SimInputError", "World", "Capture", "ExecutionResult", "ExecutionStatus", "Contact",
            "ExecutionSettings", "load_execution_settings", "execute", "ArmVisibility"]
 
 _LAZY = {"World": "world", "Capture": "world", "ExecutionResult": "execution", "ExecutionStatus": "execution",
@@ -26,6 +26,11 @@ _LAZY = {"World": "world", "Capture": "world", "ExecutionResult": "execution", "
 class SimError(ArmNbvError, ValueError):
     """The simulator was asked for something it cannot do (wrong configuration size,
     no display for a GUI, an unknown execution mode)."""
+
+
+class SimInputError(SimError, InputError):
+    """A value handed to the simulator is wrong (a configuration of the wrong size, an
+    unknown execution mode); ``argument`` names it."""
 
 
 def import_pybullet_quietly() -> None:

@@ -31,7 +31,7 @@ import pybullet as p
 from ..errors import TrajectoryRejected
 from ..presets import load_preset
 from ..robot import Robot
-from . import SimError
+from . import SimInputError
 
 if TYPE_CHECKING:
     from .world import World
@@ -199,11 +199,11 @@ def execute(world: "World", trajectory, mode: str = "kinematic", verify: bool = 
 
     Raises:
         TrajectoryRejected: ``verify`` and the pre-execution check failed.
-        SimError: an unknown mode, a trajectory for another robot, or one that does not
-            start where the robot is.
+        SimInputError: an unknown mode, a trajectory for another robot, or one that does
+            not start where the robot is.
     """
     if mode not in ("kinematic", "physics"):
-        raise SimError(f"execution mode must be 'kinematic' or 'physics', got '{mode}'")
+        raise SimInputError("mode", f"execution mode must be 'kinematic' or 'physics', got '{mode}'")
     s = world.settings
     if verify:
         from .. import motion
@@ -215,12 +215,13 @@ def execute(world: "World", trajectory, mode: str = "kinematic", verify: bool = 
     q = np.asarray(q, float)
     qd = np.asarray(qd, float)
     if q.ndim != 2 or q.shape[1] != world.robot.nq:
-        raise SimError(f"trajectory has {q.shape[-1]} joints, {world.robot.config.name} has {world.robot.nq}")
+        raise SimInputError("trajectory", f"trajectory has {q.shape[-1]} joints, {world.robot.config.name} has "
+                            f"{world.robot.nq}")
     q_goal = np.asarray(trajectory.q_end, float)
     offset = float(np.max(np.abs(world.configuration() - q[0])))
     if offset > s.goal_tolerance:
-        raise SimError(f"the trajectory starts {offset:.4f} rad away from the robot's configuration "
-                       f"(tolerance {s.goal_tolerance:g} rad); plan from World.configuration()")
+        raise SimInputError("trajectory", f"the trajectory starts {offset:.4f} rad away from the robot's "
+                            f"configuration (tolerance {s.goal_tolerance:g} rad); plan from World.configuration()")
     start = time.perf_counter()
     if mode == "kinematic":
         track = _execute_kinematic(world, t, q, qd)

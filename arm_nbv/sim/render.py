@@ -19,6 +19,8 @@ import numpy as np
 import pybullet as p
 
 from ..camera import Intrinsics
+from ..errors import InputError
+from ..validation import check_pose_array
 
 __all__ = ["Lighting", "LIGHTING", "render_view", "view_matrix", "projection_matrix", "linearize_depth"]
 
@@ -95,9 +97,9 @@ def render_view(client_id: int, camera_to_world: np.ndarray, intrinsics: Intrins
         rgb ``(H, W, 3)`` float32 in [0, 1]; depth ``(H, W)`` float32 [m] along the optical
         axis; seg ``(H, W)`` int32, the body id seen at each pixel (-1 for none).
     """
-    camera_to_world = np.asarray(camera_to_world, float)
-    if camera_to_world.shape != (4, 4):
-        raise ValueError(f"camera_to_world must be 4×4, got shape {camera_to_world.shape}")
+    if np.shape(camera_to_world) != (4, 4):
+        raise InputError("camera_to_world", f"expected one 4×4 matrix, got shape {np.shape(camera_to_world)}")
+    camera_to_world = check_pose_array("camera_to_world", camera_to_world)[0]
     W, H = intrinsics.width, intrinsics.height
     _, _, rgba, zbuf, seg = p.getCameraImage(
         W, H,

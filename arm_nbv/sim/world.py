@@ -28,7 +28,8 @@ from scipy.spatial.transform import Rotation
 from ..camera import Intrinsics, look_at
 from ..robot import Robot
 from ..scene import CameraConfig, Scene, load_camera_config, load_scene
-from . import SimError
+from ..validation import check_q
+from . import SimError, SimInputError
 from .execution import (Contact, ExecutionResult, ExecutionSettings, ExecutionStatus, execute,
                         load_execution_settings)
 from .objects import SceneBodies, load_into
@@ -103,7 +104,7 @@ class World:
         self.intrinsics = self.camera.intrinsics
         self.noise_std = float(self.camera.noise_std if noise_std is None else noise_std)
         if self.noise_std < 0:
-            raise SimError(f"noise_std must be >= 0, got {self.noise_std}")
+            raise SimInputError("noise_std", f"must be >= 0, got {self.noise_std}")
         self.settings = settings if settings is not None else load_execution_settings()
         self.lighting = lighting
         self._noise_rng = np.random.default_rng(seed)
@@ -217,13 +218,7 @@ class World:
 
     # ------------------------------------------------------------------- state
     def _check_q(self, q) -> np.ndarray:
-        q = np.asarray(q, dtype=float).reshape(-1)
-        if q.shape != (self.robot.nq,):
-            raise SimError(f"a configuration of {self.robot.config.name} has {self.robot.nq} values "
-                           f"({', '.join(self.robot.joint_names)}), got {q.size}")
-        if not np.all(np.isfinite(q)):
-            raise SimError(f"configuration has non-finite values: {q}")
-        return q
+        return check_q("q", q, self.robot, SimInputError)
 
     def set_configuration(self, q, qd=None) -> None:
         """Put the robot at ``q`` [rad] (and joint velocities ``qd`` [rad/s]) instantly."""

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import AssetError, ConfigError
+from ..validation import check_joint_vector
 
 log = logging.getLogger(__name__)
 
@@ -125,9 +126,7 @@ class RobotVisual:
         """``link_to_world`` ``(4, 4)`` of every link at configuration ``q`` [rad]."""
         import pinocchio as pin
 
-        q = np.asarray(q, float)
-        if q.shape != (self.nq,):
-            raise ValueError(f"expected a configuration of {self.nq} joint values, got shape {q.shape}")
+        q = check_joint_vector("q", q, self.nq)
         pin.forwardKinematics(self.model, self.data, q)
         pin.updateFramePlacements(self.model, self.data)
         return {link: self.base_to_world @ self.data.oMf[fid].homogeneous for link, fid in self.link_frame_ids.items()}
