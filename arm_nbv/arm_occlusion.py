@@ -23,8 +23,11 @@ import os
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 
+from .assets import MESH_SUFFIXES, _read, _stamp
 from .camera import Intrinsics
+from .robot import geometry_triangles
 
 __all__ = ["ArmOcclusion", "Occlusion", "drop_occluded"]
 
@@ -42,9 +45,6 @@ class Occlusion:
 
 def _arm_triangles(robot) -> list[tuple[int, np.ndarray]]:
     """Every collision geometry of the arm as triangles ``(T, 3, 3)`` in its joint's frame."""
-    from .assets import MESH_SUFFIXES, _read, _stamp
-    from .robot import geometry_triangles
-
     geom = robot.geom_model
     out = []
     for i in range(robot.n_robot_geoms):
@@ -74,8 +74,6 @@ def _arm_triangles(robot) -> list[tuple[int, np.ndarray]]:
 def _object_points(scene, spacing: float) -> np.ndarray:
     """Points ``(P, 3)`` [m] on the surface of every object part, world frame."""
     import trimesh
-
-    from .assets import _read, _stamp
 
     rng = np.random.default_rng(0)  # a fixed point set of the surface, not a random choice of the scene
     pts = []
@@ -148,8 +146,6 @@ class ArmOcclusion:
     def _camera_triangles(self, q: np.ndarray, camera_to_world: np.ndarray, g: "_Grid") -> np.ndarray:
         """The arm's triangles ``(T, 3, 3)`` in the camera frame, clipped by the near plane
         (the links whose bounding box lies beside grid ``g``'s view left out)."""
-        import pinocchio as pin
-
         pin.forwardKinematics(self.robot.model, self._data, np.asarray(q, float))
         world_to_camera = np.linalg.inv(np.asarray(camera_to_world, float)) @ self.robot.base_to_world
         tris = []

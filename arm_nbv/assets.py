@@ -32,6 +32,7 @@ import hashlib
 import logging
 import os
 import re
+import shutil
 import tempfile
 import warnings
 import xml.etree.ElementTree as ET
@@ -277,8 +278,6 @@ def _convert(path: str, meshes: tuple) -> tuple[MeshPiece, ...]:
     try:
         os.replace(tmp, folder)  # atomic: a folder is complete or absent
     except OSError:  # another process wrote it first (a non-empty folder cannot be replaced)
-        import shutil
-
         shutil.rmtree(tmp, ignore_errors=True)
     log.info("%s: %d pieces written to %s", path, len(pieces), folder)
     return tuple(_piece_from_line(folder, line) for line in done.read_text().splitlines() if line)

@@ -39,9 +39,12 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pybullet_data
+from tqdm import tqdm
 
 from .camera import Intrinsics, look_at
 from .errors import ArmNbvError, AssetError
+from .views import sample_global
 
 log = logging.getLogger(__name__)
 
@@ -94,8 +97,6 @@ def object_list(which: str) -> list[ObjectEntry]:
     """``train`` (random 000–899 + extras), ``test`` (random 900–999), ``all``, or a
     comma-separated list of indices / ``random:NNN`` names / ranges ``A-B`` (random_urdfs),
     ``extra`` (the :data:`EXTRA_TRAIN_SOURCES`) and the split names."""
-    import pybullet_data
-
     data_dir = Path(pybullet_data.getDataPath())
     train = [ObjectEntry(i, f"random:{i:03d}", f"random_{i:03d}", "train") for i in TRAIN_RANGE]
     train += [ObjectEntry(1000 + k, str(data_dir / s), "pybullet_" + Path(s).stem, "train")
@@ -130,8 +131,6 @@ def object_list(which: str) -> list[ObjectEntry]:
 
 
 def _view_poses(center: np.ndarray, hemisphere, n: int, opts: DataOptions, rng: np.random.Generator) -> np.ndarray:
-    from .views import sample_global
-
     base = sample_global(hemisphere, n, rng)
     poses = []
     for T in base:
@@ -152,7 +151,7 @@ def render_object(client_id: int, entry: ObjectEntry, folder: Path, seed: int, o
     """Render one object into ``folder`` (see the module docstring); returns its cameras.json."""
     import pybullet as p
 
-    from .scene import load_camera_config, load_scene
+    from .scene import load_camera_config, load_scene  # scipy's rotations, for the renders only
     from .sim.objects import load_into
     from .sim.render import render_view
 
@@ -205,7 +204,6 @@ def render_dataset(out: str | os.PathLike, entries: list[ObjectEntry], seed: int
                    opts: DataOptions = DataOptions(), progress: bool = True) -> list[Path]:
     """Render every entry not finished yet under ``out/<split>/<name>``; returns all folders."""
     import pybullet as p
-    from tqdm import tqdm
 
     out = Path(out)
     folders = [out / e.split / e.name for e in entries]

@@ -21,6 +21,7 @@ The file follows the convention instant-ngp and nerfstudio both read (the origin
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -50,8 +51,6 @@ def transforms_json(intrinsics: Intrinsics, frames: Sequence[dict], object_cente
             ``scale``/``offset``).
         object_radius: Its radius [m].
     """
-    import math
-
     doc: dict = {
         "camera_model": "OPENCV",
         "fl_x": float(intrinsics.fx),

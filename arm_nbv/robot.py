@@ -18,7 +18,10 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import coal
 import numpy as np
+import pinocchio as pin
+from example_robot_data.robots_loader import ROBOTS
 
 from .errors import AssetError, ConfigError
 from .geometry import Box, Mesh, Obstacle, Pose
@@ -83,8 +86,6 @@ def load_robot_config(name_or_path: str | os.PathLike) -> RobotConfig:
 
 
 def _validate(cfg: RobotConfig, source: str) -> RobotConfig:
-    from example_robot_data.robots_loader import ROBOTS
-
     if cfg.loader not in ROBOTS:
         raise ConfigError(source, "loader", f"unknown example-robot-data model '{cfg.loader}'; known: {', '.join(sorted(ROBOTS))}")
     return RobotConfig(**{**cfg.__dict__, "source": source})
@@ -117,9 +118,6 @@ class Robot:
     """
 
     def __init__(self, config: RobotConfig | str):
-        import pinocchio as pin
-        from example_robot_data.robots_loader import ROBOTS
-
         if isinstance(config, str):
             config = load_robot_config(config)
         self.config = config
@@ -183,8 +181,8 @@ class Robot:
         self.geom_model = geom
         self.camera_geom_id: int | None = None
         if config.camera_box_size is not None:
-            self._add_camera_box(pin, tool.parentJoint, tool.placement * tool_to_camera)
-        self._set_self_collision_pairs(pin)
+            self._add_camera_box(tool.parentJoint, tool.placement * tool_to_camera)
+        self._set_self_collision_pairs()
         self._checkers: dict[tuple, CollisionChecker] = {}
 
     # ------------------------------------------------------------------ set-up
@@ -206,9 +204,7 @@ class Robot:
             if key in ("acceleration_limits", "jerk_limits", "velocity_limits") and value is not None and min(value) <= 0:
                 raise ConfigError(src, key, "limits must be positive")
 
-    def _add_camera_box(self, pin, joint_id: int, joint_to_camera):
-        import coal
-
+    def _add_camera_box(self, joint_id: int, joint_to_camera):
         size = np.asarray(self.config.camera_box_size, float)
         if np.any(size <= 0):
             raise ConfigError(self.config.source, "camera_box_size", f"edge lengths must be positive [m], got {list(size)}")
@@ -217,7 +213,7 @@ class Robot:
                                  coal.Box(*size))
         self.camera_geom_id = self.geom_model.addGeometryObject(obj)
 
-    def _set_self_collision_pairs(self, pin):
+    def _set_self_collision_pairs(self):
         geom = self.geom_model
         geom.removeAllCollisionPairs()
         geom.addAllCollisionPairs()
@@ -245,15 +241,11 @@ class Robot:
 
     def camera_pose(self, q: np.ndarray) -> np.ndarray:
         """``camera_to_world`` (4×4, OpenCV axes) at configuration ``q`` [rad]."""
-        import pinocchio as pin
-
         pin.framesForwardKinematics(self.model, self.data, self._q(q))
         return self.base_to_world @ self.data.oMf[self.camera_frame_id].homogeneous
 
     def frame_pose(self, q: np.ndarray, frame: str) -> np.ndarray:
         """Pose in the world of URDF frame ``frame`` at ``q``."""
-        import pinocchio as pin
-
         if not self.model.existFrame(frame):
             raise ValueError(f"no frame '{frame}' in {Path(self.urdf_path).name}; "
                              f"frames: {', '.join(f.name for f in self.model.frames)}")
@@ -267,8 +259,6 @@ class Robot:
         world axes (Pinocchio's LOCAL_WORLD_ALIGNED, rotated by the base pose).
         ``reference="local"``: the twist in the camera's own axes (LOCAL).
         """
-        import pinocchio as pin
-
         q = self._q(q)
         pin.computeJointJacobians(self.model, self.data, q)  # also updates data.oMi
         pin.updateFramePlacements(self.model, self.data)
@@ -324,9 +314,6 @@ class CollisionChecker:
     """
 
     def __init__(self, robot: Robot, obstacles: tuple[Obstacle, ...]):
-        import coal
-        import pinocchio as pin
-
         self.robot = robot
         self.obstacles = obstacles
         geom = robot.geom_model.copy()
@@ -360,7 +347,6 @@ class CollisionChecker:
 
         self.geom_data = geometry_data()
         self.model_data = robot.model.createData()
-        self._pin = pin
         # Broad phase (coal's dynamic AABB tree over the same geometries and active pairs):
         # it skips the pairs whose bounding boxes are apart (faster than testing every pair
         # among a scene's obstacles: docs/motion.md); the narrow phase over all pairs then
@@ -371,7 +357,6 @@ class CollisionChecker:
 
     def check(self, q: np.ndarray) -> CollisionResult:
         """First collision at ``q`` [rad], or ``CollisionResult("free")``."""
-        pin = self._pin
         q = np.asarray(q, float)
         if self.is_free(q):
             return CollisionResult("free")
@@ -387,12 +372,12 @@ class CollisionChecker:
 
     def is_free(self, q: np.ndarray) -> bool:
         """True when ``q`` touches nothing (the fast path: no report)."""
-        return not self._pin.computeCollisions(self.robot.model, self._broad_model_data, self._broad,
+        return not pin.computeCollisions(self.robot.model, self._broad_model_data, self._broad,
                                                np.asarray(q, float), True)
 
     def is_free_pairwise(self, q: np.ndarray) -> bool:
         """:meth:`is_free` by testing every pair (no broad phase): the reference."""
-        return not self._pin.computeCollisions(self.robot.model, self.model_data, self.geom_model, self.geom_data,
+        return not pin.computeCollisions(self.robot.model, self.model_data, self.geom_model, self.geom_data,
                                                np.asarray(q, float), True)
 
     def is_valid(self, q: np.ndarray) -> bool:
@@ -409,8 +394,6 @@ def _use_convex_hulls(geom) -> None:
     The hull contains the mesh, so this errs on the safe side, and convex-convex checks
     (GJK) are faster than mesh-mesh ones.
     """
-    import coal
-
     for i in range(geom.ngeoms):
         obj = geom.geometryObjects[i]
         shape = obj.geometry
@@ -423,8 +406,6 @@ _MESH_CACHE: dict[tuple, object] = {}
 
 
 def _load_coal_mesh(ob: Mesh):
-    import coal
-
     key = (os.path.abspath(ob.path), tuple(ob.scale))
     if key not in _MESH_CACHE:
         if not os.path.isfile(ob.path):

@@ -46,9 +46,11 @@ import numpy as np
 from . import config as config_io
 from .assets import (MESH_SUFFIXES, PYBULLET_PREFIX, RANDOM_PATTERN, USER_SUFFIXES, Y_UP_SUFFIXES, RawPart,
                      bounding_sphere, local_points, mesh_vertices, primitive_mesh_path, raw_parts, resolve_source)
+from .camera import Intrinsics
 from .errors import AssetError, ConfigError
 from .geometry import Box, Mesh, Obstacle, pose_matrix
 from .presets import known_presets, load_preset, preset_dir, resolve_preset
+from .views import Hemisphere
 
 log = logging.getLogger(__name__)
 
@@ -283,8 +285,6 @@ class CameraConfig:
     @property
     def intrinsics(self):
         """:class:`arm_nbv.camera.Intrinsics` of this camera."""
-        from .camera import Intrinsics
-
         return Intrinsics.from_fov(self.width, self.height, self.fov_deg)
 
 
@@ -358,8 +358,6 @@ class Scene:
     @property
     def hemisphere(self):
         """The view hemisphere (:class:`arm_nbv.views.Hemisphere`) around the object."""
-        from .views import Hemisphere
-
         h = self.config.hemisphere
         return Hemisphere(
             center=np.asarray(self.object_center, float).copy(),

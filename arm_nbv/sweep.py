@@ -30,6 +30,7 @@ import logging
 import multiprocessing
 import os
 import re
+import socket
 import traceback
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -147,8 +148,6 @@ class Outcome:
 
 
 def _where() -> str:
-    import socket
-
     return f"{socket.gethostname()}:{os.getpid()}"
 
 

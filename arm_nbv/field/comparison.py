@@ -20,11 +20,16 @@ import math
 import os
 from collections import defaultdict
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from ..evaluation.paired import PairedDifference, paired_difference
+from ..recorder import atomic_write_bytes, atomic_write_text
+from ..sweep import load_results
+from .config import FieldConfig
+from .fit import fit_and_score
 
 __all__ = ["FIELD_SEEDS", "FIELD_TEST_VIEWS", "FIELD_RESOLUTION", "mission_field_metrics", "paired_differences",
            "report"]
@@ -41,11 +46,7 @@ def mission_field_metrics(robot, scene, camera, seed: int, images: np.ndarray, c
     Returns :func:`arm_nbv.field.fit.fit_and_score`'s dict with ``test_views_sha``, the
     digest of the test views' poses.
     """
-    from dataclasses import replace
-
     from ..evaluation.planner_comparison import capture_test_views
-    from .config import FieldConfig
-    from .fit import fit_and_score
 
     test = capture_test_views(robot, scene, camera, seed, FIELD_TEST_VIEWS, FIELD_RESOLUTION)
     config = FieldConfig() if iterations is None else replace(FieldConfig(), iterations=int(iterations))
@@ -73,8 +74,6 @@ def report(specs: Sequence, results_dir: str | os.PathLike, out: str | os.PathLi
     draw ``out/plots/offline_field.png``, and return the figures for the last JSON line:
     ``field_psnr_<planner>``, ``field_ssim_<planner>``, and for every other planner
     ``dpsnr_field_<planner>`` and ``dpsnr_field_lo_<planner>`` (``-`` written ``_``)."""
-    from ..sweep import load_results
-
     records = {r["id"]: r for r in load_results(results_dir, specs)}
     psnr: dict[str, dict[tuple, float]] = defaultdict(dict)
     ssim: dict[str, dict[tuple, float]] = defaultdict(dict)
@@ -108,8 +107,6 @@ def report(specs: Sequence, results_dir: str | os.PathLike, out: str | os.PathLi
     out = Path(out)
     table = out / "table.md"
     text = table.read_text() if table.is_file() else ""
-    from ..recorder import atomic_write_bytes, atomic_write_text
-
     atomic_write_text(table, text + "\n".join(lines) + "\n")
     atomic_write_bytes(out / "plots" / "offline_field.png", _plot(psnr, planners, reference))
     print("\n".join(lines))

@@ -16,19 +16,23 @@ fit, and after ``skip_after`` the samples in empty voxels are skipped.
 
 from __future__ import annotations
 
+import io
 import logging
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
-from ..camera import Intrinsics
+from ..camera import Intrinsics, project
 from ..errors import CheckpointError
+from ..evaluation.metrics import psnr_ssim_batch
+from ..recorder import atomic_write_bytes
 from .config import FieldConfig
 from .rendering import camera_rays, render_rays
-from .voxel_field import VoxelField
+from .voxel_field import VoxelField, uncontract
 
 log = logging.getLogger(__name__)
 
@@ -82,10 +86,6 @@ class FittedField:
 
     def save(self, path: str | Path) -> Path:
         """Write the checkpoint (a torch file) atomically."""
-        import io
-
-        from ..recorder import atomic_write_bytes
-
         buf = io.BytesIO()
         torch.save({"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "field": self.field.state(),
                     "center": [float(c) for c in self.center], "half_size": float(self.half_size),
@@ -174,8 +174,6 @@ def fit(images: np.ndarray, camera_to_world: np.ndarray, intrinsics: Intrinsics,
     t0, c0 = time.perf_counter(), time.process_time()
     bar = None
     if progress:
-        from tqdm import tqdm
-
         bar = tqdm(total=config.iterations, desc="field", unit="it", leave=False)
     step = 0
     skipping = False
@@ -234,9 +232,6 @@ def _unseen_vertices(field: VoxelField, camera_to_world: np.ndarray, intrinsics:
     """Indices of the vertices fewer than ``min_views`` training cameras see (inside the
     image, beyond the near plane): too little constrains them, so they start, and stay,
     empty."""
-    from ..camera import project
-    from .voxel_field import uncontract
-
     x = uncontract(field.vertices()).double().numpy() * half_size + np.asarray(center, float)
     seen = np.zeros(len(x), np.int32)
     for T in np.asarray(camera_to_world, float):
@@ -263,8 +258,6 @@ def score(fitted: FittedField, camera_to_world: np.ndarray, rgb: np.ndarray,
     """PSNR [dB] ``(T,)``, SSIM ``(T,)`` and the renders ``(T, h, w, 3)`` of views
     ``camera_to_world`` ``(T, 4, 4)`` against their images ``rgb`` ``(T, h, w, 3)``;
     ``intrinsics`` is the camera at any resolution (it is scaled to ``w × h``)."""
-    from ..evaluation.metrics import psnr_ssim_batch
-
     h, w = rgb.shape[1:3]
     rendered, _ = fitted.render(camera_to_world, intrinsics.scaled(w, h))
     p, s = psnr_ssim_batch(rendered, np.asarray(rgb, np.float32))
@@ -279,8 +272,6 @@ def fit_and_score(images: np.ndarray, camera_to_world: np.ndarray, intrinsics: I
     Returns ``{"seeds": [...], "psnr": [[T values] per seed], "ssim": [...],
     "psnr_mean", "ssim_mean" (over seeds and views), "iterations", "seconds", "cpu_seconds": [...]}``.
     """
-    from dataclasses import replace
-
     out: dict = {"seeds": [], "psnr": [], "ssim": [], "iterations": [], "seconds": [], "cpu_seconds": []}
     for seed in seeds:
         fitted = fit(images, camera_to_world, intrinsics, center, half_size, replace(config, seed=int(seed)),

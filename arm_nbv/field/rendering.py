@@ -28,7 +28,7 @@ import math
 import numpy as np
 import torch
 
-from ..camera import Intrinsics
+from ..camera import Intrinsics, rays
 from .voxel_field import VoxelField, contract
 
 __all__ = ["camera_rays", "sample_distances", "composite", "render_rays"]
@@ -50,8 +50,6 @@ def camera_rays(camera_to_world: np.ndarray, intrinsics: Intrinsics, center: np.
         origins ``(N, H, W, 3)``, unit directions ``(N, H, W, 3)``, and ``(N, H, W)`` the
         length along the ray of one unit of depth along the optical axis (``1 / cos``).
     """
-    from ..camera import rays
-
     origins, dirs, cos = [], [], []
     axis_w = np.asarray(camera_to_world)[:, :3, 2]
     for T, z in zip(np.asarray(camera_to_world, float), axis_w):

@@ -32,7 +32,9 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
+import pinocchio as pin
 
+from ..robot import CollisionChecker
 from ..validation import check_q
 from .settings import MotionInputError
 
@@ -173,11 +175,6 @@ class _CulledChecker:
     """
 
     def __init__(self, robot, obstacles: tuple):
-        import pinocchio as pin
-
-        from ..robot import CollisionChecker
-
-        self._pin = pin
         self.robot = robot
         self.full = CollisionChecker(robot, obstacles)
         self.model = robot.model
@@ -207,7 +204,6 @@ class _CulledChecker:
     def window(self, q_ref: np.ndarray, sweep: np.ndarray | None = None) -> int:
         """Activate the pairs that may touch at states whose geometry ``g`` lies within
         ``sweep[g]`` [m] of its placement at ``q_ref``; returns how many are active."""
-        pin = self._pin
         pin.forwardKinematics(self.model, self.data, q_ref)
         pin.updateGeometryPlacements(self.model, self.data, self.gm, self.gd)
         boxes = self.boxes
@@ -233,7 +229,7 @@ class _CulledChecker:
 
     def free(self, q: np.ndarray) -> bool:
         """Collision-free at ``q`` among the active pairs (call :meth:`window` first)."""
-        return not self._pin.computeCollisions(self.model, self.data, self.gm, self.gd, q, True)
+        return not pin.computeCollisions(self.model, self.data, self.gm, self.gd, q, True)
 
     def sweep_between(self, q_ref: np.ndarray, qs: np.ndarray) -> np.ndarray:
         """``(n_robot,)`` [m] the most any point of each geometry moves from ``q_ref`` to any of ``qs``."""

@@ -23,6 +23,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from ruckig import InputParameter, Result, Ruckig, Synchronization
+from ruckig import Trajectory as RuckigTrajectory
 
 log = logging.getLogger(__name__)
 
@@ -42,8 +44,6 @@ _RUCKIG: dict[int, tuple] = {}
 
 def _ruckig(n: int):
     if n not in _RUCKIG:
-        from ruckig import InputParameter, Ruckig, Trajectory as RuckigTrajectory
-
         _RUCKIG[n] = (Ruckig(n), InputParameter(n), RuckigTrajectory(n))
     return _RUCKIG[n]
 
@@ -55,8 +55,6 @@ def _solve(q0, v0, q1, v1, vmax, amax, jmax):
     Phase synchronization when both ends are at rest (the motion stays on the straight
     line), Time synchronization otherwise.
     """
-    from ruckig import Result, Synchronization
-
     n = len(q0)
     otg, inp, traj = _ruckig(n)
     inp.current_position = list(map(float, q0))

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import AssetError
 from .planning import PlanResult
 from .settings import SIM_DT, MotionInputError, MotionSettings, _limits, load_motion_settings
 from .sweep import _EdgeValidator, _sweep_times
@@ -173,8 +174,6 @@ class Trajectory:
             AssetError: the file is missing, not a trajectory, or truncated or garbled, in
                 whatever way the zip or npy decoder meets it.
         """
-        from ..errors import AssetError
-
         path = Path(path)
 
         def damaged(why: str) -> AssetError:

@@ -21,6 +21,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import pinocchio as pin
+from scipy.spatial.transform import Rotation
 
 from ..robot import CollisionChecker, Robot
 from ..validation import check_pose_array, check_q
@@ -133,8 +135,6 @@ def _rotation_log(R: np.ndarray) -> np.ndarray:
     out = v * scale[:, None]
     near_pi = angle > math.pi - 1e-3
     if np.any(near_pi):
-        from scipy.spatial.transform import Rotation
-
         out[near_pi] = Rotation.from_matrix(R[near_pi]).as_rotvec()
     return out
 
@@ -258,8 +258,6 @@ class _Solver:
 
         Returns ``q (nq,)``, the position and orientation errors.
         """
-        import pinocchio as pin
-
         opt = self.options
         robot = self.robot
         model, fid = robot.model, robot.camera_frame_id

@@ -28,6 +28,7 @@ import numpy as np
 import pinocchio as pin
 import pybullet as p
 
+from .. import motion
 from ..errors import TrajectoryRejected
 from ..presets import load_preset
 from ..robot import Robot
@@ -206,8 +207,6 @@ def execute(world: "World", trajectory, mode: str = "kinematic", verify: bool = 
         raise SimInputError("mode", f"execution mode must be 'kinematic' or 'physics', got '{mode}'")
     s = world.settings
     if verify:
-        from .. import motion
-
         report = motion.check(trajectory, world.robot, world.scene.obstacles, s.time_step)
         if not report.ok:
             raise TrajectoryRejected(report)

@@ -7,8 +7,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from ..camera import Intrinsics
+from ..data import load_object
 from ..errors import ArmNbvError
 from ..nn.render import normalise_poses
 
@@ -28,10 +30,6 @@ class TrainingData:
     """
 
     def __init__(self, folders: list[Path], height: int, width: int, progress: bool = True, masks: bool = False):
-        from tqdm import tqdm
-
-        from ..data import load_object
-
         if not folders:
             raise ArmNbvError("no rendered objects found: run `arm-nbv data --out DIR` first and pass --data DIR")
         if height != width:

@@ -11,11 +11,16 @@ any number of processes. ``arm-nbv bench train`` measures what it buys against
 
 from __future__ import annotations
 
+import datetime
 import logging
+import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import torch
+import torch.distributed as dist
+import torch.multiprocessing as mp
+from torch.multiprocessing.spawn import ProcessException
 
 from ..errors import ArmNbvError
 
@@ -28,11 +33,6 @@ def spawn(run: Callable[[int, int, dict], dict], job: dict, processes: int) -> d
     ``run`` is a module-level function (the processes are spawned: it is imported by
     name); an :class:`~arm_nbv.errors.ArmNbvError` in any process ends the run with the
     first such message."""
-    import tempfile
-
-    import torch.multiprocessing as mp
-    from torch.multiprocessing.spawn import ProcessException
-
     logging.getLogger("torch.multiprocessing.spawn").setLevel(logging.ERROR)  # "terminating process …" on a failure
     ctx = mp.get_context("spawn")
     results = ctx.SimpleQueue()
@@ -54,10 +54,6 @@ def spawn(run: Callable[[int, int, dict], dict], job: dict, processes: int) -> d
 
 
 def _spawned(rank: int, world: int, run: Callable[[int, int, dict], dict], job: dict, results) -> None:
-    import datetime
-
-    import torch.distributed as dist
-
     logging.basicConfig(level=job["log_level"], format="%(levelname)s %(name)s: %(message)s")
     dist.init_process_group("gloo", init_method=job["rendezvous"], rank=rank, world_size=world,
                             timeout=datetime.timedelta(minutes=30))
@@ -78,8 +74,6 @@ def average_over_processes(params: Sequence[torch.Tensor], figures: Sequence[flo
 
     Each process's loss is the mean over its equal share of the step's objects, so the
     average is the gradient of the whole step's mean: what one process would compute."""
-    import torch.distributed as dist
-
     grads = [p.grad if p.grad is not None else torch.zeros_like(p) for p in params]
     values = torch.tensor(list(figures), dtype=grads[0].dtype, device=grads[0].device)
     flat = torch.cat([g.reshape(-1) for g in grads] + [values])
@@ -96,8 +90,6 @@ def decide_together(world: int, flags: list[bool]) -> list[bool]:
     """The first process's decisions (stop, checkpoint), the same in every process."""
     if world == 1:
         return flags
-    import torch.distributed as dist
-
     t = torch.tensor([float(f) for f in flags])
     dist.broadcast(t, 0)
     return [bool(v) for v in t.tolist()]
@@ -105,7 +97,5 @@ def decide_together(world: int, flags: list[bool]) -> list[bool]:
 
 def share_weights(model: torch.nn.Module) -> None:
     """The first process's weights in every process, whatever each one read."""
-    import torch.distributed as dist
-
     for t in model.state_dict().values():
         dist.broadcast(t, 0)

@@ -33,8 +33,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from .. import config as config_io
+from ..data import list_objects
 from ..errors import ArmNbvError, CheckpointError
 from ..nn.checkpoint import model_from_checkpoint
 from ..nn.methods import LossSettings, get_method, read_method_checkpoint, save_method_checkpoint
@@ -251,8 +253,6 @@ def train(cfg: TrainConfig, data_dir: str | os.PathLike, out: str | os.PathLike,
     processes are spawned, so a script that calls this needs the usual
     ``if __name__ == "__main__":`` guard.
     """
-    from ..data import list_objects
-
     if processes < 1:
         raise ArmNbvError(f"--processes must be at least 1, got {processes}")
     dev = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
@@ -275,8 +275,6 @@ def train(cfg: TrainConfig, data_dir: str | os.PathLike, out: str | os.PathLike,
 
 def _train_process(rank: int, world: int, job: dict) -> dict:
     """One process of a run (the only one, or ``rank`` of ``world`` data-parallel ones)."""
-    from tqdm import tqdm
-
     set_threads(job["threads"])
     cfg, method, init, data_dir = job["cfg"], job["method"], job["init"], job["data_dir"]
     lead = rank == 0

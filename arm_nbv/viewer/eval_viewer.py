@@ -9,6 +9,7 @@ import numpy as np
 from .colors import utility_range
 from .mission_scene import MissionScene
 from .pictures import legend_image, psnr_figure
+from .robot_visual import RobotVisual
 from .run_data import EvalData, EvalMission, NotViewableError, RunData
 from .timeline import Timeline
 
@@ -29,8 +30,6 @@ class EvalViewer:
 
     def __init__(self, server, data: EvalData, object: str | None = None, seed: int | None = None,
                  robot: str | None = None):
-        from .robot_visual import RobotVisual
-
         self.server = server
         self.data = data
         self.missions: list[EvalMission] = data.select(object, seed, robot)

@@ -24,9 +24,12 @@ import threading
 import numpy as np
 
 from ..errors import ArmNbvError
+from ..scene import load_scene
 from .colors import CURRENT_VIEW_COLOR, PATH_COLOR, VIEW_COLOR, candidate_colors, utility_range
 from .pictures import inferno
+from .robot_visual import RobotVisual
 from .run_data import RunData
+from .scene_meshes import scene_meshes
 
 log = logging.getLogger(__name__)
 
@@ -72,10 +75,6 @@ class MissionScene:
 
     def __init__(self, server, run: RunData, root: str = "/mission", origin=(0.0, 0.0, 0.0), robot_visual=None,
                  room: bool = True):
-        from ..scene import load_scene
-        from .robot_visual import RobotVisual
-        from .scene_meshes import scene_meshes
-
         self.server = server
         self.run = run
         self.root = root

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import io
+
+import cv2
 import numpy as np
 
 from .colors import CURRENT_VIEW_COLOR, PATH_COLOR, REACHABLE_UNSCORED, REASON_COLORS, UTILITY_COLORMAP, VIEW_COLOR
@@ -19,16 +22,12 @@ def inferno(u: np.ndarray, vmax: float, scale: int = 4) -> np.ndarray:
 
 
 def _png_to_rgb(data: bytes) -> np.ndarray:
-    import cv2
-
     return np.ascontiguousarray(cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)[..., ::-1])
 
 
 def legend_image(vmax: float, width_px: int = 300) -> np.ndarray:
     """``(H, W, 3)`` uint8: the candidates' colours (utility bar, then each reach verdict)
     and the views'."""
-    import io
-
     from matplotlib import colormaps
     from matplotlib.figure import Figure
 
@@ -56,8 +55,6 @@ def legend_image(vmax: float, width_px: int = 300) -> np.ndarray:
 def psnr_figure(missions, width_px: int = 420) -> np.ndarray:
     """``(H, W, 3)`` uint8: PSNR against the number of views, one line per mission
     (mean ± std over the test views)."""
-    import io
-
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(width_px / 100.0, 0.62 * width_px / 100.0), dpi=100)

@@ -15,6 +15,8 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
+from example_robot_data.robots_loader import ROBOTS
 
 from ..errors import AssetError, ConfigError
 from ..validation import check_joint_vector
@@ -71,9 +73,6 @@ class RobotVisual:
     """
 
     def __init__(self, config):
-        import pinocchio as pin
-        from example_robot_data.robots_loader import ROBOTS
-
         loader = ROBOTS[config.loader]()
         full, visual = loader.robot.model, loader.robot.visual_model
         lock_ids, q_ref = [], pin.neutral(full)
@@ -124,8 +123,6 @@ class RobotVisual:
 
     def link_poses(self, q: np.ndarray) -> dict[str, np.ndarray]:
         """``link_to_world`` ``(4, 4)`` of every link at configuration ``q`` [rad]."""
-        import pinocchio as pin
-
         q = check_joint_vector("q", q, self.nq)
         pin.forwardKinematics(self.model, self.data, q)
         pin.updateFramePlacements(self.model, self.data)

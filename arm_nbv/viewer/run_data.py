@@ -20,7 +20,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from .. import config as config_io
 from ..errors import ArmNbvError
+from ..recorder import image_to_uint8, read_image
 
 log = logging.getLogger(__name__)
 
@@ -173,7 +175,6 @@ class RunData:
     @cached_property
     def robot_config(self):
         """The :class:`arm_nbv.robot.RobotConfig` the run used."""
-        from .. import config as config_io
         from ..robot import RobotConfig
 
         return config_io.from_dict(RobotConfig, self.config["robot"], source=str(self.root / CONFIG), prefix="robot.")
@@ -181,7 +182,6 @@ class RunData:
     @cached_property
     def scene_config(self):
         """The :class:`arm_nbv.scene.SceneConfig` the run used."""
-        from .. import config as config_io
         from ..scene import SceneConfig
 
         return config_io.from_dict(SceneConfig, self.config["scene"], source=str(self.root / CONFIG), prefix="scene.")
@@ -207,8 +207,6 @@ class RunData:
     # ------------------------------------------------------------------- files
     def image(self, k: int) -> np.ndarray:
         """``(H, W, 3)`` uint8 wrist image of step ``k``."""
-        from ..recorder import image_to_uint8, read_image
-
         return image_to_uint8(read_image(self.root / self.steps[k].image))
 
     def uncertainty(self, k: int) -> np.ndarray | None:
