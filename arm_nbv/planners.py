@@ -533,6 +533,9 @@ class ProbeErrorReductionPlanner:
     ``max_references`` nearest collected images, over ``rays_per_view`` rays of the
     ``resolution`` view; the candidates themselves are scored by geometry. Exact ties
     (no candidate brings any probe nearer) fall back to ``max-view-distance``'s order.
+    A probe's utility counts every ray: a probe is a view on the sphere, not a pose the arm
+    takes (it has no IK solution), so no arm is posed in it and ``utility_without_arm``
+    does not apply.
 
     Args:
         renderer: An :class:`arm_nbv.nn.Renderer`.

@@ -5,7 +5,9 @@ poses and the arm's current joint configuration, the scorer says, for every cand
 whether the arm can reach it (Pinocchio IK with joint limits, coal self- and environment
 collision checks: :func:`arm_nbv.reach.filter`) and, for the reachable ones, how uncertain
 the shipped (or your) neural renderer is about that view: its *utility*, the mean
-per-pixel uncertainty (paper Eq. 3). Candidates come back ranked, best first.
+per-pixel uncertainty (paper Eq. 3), over the rays the arm itself does not cover at the
+configuration that reaches it (by default; :class:`arm_nbv.arm_occlusion.ArmOcclusion`).
+Candidates come back ranked, best first.
 
 Plain numpy in, plain frozen dataclasses out; no simulator, no CLI::
 
@@ -297,6 +299,14 @@ class ReachableViewScorer:
         prescreen_rays: Rays of a coarse first pass over every candidate; only the
             ``refine_top`` best are then scored with ``rays_per_view`` (None: no pre-screen).
         refine_top: Candidates re-scored finely after the pre-screen.
+        utility_without_arm: Leave out of each reachable candidate's utility the rays its
+            own arm would cover: the IK solution ``q`` that reaches the candidate poses the
+            arm's collision geometry, projected into the candidate's image
+            (:meth:`arm_nbv.arm_occlusion.ArmOcclusion.arm_masks`, near plane 0.02 m);
+            those rays are left out of the candidate's mean (rendered with the grid, not
+            counted), and a candidate the arm covers wholly scores 0. The mission's ``uncertainty`` planner does the same
+            (its key of the same name, on by default). False averages over every ray. The
+            ``uncertainty`` maps of ``return_uncertainty`` are whole, the arm's pixels too.
         reach_options: :class:`arm_nbv.reach.ReachOptions` (None: the defaults).
         device: torch device of the network.
         renderer: A :class:`UtilityRenderer` to score with, in place of one built from
@@ -309,7 +319,7 @@ class ReachableViewScorer:
                  scene_radius: float | None = None, intrinsics=None, max_references: int = 5,
                  resolution: tuple[int, int] = (60, 60),
                  rays_per_view: int | None = 144, steps: int | None = None, prescreen_rays: int | None = 64,
-                 refine_top: int = 10, reach_options=None, device: str = "cpu",
+                 refine_top: int = 10, utility_without_arm: bool = True, reach_options=None, device: str = "cpu",
                  renderer: UtilityRenderer | None = None, backend: str | None = None):
         from .robot import Robot
 
@@ -338,6 +348,8 @@ class ReachableViewScorer:
         self.steps = steps
         self.prescreen_rays = prescreen_rays
         self.refine_top = int(refine_top)
+        self.utility_without_arm = bool(utility_without_arm)
+        self._occlusions: dict = {}  # Intrinsics -> ArmOcclusion, built at the first call that needs it
         self.reach_options = reach_options
         if renderer is None:
             from .nn import Renderer, load_model
@@ -452,6 +464,7 @@ class ReachableViewScorer:
             max_references=self.max_references, resolution=self.resolution, rays_per_view=self.rays_per_view,
             steps=self.steps, return_maps=return_uncertainty, prescreen_rays=self.prescreen_rays,
             refine_top=self.refine_top, encoded=encoded,
+            arm_masks=self._arm_masks(reachable, intrinsics) if self.utility_without_arm and reachable else None,
         )
         views = []
         for rank, k in enumerate(ranking.order):
@@ -460,6 +473,22 @@ class ReachableViewScorer:
                                  None if ranking.uncertainty is None else ranking.uncertainty[k]))
         views += [_scored(r, float("nan"), -1, None) for r in verdicts if not r.reachable]
         return ScoreResult(tuple(views), reach_s, ranking.score_s + encode_s)
+
+    def _arm_masks(self, reachable, intrinsics: Intrinsics):
+        """``arm_masks(positions, grid)`` for :func:`rank_by_utility`: the rays the arm covers
+        in each reachable candidate's image, posed by the IK solution that reaches it."""
+        from .arm_occlusion import ArmOcclusion
+
+        occlusion = self._occlusions.get(intrinsics)
+        if occlusion is None:
+            occlusion = self._occlusions[intrinsics] = ArmOcclusion(self.robot, None, intrinsics)
+        qs = np.stack([np.asarray(r.q, float) for r in reachable])
+        poses = np.stack([np.asarray(r.camera_to_world, float) for r in reachable])
+
+        def arm_masks(positions, grid):
+            return occlusion.arm_masks(qs[positions], poses[positions], grid)
+
+        return arm_masks
 
 
 def _scored(r, utility: float, rank: int, uncertainty) -> ScoredView:

@@ -13,12 +13,13 @@ import numpy as np
 import pytest
 
 from arm_nbv import reach
+from arm_nbv.arm_occlusion import ArmOcclusion
 from arm_nbv.camera import Intrinsics, look_at
 from arm_nbv.errors import ArmNbvError
 from arm_nbv.planners import Collection, PlannerConfig, UncertaintyPlanner
 from arm_nbv.robot import Robot
 from arm_nbv.scene import load_camera_config, load_scene
-from arm_nbv.scorer import ReachableViewScorer, ScorerInputError, rank_by_utility
+from arm_nbv.scorer import ReachableViewScorer, ScorerInputError, _ray_grid, rank_by_utility
 from arm_nbv.views import sample_global, sample_local
 
 RES = (12, 12)  # tiny renderings keep the test quick; the ranking code is the same at 60 × 60
@@ -98,10 +99,62 @@ def test_the_uncertainty_planner_makes_the_scorers_choice(setup):
     for img, pose in zip(s["images"], s["poses"]):
         collection.add(img, pose)
     cfg = PlannerConfig(strategy="uncertainty", max_references=2, resolution=RES, rays_per_view=RAYS)
-    ranking = UncertaintyPlanner(s["renderer"], s["hemi"], cfg).select(reachable, collection, np.random.default_rng(5))
+    occlusion = ArmOcclusion(s["robot"], s["scene"], s["intr"], load_camera_config().near)  # as the mission builds it
+    ranking = UncertaintyPlanner(s["renderer"], s["hemi"], cfg, occlusion).select(reachable, collection,
+                                                                                   np.random.default_rng(5))
     assert [reachable[i].index for i in ranking.order] == list(res.ranking)
     assert reachable[ranking.best].index == res.best.index
     np.testing.assert_allclose([ranking.scores[i] for i in ranking.order], [v.utility for v in res.views if v.reachable])
+
+
+# UR5 configurations over the car where the wrist camera sees its arm (tests/test_arm_occlusion.py:
+# 38 % and 25 % of the image in PyBullet's render), and one where it does not
+ARM_IN_VIEW = [[-2.315605, -2.593446, 2.403591, -0.416634, -1.081884, 1.100362],
+               [-2.328424, -2.657893, 2.339838, -0.32645, -1.123037, 0.314588],
+               [-0.068146, -1.999102, 1.931007, -1.723116, -1.731177, -0.166162]]
+
+
+def test_the_utility_leaves_out_the_rays_the_arm_covers_at_its_ik_solution(setup):
+    """A candidate whose IK solution puts the arm in its image scores the mean uncertainty
+    of the other rays: the map rendered here, the arm's pixels found by projecting the arm
+    at the verdict's q, the mean taken over the rest; with the option off, over all."""
+    s = setup
+    q_now = np.asarray(ARM_IN_VIEW[0])
+    cands = np.stack([s["robot"].camera_pose(np.asarray(q)) for q in ARM_IN_VIEW])
+    kw = dict(obstacles=s["scene"].obstacles, scene_center=s["hemi"].center, scene_radius=s["hemi"].radius,
+              max_references=2, resolution=RES, rays_per_view=RAYS, prescreen_rays=None, renderer=s["renderer"])
+    masked = ReachableViewScorer(s["robot"], **kw).score(s["images"], s["poses"], cands, q_now, s["intr"])
+    counted = ReachableViewScorer(s["robot"], utility_without_arm=False, **kw).score(s["images"], s["poses"], cands,
+                                                                                      q_now, s["intr"])
+    assert masked.n_reachable == counted.n_reachable == 3
+    views = [masked.by_index(i) for i in range(3)]
+    grid = _ray_grid(RAYS, RES)
+    encoded = s["renderer"].encode(s["images"], s["poses"], s["intr"], scene_center=s["hemi"].center,
+                                   scene_radius=s["hemi"].radius)
+    unc = s["renderer"].render(encoded, np.stack([v.camera_to_world for v in views]), grid,
+                               max_references=2).uncertainty
+    occlusion = ArmOcclusion(s["robot"], s["scene"], s["intr"])
+    arm = occlusion.arm_masks(np.stack([v.q for v in views]), np.stack([v.camera_to_world for v in views]), grid)
+    assert arm.shape == (3, *grid)
+    # from q_now the IK reaches all three with the arm in view (39 %, 11 % and 56 % of the grid): the last two
+    # with other configurations than the ones listed, which is why the masks come from the verdict's q
+    assert 0.3 < arm[0].mean() < 0.5 and 0.05 < arm[1].mean() < 0.2 and 0.45 < arm[2].mean() < 0.65
+    # the masks are the arm in the image: their shares are the full-resolution estimate's
+    for v, a in zip(views, arm):
+        assert a.mean() == pytest.approx(occlusion.measure(v.q, v.camera_to_world).arm_fraction, abs=0.06)
+    for k, v in enumerate(views):
+        off_arm = float(unc[k][~arm[k]].mean())
+        all_rays = float(unc[k].mean())
+        assert v.utility == pytest.approx(off_arm, rel=1e-5, abs=1e-7)
+        assert counted.by_index(k).utility == pytest.approx(all_rays, rel=1e-5, abs=1e-7)
+        if arm[k].any():
+            assert abs(off_arm - all_rays) > 0.02 * all_rays  # the arm's rays moved the mean (here by 11-36 %)
+    # from the configuration listed with it, the last pose has no arm in view: both means are one
+    q_free = np.asarray(ARM_IN_VIEW[2])
+    free = [ReachableViewScorer(s["robot"], utility_without_arm=flag, **kw).score(
+        s["images"], s["poses"], cands[2:], q_free, s["intr"]).best for flag in (True, False)]
+    assert not occlusion.arm_masks(free[0].q, free[0].camera_to_world, grid).any()
+    assert free[0].utility == free[1].utility and free[0].utility > 0
 
 
 def test_utility_is_the_mean_of_the_uncertainty_map_when_every_pixel_counts(setup):
