@@ -355,7 +355,7 @@ def test_bench_mission_prints_a_table_then_its_figures_as_the_last_line(capsys):
     figures = json.loads(lines[-1])
     assert {"plan_step_s", "mission_s", "reached_fraction", "sample_s", "reach_s", "score_s", "motion_s"} <= set(figures)
     assert figures["views"] == 3 and figures["planned_views"] == 1 and figures["reached_fraction"] == 1.0
-    assert 0 < figures["plan_step_s"] < figures["mission_s"]
+    assert 0 < figures["plan_step_s"] < figures["mission_s"] and figures["mission_cpu_s"] > 0
     assert figures["plan_step_s"] == pytest.approx(sum(figures[f"{s}_s"] for s in ("sample", "reach", "score", "motion")),
                                                    rel=1e-3, abs=1e-5)
     assert any(line.startswith("plan_step") for line in lines[:-1])  # the table came first

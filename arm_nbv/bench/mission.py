@@ -4,7 +4,8 @@ Figures (last line, JSON): ``plan_step_s`` — median over the planned views of 
 reach filter + scoring + motion planning (OMPL, simplification, Ruckig timing and the
 pre-execution check); ``<stage>_s`` — the median of every stage; ``mission_s`` — wall time
 of the whole mission with kinematic execution, set-up and the closing pictures included;
-``reached_fraction`` — chosen views whose captured camera pose is within tolerance.
+``mission_cpu_s`` — the same span in processor time of this process (all its threads), the
+figure to compare on a shared machine; ``reached_fraction`` — chosen views whose captured camera pose is within tolerance.
 Targets: ``plan_step_s`` ≤ 1.5 s, ``mission_s`` ≤ 90 s, ``reached_fraction`` = 1.
 """
 
@@ -49,10 +50,10 @@ def main(args: argparse.Namespace) -> int:
     cfg = MissionConfig(robot=args.robot, object=args.object, planner=planner, seed=args.seed, model=args.model)
     with tempfile.TemporaryDirectory(prefix="arm-nbv-bench-") as tmp:
         out = Path(args.out) if args.out else Path(tmp) / "run"
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         with Mission(cfg, out, device=args.device) as mission:
             summary = mission.run()
-        mission_s = time.perf_counter() - t0
+        mission_s, mission_cpu_s = time.perf_counter() - t0, time.process_time() - c0
         fidelity = _fidelity(mission, summary.steps, args.fidelity) if args.fidelity > 0 else {}
     med, tot = summary.stage_medians(), summary.stage_totals()
     rows = [{"stage": st, "median_s": med[st], "total_s": tot[st]} for st in STAGES]
@@ -63,6 +64,7 @@ def main(args: argparse.Namespace) -> int:
         "plan_step_s": med["plan_step"],
         **{f"{st}_s": med[st] for st in STAGES},
         "mission_s": mission_s,
+        "mission_cpu_s": mission_cpu_s,
         "reached_fraction": summary.reached_fraction,
         "views": summary.views,
         "planned_views": len(planned),
