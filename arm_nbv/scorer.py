@@ -304,9 +304,10 @@ class ReachableViewScorer:
             arm's collision geometry, projected into the candidate's image
             (:meth:`arm_nbv.arm_occlusion.ArmOcclusion.arm_masks`, near plane 0.02 m);
             those rays are left out of the candidate's mean (rendered with the grid, not
-            counted), and a candidate the arm covers wholly scores 0. The mission's ``uncertainty`` planner does the same
-            (its key of the same name, on by default). False averages over every ray. The
-            ``uncertainty`` maps of ``return_uncertainty`` are whole, the arm's pixels too.
+            counted), and a candidate the arm covers wholly scores 0. The mission's
+            ``uncertainty`` planner does the same (its key of the same name, on by
+            default). False averages over every ray. The ``uncertainty`` maps of
+            ``return_uncertainty`` are whole, the arm's pixels too.
         reach_options: :class:`arm_nbv.reach.ReachOptions` (None: the defaults).
         device: torch device of the network.
         renderer: A :class:`UtilityRenderer` to score with, in place of one built from
