@@ -1,10 +1,10 @@
 """The ``arm-nbv`` command line: ``run | view | fit | data | train | eval | bench | demo``.
 
-Each sub-command lives in the module of the stage it drives; that module provides
-``add_arguments(parser)`` and ``main(args) -> int``. ``bench NAME`` and ``eval NAME``
-dispatch to ``arm_nbv.bench.<name>`` and ``arm_nbv.evaluation`` in the same way.
-Errors of arm-nbv (:class:`~arm_nbv.errors.ArmNbvError`) end the command with their
-message and exit code 2, never a traceback.
+Each sub-command is a module of :mod:`arm_nbv.commands` (``bench NAME``: of
+:mod:`arm_nbv.commands.bench`) that provides ``add_arguments(parser)`` and
+``main(args) -> int``; this module builds the parser and dispatches to it. Errors of
+arm-nbv (:class:`~arm_nbv.errors.ArmNbvError`) end the command with their message and
+exit code 2, never a traceback (:func:`arm_nbv.commands._common.run_command`).
 """
 
 from __future__ import annotations
@@ -15,27 +15,19 @@ import logging
 import os
 import sys
 
-from .errors import ArmNbvError
+from .commands._common import run_command
+from .commands.bench import BENCHES
 
-# command -> (module, one-line help)
 COMMANDS = {
-    "run": ("arm_nbv.mission", "run a next-best-view mission: robot, object, planner, budget"),
-    "view": ("arm_nbv.viewer.command", "show a run, or a planner comparison, in 3D in the browser"),
-    "fit": ("arm_nbv.field.command", "fit a radiance field to a run's images on the CPU, score held-out views"),
-    "data": ("arm_nbv.commands.data", "render the multi-view training and test data"),
-    "train": ("arm_nbv.commands.train", "train the uncertainty renderer"),
-    "eval": ("arm_nbv.evaluation", "the paper's experiments: calibration, planners"),
-    "demo": ("arm_nbv.demo", "run one of the numbered examples"),
+    "run": "run a next-best-view mission: robot, object, planner, budget",
+    "view": "show a run, or a planner comparison, in 3D in the browser",
+    "fit": "fit a radiance field to a run's images on the CPU, score held-out views",
+    "data": "render the multi-view training and test data",
+    "train": "train the uncertainty renderer",
+    "eval": "the paper's experiments: calibration, planners",
+    "demo": "run one of the numbered examples",
 }
-# bench NAME -> module under arm_nbv.bench
-BENCHES = {
-    "reach": "IK + collision reachability filter vs PyBullet IK",
-    "motion": "OMPL planning + simplification + Ruckig timing vs TOPPRA",
-    "sim": "wrist-camera capture and trajectory execution speed",
-    "render": "scoring 50 candidates with the uncertainty renderer",
-    "mission": "a whole 20-view UR5 car mission",
-    "train": "training throughput: one process against data-parallel ones",
-}
+"""command -> one-line help; the command is ``arm_nbv.commands.<command>``."""
 
 
 def _silence_native_exit_noise() -> None:
@@ -70,8 +62,9 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="arm-nbv", description=__doc__.splitlines()[0])
     parser.add_argument("-v", "--verbose", action="count", default=0, help="log more (-v info, -vv debug)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name, (module, help_text) in COMMANDS.items():
+    for name, help_text in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
+        module = f"arm_nbv.commands.{name}"
         p.set_defaults(_module=module)
         if wanted(name):
             _add_module_arguments(p, module)
@@ -79,7 +72,7 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     bench_sub = bench.add_subparsers(dest="bench", metavar="NAME", required=True)
     for name, help_text in BENCHES.items():
         p = bench_sub.add_parser(name, help=help_text, description=help_text)
-        module = f"arm_nbv.bench.{name}"
+        module = f"arm_nbv.commands.bench.{name}"
         p.set_defaults(_module=module)
         if wanted("bench", name):
             _add_module_arguments(p, module)
@@ -109,15 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     from .sim import import_pybullet_quietly
 
     import_pybullet_quietly()  # pybullet's import banner is not arm-nbv's output
-    mod = importlib.import_module(args._module)
-    try:
-        return int(mod.main(args) or 0)
-    except ArmNbvError as exc:
-        print(f"arm-nbv: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("arm-nbv: interrupted", file=sys.stderr)
-        return 130
+    return run_command(importlib.import_module(args._module).main, args)
 
 
 if __name__ == "__main__":

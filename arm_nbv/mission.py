@@ -1,4 +1,4 @@
-"""``arm-nbv run``: the next-best-view loop of docs/architecture.md, recorded step by step.
+"""The next-best-view loop of docs/architecture.md (``arm-nbv run``), recorded step by step.
 
 ::
 
@@ -20,12 +20,10 @@ conditions on) and the last configuration, continues as the uninterrupted run wo
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import logging
 import math
 import os
-import sys
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -37,19 +35,18 @@ from typing import Literal
 import numpy as np
 
 from . import config as config_io
-from .errors import ArmNbvError, ConfigError, InputError, RunDirectoryError
+from .errors import ArmNbvError, ConfigError, RunDirectoryError
 from .geometry import angle_between_rotations
 from .planners import (Collection, PlannerConfig, RandomPlanner, Ranking, load_planner_config, make_planner,
                        strategy_needs)
 from .recorder import RunRecorder, check_resumable, quantize, read_image
 from .scorer import UtilityRenderer
-from .validation import check_checkpoint_file, check_positive_int, check_seed
+from .validation import check_checkpoint_file
 from .sim import import_pybullet_quietly  # re-exported
 
 log = logging.getLogger(__name__)
 
-__all__ = ["MissionConfig", "MissionError", "Mission", "MissionSummary", "StepOutcome", "STAGES", "import_pybullet_quietly",
-           "add_arguments", "main"]
+__all__ = ["MissionConfig", "MissionError", "Mission", "MissionSummary", "StepOutcome", "STAGES", "import_pybullet_quietly"]
 
 STAGES = ("sample", "reach", "score", "motion", "execute", "capture", "map", "frames", "record")
 """Timed stages of a step; ``plan_step`` = sample + reach + score + motion."""
@@ -80,7 +77,8 @@ class MissionConfig:
     object: str = "car"
     """Object or scene name (``sim/objects/``), ``random:NNN``, or a mesh/URDF path."""
     object_up: Literal["z", "y", "x"] | None = None
-    """The object file's up axis (:attr:`arm_nbv.scene.ObjectSpec.up`); null keeps the scene's."""
+    """The object file's up axis, as the scene's ``ObjectSpec.up``; null keeps the scene's
+    (z; y for glTF)."""
     object_size: float | None = None
     """Bounding-sphere diameter [m] the object is scaled to; null keeps the scene's."""
     planner: PlannerConfig = field(default_factory=lambda: load_planner_config("uncertainty"))
@@ -94,7 +92,8 @@ class MissionConfig:
     model: str | None = None
     """Checkpoint of the uncertainty renderer; null is the shipped model."""
     noise_std: float | None = None
-    """RGB noise of the wrist camera (0–1 scale); null keeps ``sim/camera.yaml``'s."""
+    """RGB noise of the wrist camera on the 0–1 scale, e.g. 0.0078 (2/255, the paper's
+    simulator); null keeps ``sim/camera.yaml``'s."""
     position_tolerance: float = 0.005
     """A chosen view counts as reached when the captured camera is within this [m] ..."""
     orientation_tolerance: float = 0.02
@@ -676,277 +675,3 @@ class Mission:
                    "camera_to_world": s["camera_to_world"]} for s in steps]
         self.recorder.write_json("transforms.json", transforms_json(
             self.intrinsics, frames, self.scene.object_center, self.scene.object_radius))
-
-
-# ---------------------------------------------------------------------------- CLI
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from .planners import known_planners
-    from .robot import known_robots
-    from .scene import known_objects
-
-    parser.formatter_class = argparse.RawDescriptionHelpFormatter
-    parser.description = ("Photograph an object with a wrist camera, choosing each next view with an NBV\n"
-                          "planner, and write a run directory: config.yaml, steps.jsonl, images/, depth/,\n"
-                          "uncertainty/, trajectories/, transforms.json (instant-ngp, nerfstudio), summary.png,\n"
-                          "mission.gif. Every file is complete when its step ends; Ctrl-C leaves a run that\n"
-                          "--resume continues.")
-    parser.epilog = ("examples:\n"
-                     "  arm-nbv run --robot ur5 --object car\n"
-                     "  arm-nbv run --robot panda --object teddy --planner random --budget 10 --seed 3 --out runs/t\n"
-                     "  arm-nbv run --resume runs/t            # continue an interrupted run\n"
-                     "  arm-nbv run --resume runs/t --budget 30   # or extend a finished one")
-    parser.add_argument("--robot", default=None,
-                        help=f"robot preset ({', '.join(known_robots())}) or a robot YAML path (default: ur5)")
-    parser.add_argument("--object", default=None,
-                        help=f"object preset ({', '.join(known_objects())}) or a path to a mesh (.obj, .stl, .ply, "
-                             ".off, .glb, .gltf) or .urdf (default: car)")
-    parser.add_argument("--object-up", choices=("z", "y", "x"), default=None,
-                        help="the object file's up axis (default: z; y for glTF)")
-    parser.add_argument("--object-size", type=float, default=None, metavar="M",
-                        help="scale the object to a bounding sphere of this diameter [m] (default: the scene's, 0.24)")
-    parser.add_argument("--planner", default=None,
-                        help=f"NBV planner preset ({', '.join(known_planners())}) or a planner YAML path "
-                             "(default: uncertainty-probes)")
-    parser.add_argument("--budget", type=int, default=None,
-                        help="images in all, initial views included (default: the planner preset's, 20)")
-    parser.add_argument("--candidates", type=int, default=None,
-                        help="reachable candidates per planning step (default: the planner preset's, 50)")
-    parser.add_argument("--initial-views", type=int, default=None,
-                        help="random reachable views before planning (default: the planner preset's, 2)")
-    parser.add_argument("--max-arm-fraction", type=float, default=None, metavar="F",
-                        help="drop candidate views where the arm would hide more than this share of the object "
-                             "(default: the planner preset's, none)")
-    parser.add_argument("--max-arm-image-fraction", type=float, default=None, metavar="F",
-                        help="drop candidate views where the arm would cover more than this share of the image; "
-                             "0: views without the arm (default: the planner preset's, none)")
-    parser.add_argument("--seed", type=int, default=None, help="seeds every random choice: same seed, same views (default: 0)")
-    parser.add_argument("--out", metavar="DIR", default=None,
-                        help="run directory; must not hold another run (default: "
-                             "runs/<time>_<robot>_<object>_<planner>_s<seed>)")
-    parser.add_argument("--resume", metavar="DIR", default=None,
-                        help="continue the run in DIR with its own configuration (flags that would change it are "
-                             "refused); --budget may extend it, --no-gif/--no-summary apply")
-    parser.add_argument("--gui", action="store_true", help="show the PyBullet window (needs a display)")
-    parser.add_argument("--device", default="cpu", help="torch device of the uncertainty network: cpu, cuda, cuda:N "
-                                                        "(default: cpu)")
-    parser.add_argument("--backend", default=None, metavar="NAME",
-                        help="runtime of the renderer's march: eager, torch, torch-compile, onnxruntime, openvino "
-                             "(default: $ARM_NBV_BACKEND, else the fastest installed one that agrees with eager)")
-    parser.add_argument("--threads", type=int, default=None,
-                        help="torch CPU threads of the network (default: torch's, one per core; on a loaded machine "
-                             "1 avoids thread contention)")
-    parser.add_argument("--model", metavar="PATH", default=None,
-                        help="checkpoint of the uncertainty network (default: the shipped arm_nbv/models/default.pt)")
-    parser.add_argument("--execution", choices=("kinematic", "physics"), default=None,
-                        help="kinematic: joint states set along the trajectory; physics: PyBullet's position "
-                             "control at the simulation rate (default: kinematic)")
-    parser.add_argument("--noise-std", type=float, default=None,
-                        help="RGB noise of the wrist camera on the 0-1 scale, e.g. 0.0078 (2/255, the paper's "
-                             "simulator) (default: sim/camera.yaml's)")
-    parser.add_argument("--motion", default=None,
-                        help="motion settings preset (planners/motion.yaml) or a YAML path (default: motion)")
-    parser.add_argument("--no-gif", action="store_true", help="do not write mission.gif")
-    parser.add_argument("--no-summary", action="store_true", help="do not write summary.png")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
-    parser.add_argument("--viewer", action="store_true", help="show the mission live in the browser, as 'arm-nbv view' "
-                        "does (needs viser: pip install \"arm-nbv[viewer]\")")
-    parser.add_argument("--viewer-port", type=int, default=8080, help="port of --viewer on 127.0.0.1 (default: 8080)")
-
-
-def _default_out(cfg: MissionConfig) -> Path:
-    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-    obj = Path(cfg.object).stem if any(sep in cfg.object for sep in "/\\") else cfg.object.replace(":", "")
-    return Path("runs") / f"{stamp}_{Path(cfg.robot).stem}_{obj}_{cfg.planner.name or cfg.planner.strategy}_s{cfg.seed}"
-
-
-RESUME_FLAGS = {"robot": "--robot", "object": "--object", "seed": "--seed", "motion": "--motion",
-                "execution": "--execution", "model": "--model", "noise_std": "--noise-std",
-                "object_up": "--object-up", "object_size": "--object-size"}
-"""Flags that set a :class:`MissionConfig` field: a resumed run keeps its own."""
-DEFAULTS = {"robot": "ur5", "object": "car", "planner": "uncertainty-probes", "seed": 0, "motion": "motion",
-            "execution": "kinematic"}
-
-
-def _planner_from_args(args: argparse.Namespace) -> PlannerConfig:
-    budget = check_positive_int(args.budget, "--budget")
-    candidates = check_positive_int(args.candidates, "--candidates")
-    initial = check_positive_int(args.initial_views, "--initial-views")
-    name = args.planner if args.planner is not None else DEFAULTS["planner"]
-    preset = load_planner_config(name)
-    first = initial if initial is not None else preset.initial_views
-    if budget is not None and budget < first:
-        where = "--initial-views" if initial is not None else f"the planner preset's initial_views ({preset.source})"
-        raise InputError("--budget", f"must be at least the {first} initial views ({where}), got {budget}")
-    try:
-        return load_planner_config(name, budget=budget, candidates=candidates, initial_views=initial,
-                                   max_arm_fraction=args.max_arm_fraction,
-                                   max_arm_image_fraction=args.max_arm_image_fraction)
-    except ConfigError as exc:
-        flag = next((f for k, f in (("budget", "--budget"), ("candidates", "--candidates"),
-                                    ("initial_views", "--initial-views")) if k in exc.message), None)
-        raise (InputError(flag, exc.message) if flag else exc) from None
-
-
-def config_from_args(args: argparse.Namespace) -> MissionConfig:
-    """The :class:`MissionConfig` the flags of a new run ask for."""
-    seed = check_seed(args.seed if args.seed is not None else DEFAULTS["seed"])
-    if args.noise_std is not None and not (math.isfinite(args.noise_std) and args.noise_std >= 0):
-        raise InputError("--noise-std", f"a standard deviation on the 0-1 scale is >= 0, got {args.noise_std}")
-    planner = _planner_from_args(args)
-    get = {k: getattr(args, k) if getattr(args, k) is not None else DEFAULTS[k] for k in
-           ("robot", "object", "motion", "execution")}
-    try:
-        return MissionConfig(planner=planner, seed=seed, model=args.model, noise_std=args.noise_std,
-                             object_up=args.object_up, object_size=args.object_size,
-                             gif=not args.no_gif, summary=not args.no_summary, **get)
-    except ValueError as exc:
-        raise ConfigError("command line", None, str(exc)) from None
-
-
-def resumed_config(run_dir: Path, args: argparse.Namespace) -> MissionConfig:
-    """The configuration of the run in ``run_dir``, with what the flags may change on
-    resume (``--budget``, ``--no-gif``, ``--no-summary``); a flag that would change
-    anything else is an :class:`InputError`."""
-    if run_dir.exists() and not run_dir.is_dir():
-        hint = f"; pass the run directory ({run_dir.parent})" if run_dir.name in ("steps.jsonl", "config.yaml") else ""
-        raise InputError("--resume", f"{run_dir} is a file, not a run directory{hint}")
-    if not run_dir.is_dir():
-        raise InputError("--resume", f"{run_dir}: no such run directory")
-    if not (run_dir / "config.yaml").is_file():
-        raise InputError("--resume", f"{run_dir} is not a run of arm-nbv run (it has no config.yaml)")
-    cfg = Mission.config_of_run(run_dir)
-    if args.out is not None and Path(args.out).resolve() != run_dir.resolve():
-        raise InputError("--out", f"a resumed run stays in its own directory ({run_dir}); drop --out")
-    for key, flag in RESUME_FLAGS.items():
-        given = getattr(args, key)
-        if given is not None and given != getattr(cfg, key):
-            raise InputError(flag, f"{given!r} conflicts with the run's config.yaml ({getattr(cfg, key)!r}): a "
-                             f"resumed run keeps its configuration; drop {flag}, or start a new run with --out")
-    if args.planner is not None and args.planner not in (cfg.planner.name, cfg.planner.source):
-        raise InputError("--planner", f"{args.planner!r} conflicts with the run's config.yaml ({cfg.planner.name!r}): "
-                         "a resumed run keeps its planner; drop --planner")
-    for key, flag in (("candidates", "--candidates"), ("initial_views", "--initial-views"),
-                      ("max_arm_fraction", "--max-arm-fraction"), ("max_arm_image_fraction", "--max-arm-image-fraction")):
-        given = getattr(args, key)
-        if given is not None and given != getattr(cfg.planner, key):
-            raise InputError(flag, f"{given} conflicts with the run's config.yaml ({getattr(cfg.planner, key)}); "
-                             f"drop {flag}")
-    if args.budget is not None:
-        budget = check_positive_int(args.budget, "--budget")
-        if budget < cfg.planner.initial_views:
-            raise InputError("--budget", f"must be at least the run's {cfg.planner.initial_views} initial views, "
-                             f"got {budget}")
-        cfg = dataclasses.replace(cfg, planner=dataclasses.replace(cfg.planner, budget=budget))
-    if args.no_gif:
-        cfg = dataclasses.replace(cfg, gif=False)
-    if args.no_summary:
-        cfg = dataclasses.replace(cfg, summary=False)
-    return cfg
-
-
-def _format_summary(summary: MissionSummary) -> str:
-    med, tot = summary.stage_medians(), summary.stage_totals()
-    new = summary.views if summary.new_steps < 0 else summary.new_steps
-    if new == summary.views:
-        head = f"{summary.views} views taken in {summary.wall_s:.1f} s"
-    elif new == 0:
-        head = (f"no new views: all {summary.views} were taken before this resume (its pictures redrawn in "
-                f"{summary.wall_s:.1f} s)")
-    else:
-        head = f"{new} new views taken in {summary.wall_s:.1f} s, {summary.views} in all"
-    lines = [f"arm-nbv run: {head} ({summary.reached_fraction * 100:.0f}% of chosen views reached)",
-             f"  {'stage':<10}{'median/step [s]':>17}{'total [s]':>11}   (every step of the run)"]
-    for st in STAGES:
-        lines.append(f"  {st:<10}{med[st]:>17.3f}{tot[st]:>11.2f}")
-    lines.append(f"  {'plan_step':<10}{med['plan_step']:>17.3f}   (sample + reach + score + motion, planned views)")
-    root = summary.run_dir
-    lines.append(f"results in {root}/: images/, depth/, masks/, uncertainty/, trajectories/, steps.jsonl, transforms.json"
-                 + (", summary.png" if (root / "summary.png").exists() else "")
-                 + (", mission.gif" if (root / "mission.gif").exists() else ""))
-    return "\n".join(lines)
-
-
-def main(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
-    from .nn.runtime import set_threads
-
-    set_threads(args.threads)
-
-    if args.resume:
-        run_dir = Path(args.resume)
-        cfg = resumed_config(run_dir, args)
-        RunRecorder.check_writable(run_dir, "--resume")
-        resume = True
-    else:
-        cfg = config_from_args(args)
-        run_dir = Path(args.out) if args.out else _default_out(cfg)
-        if run_dir.exists() and not run_dir.is_dir():
-            raise InputError("--out", f"{run_dir} is a file, not a directory; name a new or empty directory")
-        if run_dir.is_dir() and any(run_dir.iterdir()):
-            raise InputError("--out", f"{run_dir} exists and is not empty: pass --resume {run_dir} to continue that "
-                             "run, or another --out")
-        RunRecorder.check_writable(run_dir, "--out" if args.out else "run directory")
-        resume = False
-    viewer = None
-    if args.viewer:  # viser is imported only here; a port in use fails before anything is written
-        from .viewer.command import LiveViewer
-
-        viewer = LiveViewer(port=args.viewer_port)
-    from .nn.backends import resolve_backend
-
-    backend = resolve_backend(args.backend)  # an unknown or uninstalled one is refused before anything is written
-    mission = Mission(cfg, run_dir, gui=args.gui, device=args.device, resume=resume, backend=backend)
-    bar = None
-    try:
-        if viewer is not None:
-            viewer.attach(run_dir)
-        done = len(mission.steps)
-        if done >= mission.budget:
-            print(f"{run_dir}: all {done} views already taken; redrawing its summary", file=sys.stderr)
-        bar = tqdm(total=mission.budget, initial=done, unit="view", file=sys.stderr, dynamic_ncols=True,
-                   disable=args.no_progress, desc=f"{Path(cfg.robot).stem} {cfg.object} {cfg.planner.strategy}")
-
-        def tick(o: StepOutcome) -> None:
-            t = o.timings
-            u = "-" if math.isnan(o.utility) else f"{o.utility:.4f}"
-            bar.set_postfix_str(f"u={u} reach={t['reach_s']:.2f}s score={t['score_s']:.2f}s "
-                                f"motion={t['motion_s']:.2f}s exec={t['execute_s']:.2f}s", refresh=False)
-            bar.update(1)
-            if viewer is not None:
-                viewer.refresh()
-
-        try:
-            summary = mission.run(on_step=tick)
-        except OSError as exc:
-            what = f" {exc.filename}" if exc.filename else ""
-            raise RunDirectoryError(run_dir, f"cannot write{what} ({exc.strerror or exc}); the "
-                                    f"{len(mission.steps)} finished views are kept: make room, then "
-                                    f"arm-nbv run --resume {run_dir}") from None
-        bar.close()
-        bar = None
-    except (MissionError, RunDirectoryError):
-        if bar is not None:
-            bar.close()
-            bar = None
-        if mission.steps:  # what was taken stays inspectable
-            try:
-                mission.finish()
-            except OSError:
-                pass
-        raise
-    except KeyboardInterrupt:
-        if bar is not None:
-            bar.close()
-            bar = None
-        print(f"\narm-nbv run: interrupted after {len(mission.steps)} finished views; continue with\n"
-              f"  arm-nbv run --resume {run_dir}", file=sys.stderr)
-        return 130
-    finally:
-        if bar is not None:
-            bar.close()
-        mission.close()
-    print(_format_summary(summary))
-    if viewer is not None:
-        viewer.serve_until_interrupted()
-    return 0

@@ -150,7 +150,8 @@ def object_parts(renderer, views, sets: int, resolution: int, rng: np.random.Gen
 
 
 def main(argv: list[str] | None = None) -> int:
-    from arm_nbv.bench._report import emit, table
+    from arm_nbv.bench._report import table
+    from arm_nbv.commands._common import emit
     from arm_nbv.data import list_objects, load_object
     from arm_nbv.nn import Renderer, load_model
     from arm_nbv.nn.runtime import set_threads

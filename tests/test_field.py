@@ -12,7 +12,7 @@ import torch
 from arm_nbv.camera import Intrinsics, look_at
 from arm_nbv.errors import ArmNbvError, AssetError, CheckpointError
 from arm_nbv.field import FieldConfig, FittedField, VoxelField, fit, score
-from arm_nbv.field.command import arm_pixels, load_run
+from arm_nbv.field.runs import arm_pixels, load_run
 from arm_nbv.field.rendering import composite, sample_distances
 from arm_nbv.field.voxel_field import contract, uncontract
 

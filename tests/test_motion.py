@@ -440,7 +440,7 @@ def test_check_reports_position_limits_and_motion_at_the_ends(ur5):
 def test_bench_prints_a_table_then_json(capsys):
     import argparse
 
-    from arm_nbv.bench import motion as bench
+    from arm_nbv.commands.bench import motion as bench
 
     parser = argparse.ArgumentParser()
     bench.add_arguments(parser)

@@ -227,7 +227,7 @@ def test_bench_prints_a_table_then_one_json_line(capsys):
     import argparse
     import json
 
-    from arm_nbv.bench import reach as bench
+    from arm_nbv.commands.bench import reach as bench
 
     parser = argparse.ArgumentParser()
     bench.add_arguments(parser)

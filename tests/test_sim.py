@@ -440,7 +440,7 @@ def test_bench_prints_a_table_then_the_figures(capsys):
     import argparse
     import json
 
-    from arm_nbv.bench import sim as bench
+    from arm_nbv.commands.bench import sim as bench
 
     parser = argparse.ArgumentParser()
     bench.add_arguments(parser)

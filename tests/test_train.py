@@ -316,7 +316,7 @@ def test_bench_train_prints_each_configuration_against_one_process(data_dir, cap
     import argparse
     import json
 
-    from arm_nbv.bench import train as bench
+    from arm_nbv.commands.bench import train as bench
 
     parser = argparse.ArgumentParser()
     bench.add_arguments(parser)

@@ -1,10 +1,25 @@
-"""Printing of benchmark and evaluation results: a readable table, then one JSON line."""
+"""What a benchmark returns, and its results as a readable table (the command prints them:
+:func:`arm_nbv.commands._common.print_report`)."""
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class Report:
+    """A benchmark's results: tables, then the figures of the last line."""
+
+    tables: list[tuple[str, Sequence[Mapping[str, object]]]] = field(default_factory=list)
+    """``(title, rows)`` in the order they are printed; the figures follow the last one."""
+    figures: Mapping[str, object] | None = None
+    """The figures (one JSON object); None: nothing was measured."""
+    message: str = ""
+    """A line printed before the tables (why nothing was measured)."""
+    exit_code: int = 0
+    """The command's exit code: 1 when nothing could be measured."""
 
 
 def table(rows: Sequence[Mapping[str, object]], title: str = "") -> str:
@@ -28,8 +43,3 @@ def _fmt(v) -> str:
         return f"{v:.4g}" if abs(v) < 1e4 else f"{v:.0f}"
     return str(v)
 
-
-def emit(rows: Sequence[Mapping[str, object]], figures: Mapping[str, object], title: str = "") -> None:
-    """Print the table, then ``figures`` as the last line (one JSON object)."""
-    print(table(rows, title), flush=True)
-    print(json.dumps({k: (round(v, 6) if isinstance(v, float) else v) for k, v in figures.items()}), flush=True)

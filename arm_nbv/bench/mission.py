@@ -11,33 +11,47 @@ Targets: ``plan_step_s`` ≤ 1.5 s, ``mission_s`` ≤ 90 s, ``reached_fraction``
 
 from __future__ import annotations
 
-import argparse
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
-from ._report import emit
+from ._report import Report
 
 TARGETS = {"plan_step_s": 1.5, "mission_s": 90.0, "reached_fraction": 1.0}
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--robot", default="ur5", help="robot preset")
-    parser.add_argument("--object", default="car", help="object preset")
-    parser.add_argument("--planner", default="uncertainty", help="NBV planner preset")
-    parser.add_argument("--budget", type=int, default=20, help="views in the mission")
-    parser.add_argument("--candidates", type=int, default=None, help="candidates per step (default: the preset's, 50)")
-    parser.add_argument("--seed", type=int, default=0, help="mission seed")
-    parser.add_argument("--model", default=None, help="checkpoint (default: the shipped model)")
-    parser.add_argument("--device", default="cpu", help="torch device")
-    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's, one per core)")
-    parser.add_argument("--out", default=None, help="keep the run directory here (default: a temporary one)")
-    parser.add_argument("--fidelity", type=int, default=0, metavar="K",
-                        help="also re-score K planned steps with every pixel of the planner's resolution and report "
-                             "how often the fast ranking picks the same view (slow: ~25x a scoring step each)")
+@dataclass(frozen=True)
+class Settings:
+    """What ``arm-nbv bench mission`` runs (one flag per field)."""
+
+    robot: str = "ur5"
+    """Robot preset."""
+    object: str = "car"
+    """Object preset."""
+    planner: str = "uncertainty"
+    """NBV planner preset."""
+    budget: int = 20
+    """Views in the mission."""
+    candidates: int | None = None
+    """Candidates per step; none: the preset's (50)."""
+    seed: int = 0
+    """Mission seed."""
+    model: str | None = None
+    """Checkpoint; none: the shipped model."""
+    device: str = "cpu"
+    """Torch device."""
+    threads: int | None = None
+    """Torch CPU threads; none: torch's, one per core."""
+    out: str | None = None
+    """Keep the run directory here; none: a temporary one."""
+    fidelity: int = 0
+    """Also re-score this many planned steps with every pixel of the planner's resolution and
+    report how often the fast ranking picks the same view (slow: ~25x a scoring step each)."""
 
 
-def main(args: argparse.Namespace) -> int:
+def run(args: Settings) -> Report:
+    """Run the mission and time its stages (see the module docstring)."""
     import torch
 
     from ..mission import STAGES, Mission, MissionConfig
@@ -79,9 +93,8 @@ def main(args: argparse.Namespace) -> int:
                               and summary.reached_fraction >= TARGETS["reached_fraction"]),
     }
     figures.update(fidelity)
-    emit(rows, figures, title=f"mission: {args.robot} {args.object} {args.planner}, {summary.views} views, seed {args.seed} "
-                              "(medians over planned views)")
-    return 0
+    return Report([(f"mission: {args.robot} {args.object} {args.planner}, {summary.views} views, seed {args.seed} "
+                    "(medians over planned views)", rows)], figures)
 
 
 def _fidelity(mission, steps: list[dict], k: int) -> dict:

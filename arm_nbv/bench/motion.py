@@ -27,24 +27,33 @@ on :func:`enclosed_goal`, a goal that no path reaches.
 
 from __future__ import annotations
 
-import argparse
 import itertools
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
-from ._report import emit
+from ._report import Report
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--robot", default="ur5", help="robot preset (robots/<name>.yaml)")
-    parser.add_argument("--object", default="car", help="scene object (sim/objects/<name>.yaml or a mesh path)")
-    parser.add_argument("--pairs", type=int, default=20, help="view pairs to plan between")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the view sampling and of planning")
-    parser.add_argument("--settings", default="motion", help="motion settings (planners/<name>.yaml or a path)")
-    parser.add_argument("--max-angle-deg", type=float, default=60.0, help="largest view change of a pair [deg]")
-    parser.add_argument("--planned-pairs", type=int, default=10,
-                        help="random configuration pairs whose straight line collides (0: none)")
+@dataclass(frozen=True)
+class Settings:
+    """What ``arm-nbv bench motion`` measures (one flag per field)."""
+
+    robot: str = "ur5"
+    """Robot preset (``robots/<name>.yaml``)."""
+    object: str = "car"
+    """Scene object (``sim/objects/<name>.yaml`` or a mesh path)."""
+    pairs: int = 20
+    """View pairs to plan between."""
+    seed: int = 0
+    """Seed of the view sampling and of planning."""
+    settings: str = "motion"
+    """Motion settings (``planners/<name>.yaml`` or a path)."""
+    max_angle_deg: float = 60.0
+    """Largest view change of a pair [deg]."""
+    planned_pairs: int = 10
+    """Random configuration pairs whose straight line collides (0: none)."""
 
 
 def toppra_duration(path: np.ndarray, velocity_limits: np.ndarray, acceleration_limits: np.ndarray) -> float:
@@ -239,17 +248,18 @@ def _median(values) -> float:
     return float(np.median(values)) if values else float("nan")
 
 
-def main(args) -> int:
+def run(opts: Settings) -> Report:
+    """Plan, time and check every pair (see the module docstring)."""
     from .. import motion
     from ..robot import Robot
     from ..scene import load_scene
 
-    robot = Robot(args.robot)
-    scene = load_scene(args.object)
+    robot = Robot(opts.robot)
+    scene = load_scene(opts.object)
     obstacles = scene.obstacles
-    settings = motion.load_motion_settings(args.settings)
-    rng = np.random.default_rng(args.seed)
-    chain = _view_chain(robot, scene, args.pairs + 1, rng, args.max_angle_deg)
+    settings = motion.load_motion_settings(opts.settings)
+    rng = np.random.default_rng(opts.seed)
+    chain = _view_chain(robot, scene, opts.pairs + 1, rng, opts.max_angle_deg)
     vmax = robot.velocity_limits * settings.velocity_scale
     amax = robot.acceleration_limits * settings.acceleration_scale
     # Warm-up (imports, collision-checker construction, OMPL and Ruckig set-up) outside timing.
@@ -257,9 +267,9 @@ def main(args) -> int:
 
     rows, plan_ms, simplify_ms, timing_ms, total_ms, durations, toppra, ratios = [], [], [], [], [], [], [], []
     successes = 0
-    for k in range(args.pairs):
+    for k in range(opts.pairs):
         q_a, q_b = chain[k].q, chain[k + 1].q
-        result = motion.plan(robot, q_a, q_b, obstacles, settings, rng=np.random.default_rng(args.seed + k))
+        result = motion.plan(robot, q_a, q_b, obstacles, settings, rng=np.random.default_rng(opts.seed + k))
         row = {"pair": k, "joint_move_rad": float(np.max(np.abs(q_b - q_a))), "planner": result.planner or "-",
                "status": result.status.value, "waypoints": len(result.path),
                "plan_ms": 1e3 * result.plan_s, "simplify_ms": 1e3 * result.simplify_s}
@@ -286,22 +296,22 @@ def main(args) -> int:
 
     med = _median
     planned_rows, planned = [], {}
-    if args.planned_pairs > 0:
-        pairs = _colliding_pairs(robot, obstacles, args.planned_pairs, np.random.default_rng(args.seed + 1))
-        planned_rows, planned = _planned_figures(robot, obstacles, settings, pairs, args.seed, vmax, amax)
+    if opts.planned_pairs > 0:
+        pairs = _colliding_pairs(robot, obstacles, opts.planned_pairs, np.random.default_rng(opts.seed + 1))
+        planned_rows, planned = _planned_figures(robot, obstacles, settings, pairs, opts.seed, vmax, amax)
     refusals = _refusal_figures(settings)
 
     figures = {
-        "robot": args.robot,
-        "object": args.object,
-        "pairs": args.pairs,
+        "robot": opts.robot,
+        "object": opts.object,
+        "pairs": opts.pairs,
         "plan_ms": med(plan_ms),
         "simplify_ms": med(simplify_ms),
         "timing_ms": med(timing_ms),
         "total_ms": med(total_ms),
         "max_total_ms": float(np.max(total_ms)) if total_ms else float("nan"),
-        "success_rate": successes / args.pairs,
-        "direct_rate": sum(r["planner"] == "direct" for r in rows) / args.pairs,
+        "success_rate": successes / opts.pairs,
+        "direct_rate": sum(r["planner"] == "direct" for r in rows) / opts.pairs,
         "trajectory_s": med(durations),
         "toppra_trajectory_s": med(toppra),
         "duration_ratio_vs_toppra": med(ratios),
@@ -309,14 +319,10 @@ def main(args) -> int:
         **planned,
         **refusals,
     }
-    title = (f"motion: {args.pairs} view pairs, {args.robot} in '{args.object}' "
+    title = (f"motion: {opts.pairs} view pairs, {opts.robot} in '{opts.object}' "
              f"(planner {settings.planner}, resolution {settings.collision_resolution} m)")
     if planned_rows:
-        from ._report import table
-
-        print(table(rows, title) + "\n")
-        emit(planned_rows, figures, title=f"planned: {len(planned_rows)} random configuration pairs whose straight "
-                                          "line collides (OMPL, shortcutting, blended Ruckig timing)")
-    else:
-        emit(rows, figures, title=title)
-    return 0
+        return Report([(title, rows), (f"planned: {len(planned_rows)} random configuration pairs whose straight "
+                                       "line collides (OMPL, shortcutting, blended Ruckig timing)", planned_rows)],
+                      figures)
+    return Report([(title, rows)], figures)

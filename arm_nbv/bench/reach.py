@@ -24,25 +24,33 @@ time over the same calls (the steadier figure on a machine shared with other job
 
 from __future__ import annotations
 
-import argparse
 import math
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
 from .. import reach, views
 from ..robot import Robot
-from ._report import emit
+from ._report import Report
 
 PERTURBATION = 0.5  # [rad] half-width of the box around q_now the known-reachable targets come from
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--robot", default="ur5", help="robot preset (default ur5)")
-    parser.add_argument("--scene", default="car", help="scene preset (default car)")
-    parser.add_argument("--seeds", type=int, default=5, help="repetitions with different seeds (default 5)")
-    parser.add_argument("--candidates", type=int, default=50, help="local candidates per seed (default 50)")
-    parser.add_argument("--targets", type=int, default=50, help="known-reachable IK targets per seed (default 50)")
+@dataclass(frozen=True)
+class Settings:
+    """What ``arm-nbv bench reach`` measures (one flag per field)."""
+
+    robot: str = "ur5"
+    """Robot preset."""
+    scene: str = "car"
+    """Scene preset."""
+    seeds: int = 5
+    """Repetitions with different seeds."""
+    candidates: int = 50
+    """Local candidates per seed."""
+    targets: int = 50
+    """Known-reachable IK targets per seed."""
 
 
 class PyBulletIk:
@@ -158,11 +166,12 @@ def _targets(robot: Robot, q_now: np.ndarray, obstacles, n: int, rng) -> np.ndar
     return np.array(out)
 
 
-def main(args: argparse.Namespace) -> int:
+def run(opts: Settings) -> Report:
+    """Time the filter and both IK solvers (see the module docstring)."""
     from ..scene import load_scene
 
-    robot = Robot(args.robot)
-    scene = load_scene(args.scene)
+    robot = Robot(opts.robot)
+    scene = load_scene(opts.scene)
     obstacles = tuple(scene.obstacles)
     hemisphere = scene.hemisphere
     options = reach.ReachOptions()
@@ -177,11 +186,11 @@ def main(args: argparse.Namespace) -> int:
     try:
         # Warm-up (imports, caches) outside the timings.
         reach.filter(robot, views.sample_global(hemisphere, 2, np.random.default_rng(99)), robot.home, obstacles)
-        for seed in range(args.seeds):
+        for seed in range(opts.seeds):
             rng = np.random.default_rng(seed)
             start = _start(robot, hemisphere, obstacles, rng)
             q_now = start.q
-            cands = views.sample_local(hemisphere, start.camera_to_world, args.candidates, rng)
+            cands = views.sample_local(hemisphere, start.camera_to_world, opts.candidates, rng)
 
             t0, c0 = time.perf_counter(), time.process_time()
             results = reach.filter(robot, cands, q_now, obstacles, options, rng=np.random.default_rng(seed))
@@ -192,7 +201,7 @@ def main(args: argparse.Namespace) -> int:
             pms = (time.perf_counter() - t0) * 1e3 / len(cands)
             pcpu_ms = (time.process_time() - c0) * 1e3 / len(cands)
 
-            targets = _targets(robot, q_now, obstacles, args.targets, rng)
+            targets = _targets(robot, q_now, obstacles, opts.targets, rng)
             t0 = time.perf_counter()
             ours = [reach.solve_ik(robot, T, q_now, options=options, rng=np.random.default_rng(seed)) for T in targets]
             ik_ms = (time.perf_counter() - t0) * 1e3 / len(targets)
@@ -242,10 +251,10 @@ def main(args: argparse.Namespace) -> int:
     finally:
         ik.close()
     figures = {
-        "robot": args.robot,
-        "scene": args.scene,
-        "seeds": args.seeds,
-        "candidates_per_seed": args.candidates,
+        "robot": opts.robot,
+        "scene": opts.scene,
+        "seeds": opts.seeds,
+        "candidates_per_seed": opts.candidates,
         "ms_per_candidate": float(np.median(ours_ms)),
         "reachable_fraction": n_reach / n_cand,
         "pybullet_ms_per_candidate": float(np.median(pb_ms)),
@@ -261,9 +270,8 @@ def main(args: argparse.Namespace) -> int:
         "speedup_vs_pybullet_filter": float(np.median(pb_ms) / np.median(ours_ms)),
         "reasons": {r.value: n for r, n in reasons.items()},
     }
-    title = (f"reach filter, {args.robot} in '{args.scene}': {args.candidates} local candidates (≤60° view change) per seed; "
-             f"IK success on {args.targets} known-reachable targets (FK of random free configurations within "
+    title = (f"reach filter, {opts.robot} in '{opts.scene}': {opts.candidates} local candidates (≤60° view change) per seed; "
+             f"IK success on {opts.targets} known-reachable targets (FK of random free configurations within "
              f"±{PERTURBATION} rad of q_now), tolerance {options.position_tolerance * 1e3:g} mm / "
              f"{options.orientation_tolerance * 1e3:g} mrad, within limits")
-    emit(rows, figures, title)
-    return 0
+    return Report([(title, rows)], figures)

@@ -23,36 +23,54 @@ full ranking's FLOPs take at the float32 rate (``full_ranking_floor_s``); the ta
 
 from __future__ import annotations
 
-import argparse
 import statistics
 import time
+from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
+from ._report import Report
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--model", default=None, help="checkpoint (default: the shipped model)")
-    parser.add_argument("--object", default="random:950", help="scene to render (default: random:950, held out)")
-    parser.add_argument("--candidates", type=int, default=50, help="candidate views (default: 50)")
-    parser.add_argument("--references", type=int, default=5, help="references per candidate (default: 5)")
-    parser.add_argument("--collected", type=int, default=8, help="images collected so far (default: 8)")
-    parser.add_argument("--rays", type=int, default=144, help="rays per refined candidate (default: 144)")
-    parser.add_argument("--prescreen-rays", type=int, default=64,
-                        help="rays per candidate of the pre-screen, 0 for none (default: 64, the planner preset's)")
-    parser.add_argument("--refine-top", type=int, default=10, help="candidates refined (default: 10)")
-    parser.add_argument("--steps", type=int, default=None, help="marcher steps, fast path (default: the model's)")
-    parser.add_argument("--repeats", type=int, default=5, help="timed repeats of the step (default: 5)")
-    parser.add_argument("--full-repeats", type=int, default=1, help="timed repeats of the full ranking (default: 1)")
-    parser.add_argument("--threads", type=int, default=2, help="torch CPU threads (default: 2, the CPU's cores)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the views (default: 0)")
-    parser.add_argument("--backend", default="auto",
-                        help="runtime of the renderer (default: auto, the fastest installed that agrees with eager)")
-    parser.add_argument("--backends", nargs="?", const="installed", default=None, metavar="LIST",
-                        help="time these backends side by side (comma-separated; bare: every installed one) "
-                             "against eager")
-    parser.add_argument("--vs", choices=("volume",), default=None,
-                        help="also time the volume-rendering variant (64 coarse + 32 fine samples, same encoder "
-                             "and inputs) in the same run: speedup_vs_volume")
+
+@dataclass(frozen=True)
+class Settings:
+    """What ``arm-nbv bench render`` measures (one flag per field)."""
+
+    model: str | None = None
+    """Checkpoint; none: the shipped model."""
+    object: str = "random:950"
+    """Scene to render (random:950 is held out)."""
+    candidates: int = 50
+    """Candidate views."""
+    references: int = 5
+    """References per candidate."""
+    collected: int = 8
+    """Images collected so far."""
+    rays: int = 144
+    """Rays per refined candidate."""
+    prescreen_rays: int = 64
+    """Rays per candidate of the pre-screen, 0 for none (64: the planner preset's)."""
+    refine_top: int = 10
+    """Candidates refined."""
+    steps: int | None = None
+    """Marcher steps, fast path; none: the model's."""
+    repeats: int = 5
+    """Timed repeats of the step."""
+    full_repeats: int = 1
+    """Timed repeats of the full ranking."""
+    threads: int = 2
+    """Torch CPU threads (2: the CPU's cores)."""
+    seed: int = 0
+    """Seed of the views."""
+    backend: str = "auto"
+    """Runtime of the renderer (auto: the fastest installed that agrees with eager)."""
+    backends: str | None = None
+    """Time these backends side by side against eager (comma-separated; ``installed``: every
+    installed one); none: only ``backend``."""
+    vs: Literal["volume"] | None = None
+    """Also time the volume-rendering variant (64 coarse + 32 fine samples, same encoder and
+    inputs) in the same run: speedup_vs_volume."""
 
 
 def flops_per_ray(config, references: int) -> float:
@@ -99,7 +117,8 @@ def _timed(fn):
     return out, time.perf_counter() - w0, time.process_time() - c0
 
 
-def main(args: argparse.Namespace) -> int:
+def run(opts: Settings) -> Report:
+    """Time the scoring step and the full ranking per backend (see the module docstring)."""
     import pybullet as p
     from scipy.stats import spearmanr
 
@@ -111,55 +130,54 @@ def main(args: argparse.Namespace) -> int:
     from ..sim.objects import load_into
     from ..sim.render import render_view
     from ..views import sample_global, sample_local
-    from ._report import emit
 
-    set_threads(args.threads)
-    default = resolve_backend(args.backend)
-    if args.backends is None:
+    set_threads(opts.threads)
+    default = resolve_backend(opts.backend)
+    if opts.backends is None:
         names = [default]
     else:
-        asked = installed_backends() if args.backends == "installed" else [b.strip() for b in
-                                                                           args.backends.split(",") if b.strip()]
+        asked = installed_backends() if opts.backends == "installed" else [b.strip() for b in
+                                                                           opts.backends.split(",") if b.strip()]
         names = ["eager"] + [resolve_backend(b) for b in asked if resolve_backend(b) != "eager"]
         if default not in names:
             names.append(default)
-    rng = np.random.default_rng(args.seed)
-    scene = load_scene(args.object)
+    rng = np.random.default_rng(opts.seed)
+    scene = load_scene(opts.object)
     camera = load_camera_config()
     intr = camera.intrinsics
     hemi = scene.hemisphere
-    collected = sample_global(hemi, args.collected, rng)
-    candidates = sample_local(hemi, collected[-1], args.candidates, rng, max_angle_deg=60.0)
+    collected = sample_global(hemi, opts.collected, rng)
+    candidates = sample_local(hemi, collected[-1], opts.candidates, rng, max_angle_deg=60.0)
     cid = p.connect(p.DIRECT)
     try:
         load_into(cid, scene)
         images = np.stack([render_view(cid, T, intr, camera.near, camera.far)[0] for T in collected])
     finally:
         p.disconnect(cid)
-    model = load_model(args.model)
+    model = load_model(opts.model)
     center, radius = hemi.center_array, hemi.radius
     renderers = {n: Renderer(model, backend=n) for n in names}
-    prescreen = args.prescreen_rays or None
+    prescreen = opts.prescreen_rays or None
 
     def step(r):
         return rank_by_utility(r, images, collected, intr, candidates, scene_center=center, scene_radius=radius,
-                               max_references=args.references, resolution=(60, 60), rays_per_view=args.rays,
-                               steps=args.steps, prescreen_rays=prescreen, refine_top=args.refine_top)
+                               max_references=opts.references, resolution=(60, 60), rays_per_view=opts.rays,
+                               steps=opts.steps, prescreen_rays=prescreen, refine_top=opts.refine_top)
 
     def full(r):
         enc = r.encode(images, collected, intr, center, radius)
-        return r.render(enc, candidates, (60, 60), max_references=args.references)
+        return r.render(enc, candidates, (60, 60), max_references=opts.references)
 
     for r in renderers.values():  # warm-up: exports and compiles happen here
         step(r)
     times = {n: [] for n in names}
     rankings = {}
-    for _ in range(args.repeats):  # interleaved, so that every backend sees the same machine
+    for _ in range(opts.repeats):  # interleaved, so that every backend sees the same machine
         for n, r in renderers.items():
             rankings[n], wall, cpu = _timed(lambda: step(r))
             times[n].append((wall, cpu))
     fulls, full_times = {}, {n: [] for n in names}
-    for _ in range(args.full_repeats):
+    for _ in range(opts.full_repeats):
         for n, r in renderers.items():
             fulls[n], wall, cpu = _timed(lambda: full(r))
             full_times[n].append((wall, cpu))
@@ -167,7 +185,7 @@ def main(args: argparse.Namespace) -> int:
     def med(pairs, i):
         return statistics.median(p[i] for p in pairs)
 
-    n_rays = args.candidates * 3600
+    n_rays = opts.candidates * 3600
     rows, per = [], {}
     ref = "eager" if "eager" in names else default
     for n in names:
@@ -194,7 +212,7 @@ def main(args: argparse.Namespace) -> int:
                      "step_x": fig["speedup_vs_eager"], "full_x": fig["full_speedup_vs_eager"],
                      "max_rgb_diff": fig["max_rgb_diff"], "max_unc_diff": fig["max_uncertainty_diff"],
                      "spearman_vs_eager": fig["spearman_vs_eager"], "step_spearman": rho})
-    flops = flops_per_ray(model.config, args.references)
+    flops = flops_per_ray(model.config, opts.references)
     rate = {k: matmul_rate(k) for k in ("float32", "bfloat16")}
     floor_s = n_rays * flops / rate["float32"]
     for row, n in zip(rows, names):
@@ -207,23 +225,22 @@ def main(args: argparse.Namespace) -> int:
                "full_speedup_vs_eager": d["full_speedup_vs_eager"], "cpu_speedup_vs_eager": d["cpu_speedup_vs_eager"],
                "max_rgb_diff": d["max_rgb_diff"], "max_uncertainty_diff": d["max_uncertainty_diff"],
                "same_best_view": bool(d["best_view"] == int(np.argmax(fulls[default].utility))),
-               "candidates": args.candidates, "references": args.references, "threads": args.threads,
+               "candidates": opts.candidates, "references": opts.references, "threads": opts.threads,
                "flops_per_ray": flops, "matmul_gflops_fp32": rate["float32"] / 1e9,
                "matmul_gflops_bf16": rate["bfloat16"] / 1e9, "full_ranking_floor_s": floor_s,
                "backends": {n: {k: round(v, 6) if isinstance(v, float) else v for k, v in f.items()}
                             for n, f in per.items()}}
-    if args.vs == "volume":
+    if opts.vs == "volume":
         from ..nn.volume import compare_with_volume
 
         vs = compare_with_volume(model, images, collected, intr, candidates, center, radius,
-                                 repeats=args.repeats, max_references=args.references, rays_per_view=args.rays,
-                                 steps=args.steps)
+                                 repeats=opts.repeats, max_references=opts.references, rays_per_view=opts.rays,
+                                 steps=opts.steps)
         rows.append({"backend": "LSTM eager (vs volume)", "step_s": vs["lstm_s"]})
         rows.append({"backend": "volume 64+32", "step_s": vs["volume_s"]})
         figures.update({"volume_score_s": vs["volume_s"], "lstm_vs_volume_score_s": vs["lstm_s"],
                         "speedup_vs_volume": vs["speedup_vs_volume"]})
-    step_kind = (f"{prescreen}-ray pre-screen, {args.rays} rays for the top {args.refine_top}" if prescreen
-                 else f"{args.rays} rays each")
-    emit(rows, figures, title=f"scoring {args.candidates} candidates with {args.references} references "
-                              f"({step_kind}; {args.collected} images collected, {args.threads} threads)")
-    return 0
+    step_kind = (f"{prescreen}-ray pre-screen, {opts.rays} rays for the top {opts.refine_top}" if prescreen
+                 else f"{opts.rays} rays each")
+    return Report([(f"scoring {opts.candidates} candidates with {opts.references} references "
+                    f"({step_kind}; {opts.collected} images collected, {opts.threads} threads)", rows)], figures)

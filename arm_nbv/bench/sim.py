@@ -20,45 +20,55 @@ Targets: capture ≤ 20 ms; kinematic execution ≥ 20× real time, physics ≥ 
 
 from __future__ import annotations
 
-import argparse
 import os
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
 from .. import motion, reach, views
 from ..robot import Robot
-from ._report import emit
+from ._report import Report
 
 TARGET_CAPTURE_MS = 20.0
 TARGET_KINEMATIC_RTF = 20.0
 TARGET_PHYSICS_RTF = 2.0
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--robot", default="ur5", help="robot preset (default ur5)")
-    parser.add_argument("--object", default="car", help="scene / object (default car)")
-    parser.add_argument("--views", type=int, default=30, help="reachable views to capture at (default 30)")
-    parser.add_argument("--repeats", type=int, default=3, help="captures per view (default 3)")
-    parser.add_argument("--trajectories", type=int, default=6, help="trajectories executed per mode (default 6)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the views and plans (default 0)")
+@dataclass(frozen=True)
+class Settings:
+    """What ``arm-nbv bench sim`` measures (one flag per field)."""
+
+    robot: str = "ur5"
+    """Robot preset."""
+    object: str = "car"
+    """Scene / object."""
+    views: int = 30
+    """Reachable views to capture at."""
+    repeats: int = 3
+    """Captures per view."""
+    trajectories: int = 6
+    """Trajectories executed per mode."""
+    seed: int = 0
+    """Seed of the views and plans."""
 
 
-def main(args: argparse.Namespace) -> int:
+def run(opts: Settings) -> Report:
+    """Time captures and executions in one world (see the module docstring)."""
     from ..sim import World
     from ..sim.render import render_view
 
-    robot = Robot(args.robot)
-    rng = np.random.default_rng(args.seed)
-    with World(robot, args.object, seed=args.seed) as world:
+    robot = Robot(opts.robot)
+    rng = np.random.default_rng(opts.seed)
+    with World(robot, opts.object, seed=opts.seed) as world:
         scene = world.scene
         obstacles = scene.obstacles
-        poses = views.sample_global(scene.hemisphere, max(3 * args.views, 10), rng)
+        poses = views.sample_global(scene.hemisphere, max(3 * opts.views, 10), rng)
         found = [r for r in reach.filter(robot, poses, robot.home, obstacles, rng=rng) if r.reachable]
-        found = found[: args.views]
+        found = found[: opts.views]
         if len(found) < 2:
-            print(f"only {len(found)} reachable views of '{args.object}' for {args.robot}: nothing to measure")
-            return 1
+            return Report(message=f"only {len(found)} reachable views of '{opts.object}' for {opts.robot}: "
+                                  "nothing to measure", exit_code=1)
 
         # ---------------------------------------------------------------- capture
         capture_s, capture_cpu_s, with_arm_s, without_arm_s, bare_s = [], [], [], [], []
@@ -66,7 +76,7 @@ def main(args: argparse.Namespace) -> int:
             world.set_configuration(r.q)
             in_view = world.robot_in_view()
             world.capture()  # warm caches for this view
-            for _ in range(args.repeats):
+            for _ in range(opts.repeats):
                 t, c = time.perf_counter(), time.process_time()
                 world.capture()
                 dt = time.perf_counter() - t
@@ -82,7 +92,7 @@ def main(args: argparse.Namespace) -> int:
         trajectories = []
         q_now = robot.home
         for r in found:
-            if len(trajectories) >= args.trajectories:
+            if len(trajectories) >= opts.trajectories:
                 break
             res = motion.plan(robot, q_now, r.q, obstacles, settings, rng)
             if not res.ok:
@@ -119,10 +129,7 @@ def main(args: argparse.Namespace) -> int:
          else float("nan"), "n": len(with_arm_s)},
         {"measure": "bare render_view of the scene", "median_ms": float(np.median(bare_s) * 1e3), "n": len(bare_s)},
     ]
-    from ._report import table
-
-    print(table(rows, f"wrist capture, {args.robot} / {args.object}, {world.intrinsics.width}×{world.intrinsics.height}"))
-    print()
+    capture_title = f"wrist capture, {opts.robot} / {opts.object}, {world.intrinsics.width}×{world.intrinsics.height}"
     kin, phy = pooled["kinematic"][0], pooled["physics"][0]
     figures = {
         "capture_ms": cap_ms,
@@ -139,8 +146,8 @@ def main(args: argparse.Namespace) -> int:
         "capture_target_met": cap_ms <= TARGET_CAPTURE_MS,
         "kinematic_target_met": kin >= TARGET_KINEMATIC_RTF,
         "physics_target_met": phy >= TARGET_PHYSICS_RTF,
-        "robot": args.robot,
-        "object": args.object,
+        "robot": opts.robot,
+        "object": opts.object,
     }
-    emit(rows_exec, figures, title=f"execution at {1 / world.settings.time_step:.0f} Hz (realtime factor = simulated s / wall s)")
-    return 0
+    return Report([(capture_title, rows), (f"execution at {1 / world.settings.time_step:.0f} Hz (realtime factor = "
+                                           "simulated s / wall s)", rows_exec)], figures)

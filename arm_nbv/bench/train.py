@@ -18,25 +18,31 @@ what else runs on the machine; the 1-minute load average is printed beside them.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import os
 import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import ArmNbvError
-from ._report import emit
+from ._report import Report
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--data", default=None, help="training data folder (default: render a small one)")
-    parser.add_argument("--steps", type=int, default=120, help="steps per configuration (default 120)")
-    parser.add_argument("--configs", default="1x1,1x2,2x1",
-                        help="comma-separated PROCESSESxTHREADS configurations; 1x1 is always run first "
-                             "(default 1x1,1x2,2x1)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the data and the runs (default 0)")
+@dataclass(frozen=True)
+class Settings:
+    """What ``arm-nbv bench train`` measures (one flag per field)."""
+
+    data: str | None = None
+    """Training data folder; none: render a small one."""
+    steps: int = 120
+    """Steps per configuration."""
+    configs: str = "1x1,1x2,2x1"
+    """Comma-separated PROCESSESxTHREADS configurations; 1x1 is always run first."""
+    seed: int = 0
+    """Seed of the data and the runs."""
 
 
 def _configs(text: str) -> list[tuple[int, int]]:
@@ -52,24 +58,27 @@ def _configs(text: str) -> list[tuple[int, int]]:
     return [(1, 1)] + [c for c in out if c != (1, 1)]
 
 
-def main(args: argparse.Namespace) -> int:
+def run(opts: Settings, note: Callable[[str], None] | None = None) -> Report:
+    """Train in each configuration (see the module docstring); ``note`` hears what is being
+    done before the timed runs."""
     import torch
 
     from ..data import DataOptions, object_list, render_dataset
     from ..nn import load_model
     from ..train import TrainConfig, train
 
-    configs = _configs(args.configs)
-    if args.steps < 20:
-        raise ArmNbvError(f"--steps {args.steps}: need at least 20 for a median over log rows")
+    configs = _configs(opts.configs)
+    if opts.steps < 20:
+        raise ArmNbvError(f"--steps {opts.steps}: need at least 20 for a median over log rows")
     with tempfile.TemporaryDirectory(prefix="arm-nbv-bench-train-") as tmp:
-        data = args.data
+        data = opts.data
         if data is None:
             data = Path(tmp) / "data"
-            print("rendering 8 objects × 12 views at 64 px …", flush=True)
-            render_dataset(data, object_list("0-7"), seed=args.seed, opts=DataOptions(views=12, size=64),
+            if note is not None:
+                note("rendering 8 objects × 12 views at 64 px …")
+            render_dataset(data, object_list("0-7"), seed=opts.seed, opts=DataOptions(views=12, size=64),
                            progress=False)
-        cfg = TrainConfig(steps=args.steps, seed=args.seed, log_every=10, checkpoint_minutes=1e9)
+        cfg = TrainConfig(steps=opts.steps, seed=opts.seed, log_every=10, checkpoint_minutes=1e9)
         rows, weights = [], {}
         for p, t in configs:
             torch.set_num_threads(t)
@@ -87,9 +96,8 @@ def main(args: argparse.Namespace) -> int:
             row["speedup"] = base / row["s_per_step"]
             row["max_weight_diff"] = max(float((ref[k] - weights[(p, t)][k]).abs().max()) for k in ref)
     load = os.getloadavg()[0]
-    emit(rows, {"steps": args.steps, "load_1min": round(load, 2),
-                **{f"s_per_step_{r['config']}": r["s_per_step"] for r in rows},
-                **{f"speedup_{r['config']}": r["speedup"] for r in rows},
-                **{f"max_weight_diff_{r['config']}": r["max_weight_diff"] for r in rows[1:]}},
-         title=f"training throughput, {args.steps} steps each (1-minute load {load:.2f})")
-    return 0
+    figures = {"steps": opts.steps, "load_1min": round(load, 2),
+               **{f"s_per_step_{r['config']}": r["s_per_step"] for r in rows},
+               **{f"speedup_{r['config']}": r["speedup"] for r in rows},
+               **{f"max_weight_diff_{r['config']}": r["max_weight_diff"] for r in rows[1:]}}
+    return Report([(f"training throughput, {opts.steps} steps each (1-minute load {load:.2f})", rows)], figures)

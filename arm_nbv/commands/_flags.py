@@ -179,15 +179,19 @@ class DataclassFlags(Generic[T]):
             out.append(_Flag(f.name, self._dest(f.name), f"--{self.prefix}{f.name.replace('_', '-')}"))
         return out
 
-    def add_to(self, parser: argparse.ArgumentParser) -> None:
+    def add_to(self, parser: argparse.ArgumentParser, notes: Mapping[str, str] | None = None) -> None:
         """Add ``--config`` (if any) and one option per field to ``parser`` (or an argument
         group of it); no option puts a default in the namespace, so that :meth:`build` sees
-        which were given."""
+        which were given. ``notes``: by field name, help text put after the docstring (what
+        only the command knows, e.g. the presets found); for a nested dataclass field, what
+        ``--config`` says its key holds."""
+        notes = notes or {}
         hints = typing.get_type_hints(self.cls)
         docs = field_docstrings(self.cls)
         fields = {f.name: f for f in dataclasses.fields(self.cls)}
         if self.config_flag is not None:
-            nested = [f"{f.name} (a mapping of {hints[f.name].__name__} fields)" for f in dataclasses.fields(self.cls)
+            nested = [f"{f.name} ({notes.get(f.name) or f'a mapping of {hints[f.name].__name__} fields'})"
+                      for f in dataclasses.fields(self.cls)
                       if f.init and f.name not in self.exclude and dataclasses.is_dataclass(hints[f.name])]
             parser.add_argument(self.config_flag, dest=self._config_dest, metavar="FILE.yaml", default=None,
                                 help=f"YAML file of {self.cls.__name__} fields: the keys of the options below, "
@@ -196,7 +200,7 @@ class DataclassFlags(Generic[T]):
         for flag in self.flags():
             f = fields[flag.field]
             kwargs = _option(hints[f.name], f"{self.cls.__name__}.{f.name}")
-            help_text = _plain(docs.get(f.name, ""))
+            help_text = _plain(" ".join(t for t in (docs.get(f.name, ""), notes.get(f.name, "")) if t))
             if f.default is not dataclasses.MISSING:
                 help_text += f" (default: {_show(f.default)})".replace("%", "%%")
             elif f.default_factory is not dataclasses.MISSING:

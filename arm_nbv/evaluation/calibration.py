@@ -21,11 +21,10 @@ Markdown under ``--out``, then, as the last line, one JSON object with ``srcc_me
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import logging
-import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -35,7 +34,7 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 __all__ = ["sparsification_curve", "ause", "ObjectCalibration", "calibrate_object", "draw_test_sets",
-           "render_test_sets", "downsized", "spearman"]
+           "render_test_sets", "downsized", "spearman", "calibrate_objects", "calibration_table", "write_calibration"]
 
 FRACTIONS = np.linspace(0.0, 1.0, 101)
 """Removed fractions of the pixels: 0 to 1 in 1 % steps."""
@@ -177,71 +176,52 @@ def _markdown(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-# ---------------------------------------------------------------------------- CLI
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--data", required=True, help="folder made by `arm-nbv data --objects test` (its test split)")
-    parser.add_argument("--model", default=None, help="checkpoint (default: the shipped arm_nbv/models/default.pt)")
-    parser.add_argument("--objects", type=int, default=20, help="number of held-out objects (default: 20)")
-    parser.add_argument("--sets", type=int, default=100, help="test sets per object (default: 100)")
-    parser.add_argument("--references", type=int, default=3, help="references per test set (default: 3)")
-    parser.add_argument("--resolution", type=int, default=64, help="rendered size [px], square (default: 64)")
-    parser.add_argument("--steps", type=int, default=None, help="LSTM steps (default: the model's)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the test sets and the samples (default: 0)")
-    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
-    parser.add_argument("--out", default=None, help="write calibration.csv / .md / .json here")
-    parser.add_argument("--allow-train", action="store_true", help="also accept train-split objects (debugging)")
-    from .calibration_methods import add_method_arguments
+# ---------------------------------------------------------------------------- over objects
+def calibrate_objects(renderer, folders: Sequence[Path], sets: int = 100, references: int = 3, resolution: int = 64,
+                      seed: int = 0, steps: int | None = None, allow_train: bool = False,
+                      progress: bool = False) -> list[ObjectCalibration]:
+    """:func:`calibrate_object` on each object folder in turn (object ``k``'s test sets drawn
+    from a generator seeded by ``(seed, k)``); a progress bar only with ``progress``.
 
-    add_method_arguments(parser)  # --methods ours,entropy,confidence: Table I side by side
-
-
-def main(args: argparse.Namespace) -> int:
+    Raises:
+        ArmNbvError: a folder holds a train-split object (unless ``allow_train``).
+    """
     from tqdm import tqdm
 
-    from ..bench._report import emit
-    from ..data import list_objects, load_object
+    from ..data import load_object
     from ..errors import ArmNbvError
-    from ..nn import Renderer, load_model
-    from ..nn.runtime import set_threads
 
-    set_threads(args.threads)
-    folders = list_objects(args.data, None if args.allow_train else "test")
-    if not folders:
-        raise ArmNbvError(f"{args.data}: no held-out objects; render them with "
-                          f"`arm-nbv data --out {args.data} --objects test`")
-    folders = folders[: args.objects]
-    if getattr(args, "methods", None):
-        from .calibration_methods import main_methods
-
-        return main_methods(args, folders)
-    renderer = Renderer(load_model(args.model))
     results = []
-    for k, folder in enumerate(tqdm(folders, desc="calibration", unit="obj")):
+    for k, folder in enumerate(tqdm(folders, desc="calibration", unit="obj", disable=not progress)):
         views = load_object(folder)
-        if views.split != "test" and not args.allow_train:
+        if views.split != "test" and not allow_train:
             raise ArmNbvError(f"{folder} is not a test-split object")
-        rng = np.random.default_rng([args.seed, k])
-        results.append(calibrate_object(renderer, views, args.sets, args.references, args.resolution, rng,
-                                        steps=args.steps, seed=args.seed))
+        rng = np.random.default_rng([seed, k])
+        results.append(calibrate_object(renderer, views, sets, references, resolution, rng, steps=steps, seed=seed))
+    return results
+
+
+def calibration_table(results: Sequence[ObjectCalibration], sets: int, resolution: int) -> tuple[list[dict], dict]:
+    """One row per object, then their mean; and the figures of the last JSON line (the means)."""
     rows = [asdict(r) for r in results]
     mean = {k: (float(np.nanmean([r[k] for r in rows])) if isinstance(rows[0][k], (float, int)) else "mean")
             for k in rows[0]}
     mean["views"] = int(sum(r["views"] for r in rows))
-    table_rows = rows + [mean]
     figures = {
         "srcc_mean": mean["srcc"], "ause_mean": mean["ause"], "psnr_mean": mean["psnr"], "ssim_mean": mean["ssim"],
         "srcc_distance_mean": mean["srcc_distance"], "psnr_nearest_mean": mean["psnr_nearest"],
-        "objects": len(rows), "sets": args.sets, "resolution": args.resolution,
+        "objects": len(rows), "sets": sets, "resolution": resolution,
     }
-    if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        with open(out / "calibration.csv", "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(rows[0].keys()))
-            w.writeheader()
-            w.writerows(table_rows)
-        (out / "calibration.md").write_text(_markdown(table_rows))
-        (out / "calibration.json").write_text(json.dumps(figures, indent=1))
-    emit(table_rows, figures, title=f"uncertainty calibration: {len(rows)} held-out objects × {args.sets} sets, "
-                                    f"{args.references} references, {args.resolution}×{args.resolution} px")
-    return 0 if all(math.isfinite(r["srcc"]) for r in rows) else 1
+    return rows + [mean], figures
+
+
+def write_calibration(out: str | Path, table_rows: list[dict], figures: dict) -> None:
+    """``calibration.csv``, ``.md`` and ``.json`` under ``out``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "calibration.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(table_rows[0].keys()))
+        w.writeheader()
+        w.writerows(table_rows)
+    (out / "calibration.md").write_text(_markdown(table_rows))
+    (out / "calibration.json").write_text(json.dumps(figures, indent=1))

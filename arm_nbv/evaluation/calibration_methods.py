@@ -10,7 +10,6 @@ PSNR beside them, per object and as the mean over objects, like the paper's Tabl
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import math
@@ -21,16 +20,7 @@ import numpy as np
 
 from ..errors import ArmNbvError
 
-__all__ = ["add_method_arguments", "parse_method_models", "compare_methods", "methods_table", "main_methods"]
-
-
-def add_method_arguments(parser: argparse.ArgumentParser) -> None:
-    """``--methods`` and ``--method-model`` (added to ``eval calibration``'s arguments)."""
-    parser.add_argument("--methods", default=None,
-                        help="compare uncertainty methods side by side, e.g. ours,entropy,confidence (Table I)")
-    parser.add_argument("--method-model", action="append", default=[], metavar="METHOD=PATH",
-                        help="checkpoint of one method (from `arm-nbv train --method METHOD`); repeatable. "
-                             "ours defaults to --model, then the shipped model")
+__all__ = ["parse_method_models", "compare_methods", "methods_table", "methods_markdown", "write_methods"]
 
 
 def parse_method_models(methods: str, pairs: Sequence[str], default_ours: str | None) -> dict[str, str | None]:
@@ -105,7 +95,8 @@ def methods_table(comparison: dict) -> tuple[list[dict], dict]:
     return rows + [mean], figures
 
 
-def _markdown(rows: list[dict], methods: Sequence[str]) -> str:
+def methods_markdown(rows: list[dict], methods: Sequence[str]) -> str:
+    """The rows of :func:`methods_table` as the Markdown of Table I."""
     head = ["object"] + [f"SRCC ↑ {m}" for m in methods] + [f"AUSE ↓ {m}" for m in methods] + [f"PSNR {m}" for m in methods]
     keys = ["object"] + [f"{x}_{m}" for x in ("srcc", "ause", "psnr") for m in methods]
     lines = ["| " + " | ".join(head) + " |", "| --- |" + " ---: |" * (len(head) - 1)]
@@ -116,25 +107,13 @@ def _markdown(rows: list[dict], methods: Sequence[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main_methods(args: argparse.Namespace, folders: Sequence[Path]) -> int:
-    """The ``--methods`` branch of ``arm-nbv eval calibration``."""
-    from ..bench._report import emit
-
-    models = parse_method_models(args.methods, args.method_model, args.model)
-    comparison = compare_methods(models, folders, args.sets, args.references, args.resolution, args.seed, args.steps)
-    rows, figures = methods_table(comparison)
-    methods = list(models)
-    figures.update({"sets": args.sets, "resolution": args.resolution})
-    if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        with open(out / "calibration_methods.csv", "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(rows[0].keys()))
-            w.writeheader()
-            w.writerows(rows)
-        (out / "calibration_methods.md").write_text(_markdown(rows, methods))
-        (out / "calibration_methods.json").write_text(json.dumps({**figures, "models": models}, indent=1))
-    print(_markdown(rows, methods))
-    emit(rows, figures, title=f"uncertainty calibration by method: {len(folders)} held-out objects × {args.sets} sets, "
-                              f"{args.references} references, {args.resolution}×{args.resolution} px")
-    return 0
+def write_methods(out: str | Path, rows: list[dict], figures: dict, models: dict[str, str | None]) -> None:
+    """``calibration_methods.csv``, ``.md`` and ``.json`` (the figures and the checkpoints) under ``out``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "calibration_methods.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0].keys()))
+        w.writeheader()
+        w.writerows(rows)
+    (out / "calibration_methods.md").write_text(methods_markdown(rows, list(models)))
+    (out / "calibration_methods.json").write_text(json.dumps({**figures, "models": models}, indent=1))

@@ -54,9 +54,7 @@ reference planner, paired by object and seed.
 
 from __future__ import annotations
 
-import argparse
 import csv
-import dataclasses
 import hashlib
 import io
 import json
@@ -74,13 +72,14 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ArmNbvError
-from ..sweep import MissionSpec, Outcome, load_results, make_executor, run_sweep
+from ..sweep import MissionSpec, load_results
 
 log = logging.getLogger(__name__)
 
 __all__ = ["DEFAULT_PLANNERS", "DEFAULT_EXTRA_OBJECTS", "TestViews", "capture_test_views", "PlannerMission",
-           "evaluate_collection", "mission_specs", "aggregate", "write_outputs", "add_arguments",
-           "main", "Protocol", "PROTOCOLS", "DEFAULT_REFERENCE", "paired_against", "MISSION_FROM"]
+           "evaluate_collection", "mission_specs", "aggregate", "write_outputs", "held_out_objects",
+           "Protocol", "PROTOCOLS", "DEFAULT_PROTOCOL", "DEFAULT_REFERENCE", "paired_against", "MISSION_FROM",
+           "expand_objects", "reference_planner", "validate_names", "final_rows"]
 
 DEFAULT_PLANNERS = ("uncertainty", "max-view-distance", "random")
 DEFAULT_REFERENCE = "max-view-distance"
@@ -100,7 +99,8 @@ TEST_VIEW_STREAM = 7_100_001
 """Second word of the seed sequence of the test views (keeps them apart from the mission's draws)."""
 
 
-def _held_out() -> list[str]:
+def held_out_objects() -> list[str]:
+    """The held-out (test-split) objects of the training data, as ``random:NNN``."""
     from ..data import TEST_RANGE
 
     return [f"random:{i:03d}" for i in TEST_RANGE]
@@ -772,80 +772,22 @@ def write_outputs(comp: Comparison, out: str | os.PathLike, settings: dict,
     return paths
 
 
-# ------------------------------------------------------------------------------ CLI
-def _words(text: str) -> list[str]:
-    return [w.strip() for w in text.split(",") if w.strip()]
+# ------------------------------------------------------------------------------ a comparison's settings
+DEFAULT_PROTOCOL = Protocol("", "", (HELD_OUT,) + DEFAULT_EXTRA_OBJECTS, 10, 20, 100, (32, 32), 2, 2, DEFAULT_PLANNERS)
+"""What a comparison without a named protocol runs."""
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.formatter_class = argparse.RawDescriptionHelpFormatter
-    parser.description = ("Compare NBV planners as the paper does (Sec. IV-C): per object and seed, fixed reachable "
-                          "test views; each planner runs its mission; every 2 views the test views are rendered from "
-                          "the 5 nearest collected images and scored by PSNR/SSIM, beside the surface coverage of the "
-                          "images; every planner is paired against a reference planner.")
-    parser.epilog = "protocols (--protocol; options given here override theirs):\n" + "\n".join(
-        f"  {p.name:<9} {p.description}" for p in PROTOCOLS.values())
-    parser.add_argument("--protocol", default=None, help=f"a named protocol ({', '.join(PROTOCOLS)}) that sets the "
-                        "objects, seeds, budget, test views, resolution, evaluation points and planners")
-    parser.add_argument("--objects", default=None,
-                        help=f"comma-separated objects ('{HELD_OUT}' = the 100 held-out objects of the data split) "
-                             f"(default: the protocol's, else {HELD_OUT},{','.join(DEFAULT_EXTRA_OBJECTS)})")
-    parser.add_argument("--object", action="append", default=[], metavar="PATH",
-                        help="a .obj/.stl/.urdf (or object name) to use instead of --objects; repeatable")
-    parser.add_argument("--robots", default="ur5", help="comma-separated robot presets or YAML paths (default: ur5)")
-    parser.add_argument("--planners", default=None, help="comma-separated planner presets or YAML paths (default: the "
-                        f"protocol's, else {','.join(DEFAULT_PLANNERS)})")
-    parser.add_argument("--reference", default=None, help="the planner every other one is paired against; it must be "
-                        f"one of --planners (default: {DEFAULT_REFERENCE} when it is, else the first)")
-    parser.add_argument("--seeds", type=int, default=None, help="seeds 0..N-1 per object and planner (default: 10)")
-    parser.add_argument("--budget", type=int, default=None, help="images per mission, the 2 initial ones included "
-                        "(default: 20)")
-    parser.add_argument("--test-views", type=int, default=None, help="fixed test views per object and seed (default: 100)")
-    parser.add_argument("--resolution", type=int, nargs=2, default=None, metavar=("H", "W"),
-                        help="resolution [px] at which test views are rendered and scored (default: 32 32)")
-    parser.add_argument("--eval-every", type=int, default=None, help="render the test views after every N measurements "
-                        "(default: 2)")
-    parser.add_argument("--eval-from", type=int, default=None, help="first number of views evaluated (default: 2, the "
-                        "initial views)")
-    parser.add_argument("--max-references", type=int, default=5, help="nearest collected images per test view "
-                        "(default: 5)")
-    parser.add_argument("--candidates", type=int, default=None, help="reachable candidates per planning step "
-                        "(default: the planner presets', 50)")
-    parser.add_argument("--model", default=None, help="renderer checkpoint for planning and evaluation "
-                        "(default: the shipped model)")
-    parser.add_argument("--out", default="runs/eval_planners", help="output folder (results/, CSV, table, plots) "
-                        "(default: runs/eval_planners)")
-    parser.add_argument("--processes", type=int, default=1, help="local worker processes (default: 1)")
-    parser.add_argument("--ray", metavar="ADDRESS", default=None,
-                        help="run the missions on a Ray cluster ('auto', 'ray://host:10001', or 'local')")
-    parser.add_argument("--no-retry-failed", action="store_true", help="keep failed missions as failed on a rerun")
-    parser.add_argument("--keep-runs", action="store_true",
-                        help="keep each mission's run directory (images, steps.jsonl...) under OUT/runs "
-                             "(about 2 MB per 20-view mission; local executors only)")
-    parser.add_argument("--backend", default=None, metavar="NAME",
-                        help="runtime of the renderer's march in every mission (eager, torch, torch-compile, "
-                             "onnxruntime, openvino; default: $ARM_NBV_BACKEND, else the fastest installed one that "
-                             "agrees with eager); handed to the local processes as $ARM_NBV_BACKEND")
-    parser.add_argument("--offline-field", action="store_true",
-                        help="also fit a voxel radiance field to each mission's images (2 seeds, about 3 min each on "
-                             "one core) and report each planner against the first by its held-out PSNR")
+def expand_objects(words: Sequence[str]) -> list[str]:
+    """The objects of a protocol: each word, with :data:`HELD_OUT` standing for the held-out objects."""
+    objects: list[str] = []
+    for w in words:
+        objects += held_out_objects() if w == HELD_OUT else [w]
+    return objects
 
 
-_NO_PROTOCOL = Protocol("", "", (HELD_OUT,) + DEFAULT_EXTRA_OBJECTS, 10, 20, 100, (32, 32), 2, 2, DEFAULT_PLANNERS)
-"""What a comparison without ``--protocol`` runs."""
-
-
-def _resolve(args: argparse.Namespace) -> Protocol:
-    """The protocol named (or the defaults) with the options given on the command line over it."""
-    base = load_protocol(args.protocol) if args.protocol else _NO_PROTOCOL
-    given = {"objects": tuple(_words(args.objects)) if args.objects else None,
-             "seeds": args.seeds, "budget": args.budget, "test_views": args.test_views,
-             "resolution": tuple(args.resolution) if args.resolution else None, "eval_every": args.eval_every,
-             "eval_from": args.eval_from, "planners": tuple(_words(args.planners)) if args.planners else None}
-    return dataclasses.replace(base, **{k: v for k, v in given.items() if v is not None})
-
-
-def _reference(requested: str | None, planners: Sequence[str]) -> str:
+def reference_planner(requested: str | None, planners: Sequence[str]) -> str:
+    """The planner the others are paired against: ``requested``, which must be one of
+    ``planners``; none: :data:`DEFAULT_REFERENCE` when it is one of them, else the first."""
     if requested is None:
         return DEFAULT_REFERENCE if DEFAULT_REFERENCE in planners else planners[0]
     if requested not in planners:
@@ -856,64 +798,10 @@ def _reference(requested: str | None, planners: Sequence[str]) -> str:
     return requested
 
 
-def main(args: argparse.Namespace) -> int:
-    from ..bench._report import emit
-
-    protocol = _resolve(args)
-    for name in ("seeds", "budget", "test_views", "eval_every", "eval_from"):
-        if getattr(protocol, name) < 1:
-            raise ArmNbvError(f"--{name.replace('_', '-')} must be at least 1, got {getattr(protocol, name)}")
-    for name in ("max_references", "processes"):
-        if getattr(args, name) < 1:
-            raise ArmNbvError(f"--{name.replace('_', '-')} must be at least 1, got {getattr(args, name)}")
-    if protocol.budget < 2:
-        raise ArmNbvError(f"--budget must be at least 2 (the two initial views), got {protocol.budget}")
-    if args.backend is not None:
-        from ..nn.backends import resolve_backend
-
-        os.environ["ARM_NBV_BACKEND"] = resolve_backend(args.backend)  # the missions' processes inherit it
-    if args.object:
-        objects = list(args.object)
-    else:
-        objects = []
-        for w in protocol.objects:
-            objects += _held_out() if w == HELD_OUT else [w]
-    robots, planners = _words(args.robots), list(protocol.planners)
-    _validate(objects, robots, planners)
-    reference = _reference(args.reference, planners)
-    specs = mission_specs(objects, robots, planners, range(protocol.seeds), protocol.budget, protocol.test_views,
-                          tuple(protocol.resolution), protocol.eval_every, args.max_references, args.model,
-                          args.candidates, offline_field=args.offline_field,
-                          eval_from=protocol.eval_from)
-    out = Path(args.out)
-    task = PlannerMission(str(out / "runs") if args.keep_runs and args.ray is None else None)
-    executor = make_executor(args.ray, args.processes)
-    done = [0]
-
-    def progress(o: Outcome) -> None:
-        done[0] += 1
-        state = "ok" if o.ok else f"FAILED ({o.error})"
-        t = (o.result or {}).get("timings_s", {}).get("total", float("nan"))
-        print(f"[{done[0]}/{len(todo_ids)}] {o.spec.id}: {state} {t:.0f} s", flush=True)
-
-    todo_ids = [s.id for s in specs]
-    t0 = time.perf_counter()
-    try:
-        report = run_sweep(specs, task, out / "results", executor, retry_failed=not args.no_retry_failed,
-                           on_outcome=progress)
-    finally:
-        executor.close()
-    comp = aggregate(specs, out / "results")
-    settings = {"protocol": args.protocol or "none", "objects": len(objects), "robots": ",".join(robots),
-                "seeds": protocol.seeds, "budget": protocol.budget, "test views": protocol.test_views,
-                "render resolution": f"{protocol.resolution[0]}x{protocol.resolution[1]} px",
-                "references": f"<= {args.max_references} nearest",
-                "evaluated": f"every {protocol.eval_every} views from {protocol.eval_from}",
-                "reference planner": reference, "model": args.model or "shipped default"}
-    paths = write_outputs(comp, out, settings, reference)
-    print(paths["table"].read_text())
-    print(f"{report.summary()}\nwrote {paths['csv']}, {paths['missions']}, {paths['table']} and {out / 'plots'}/ "
-          f"in {time.perf_counter() - t0:.0f} s")
+def final_rows(comp: Comparison, reference: str) -> tuple[list[dict], dict]:
+    """The table of the final budget, one row per planner (means, and the differences from
+    ``reference``), and the figures of the last JSON line (:func:`final_figures`,
+    :func:`paired_figures`)."""
     rows = []
     figures = final_figures(comp)
     if comp.points:
@@ -932,16 +820,10 @@ def main(args: argparse.Namespace) -> int:
                             "dcov": d["cov"][n].mean})
             rows.append(row)
         figures.update(paired_figures(paired, n))
-    if args.offline_field:
-        from ..field.comparison import report
-
-        figures.update(report(specs, out / "results", out, reference))
-    figures.update({"reference": planner_key(reference), "missions": len(specs), "failed": len(comp.failures)})
-    emit(rows, figures, title=f"planner comparison, all objects, final budget, paired against {reference}")
-    return 0 if not comp.failures else 1
+    return rows, figures
 
 
-def _validate(objects: Sequence[str], robots: Sequence[str], planners: Sequence[str]) -> None:
+def validate_names(objects: Sequence[str], robots: Sequence[str], planners: Sequence[str]) -> None:
     """Bad names fail here, before any mission starts, with the known names listed."""
     from ..planners import load_planner_config
     from ..robot import load_robot_config

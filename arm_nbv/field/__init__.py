@@ -7,7 +7,7 @@ contracted, unbounded scene, fitted coarse to fine with empty-space skipping:
 - :mod:`.voxel_field`: the grid, its contraction and trilinear interpolation;
 - :mod:`.rendering`: rays, samples and the volume-rendering sums;
 - :mod:`.fit`: the fit, rendering, scoring and checkpoints;
-- :mod:`.command`: ``arm-nbv fit RUN_DIR``.
+- :mod:`.runs`: a run directory's images, and the field fitted to them and scored (``arm-nbv fit``).
 """
 
 from .config import FieldConfig

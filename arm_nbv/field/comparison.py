@@ -19,7 +19,7 @@ import io
 import math
 import os
 from collections import defaultdict
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
 
@@ -69,11 +69,13 @@ def paired_differences(scores: dict[str, dict[tuple, float]], reference: str) ->
     return out
 
 
-def report(specs: Sequence, results_dir: str | os.PathLike, out: str | os.PathLike, reference: str) -> dict:
-    """Read the field metrics of a sweep's results, add a section to ``out/table.md``,
-    draw ``out/plots/offline_field.png``, and return the figures for the last JSON line:
-    ``field_psnr_<planner>``, ``field_ssim_<planner>``, and for every other planner
-    ``dpsnr_field_<planner>`` and ``dpsnr_field_lo_<planner>`` (``-`` written ``_``)."""
+def report(specs: Sequence, results_dir: str | os.PathLike, out: str | os.PathLike, reference: str,
+           show: Callable[[str], None] | None = None) -> dict:
+    """Read the field metrics of a sweep's results, add a section to ``out/table.md`` (and
+    hand its Markdown to ``show``), draw ``out/plots/offline_field.png``, and return the
+    figures for the last JSON line: ``field_psnr_<planner>``, ``field_ssim_<planner>``, and
+    for every other planner ``dpsnr_field_<planner>`` and ``dpsnr_field_lo_<planner>``
+    (``-`` written ``_``)."""
     records = {r["id"]: r for r in load_results(results_dir, specs)}
     psnr: dict[str, dict[tuple, float]] = defaultdict(dict)
     ssim: dict[str, dict[tuple, float]] = defaultdict(dict)
@@ -109,7 +111,8 @@ def report(specs: Sequence, results_dir: str | os.PathLike, out: str | os.PathLi
     text = table.read_text() if table.is_file() else ""
     atomic_write_text(table, text + "\n".join(lines) + "\n")
     atomic_write_bytes(out / "plots" / "offline_field.png", _plot(psnr, planners, reference))
-    print("\n".join(lines))
+    if show is not None:
+        show("\n".join(lines))
     return figures
 
 

@@ -1,40 +1,36 @@
-"""``arm-nbv fit RUN_DIR``: fit a voxel field to a run's images and score it on held-out
-views from the simulator.
+"""A run directory as a field's input (:func:`load_run`), and a field fitted to its images and
+scored on held-out views from the simulator (:func:`fit_run`, ``arm-nbv fit RUN_DIR``).
 
 The held-out views are drawn and captured as ``arm-nbv eval planners`` does
 (:func:`arm_nbv.evaluation.planner_comparison.capture_test_views`): reachable hemisphere
-views seeded by ``--test-seed`` alone, so every run of the same robot and object, whichever
+views seeded by the test seed alone, so every run of the same robot and object, whichever
 planner took it, is scored on the same views; never the run's own images.
 
-Writes ``RUN_DIR/field/``: ``checkpoint.pt``, ``test/NNN.png`` (render | ground truth),
-``turntable.gif``, ``metrics.json``; the last line printed is JSON with ``psnr`` and
-``ssim`` (means over the held-out views).
+:func:`fit_run` writes ``RUN_DIR/field/``: ``checkpoint.pt``, ``test/NNN.png`` (render |
+ground truth), ``turntable.gif``, ``metrics.json``.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..camera import Intrinsics
-from ..errors import AssetError, ConfigError
+from ..errors import AssetError
 from .config import FieldConfig
 
 log = logging.getLogger(__name__)
 
-__all__ = ["RunImages", "load_run", "arm_pixels", "turntable_poses", "add_arguments", "main"]
+__all__ = ["RunImages", "load_run", "arm_pixels", "turntable_poses", "FitReport", "fit_run"]
 
 ARM_LABEL = 0
 """Value of the arm's pixels in ``masks/NNN.png`` (8-bit grey: 0 the arm, 128 the rest of
 the scene, 255 the object; nerfstudio's ``mask_path`` convention, where 0 is left out)."""
-DEPTH_WEIGHT = 0.1
-"""``depth_weight`` that ``--depth`` sets."""
 
 
 def arm_pixels(mask: np.ndarray) -> np.ndarray:
@@ -131,69 +127,52 @@ def turntable_poses(center: np.ndarray, radius: float, frames: int = 36, elevati
     return np.stack([look_at(e, center) for e in eyes])
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.formatter_class = argparse.ArgumentDefaultsHelpFormatter
-    parser.description = ("Fit a voxel-grid radiance field to a run's images on the CPU (leaving out the arm's "
-                          "pixels where masks/ exists) and score it by PSNR/SSIM on held-out views captured from the "
-                          "simulator; writes RUN_DIR/field/ (checkpoint, renders, turntable GIF); the last line is "
-                          "JSON.")
-    d = FieldConfig()
-    parser.add_argument("run_dir", metavar="RUN_DIR", help="a run directory written by `arm-nbv run`")
-    parser.add_argument("--iterations", type=int, default=d.iterations, help="optimisation steps")
-    parser.add_argument("--minutes", type=float, default=None, help="wall-clock budget [min] (whichever comes first)")
-    parser.add_argument("--seed", type=int, default=d.seed, help="seeds the ray batches and the sample jitter")
-    parser.add_argument("--depth", action="store_true", help="add the simulator's depth as supervision")
-    parser.add_argument("--test-views", type=int, default=20, help="held-out views from the simulator")
-    parser.add_argument("--test-seed", type=int, default=0, help="seeds the held-out views (keep it to compare runs)")
-    parser.add_argument("--test-resolution", type=int, nargs=2, default=(100, 100), metavar=("H", "W"),
-                        help="resolution [px] at which held-out views are rendered and scored")
-    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
-    parser.add_argument("--no-gif", action="store_true", help="do not write turntable.gif")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+@dataclass(frozen=True)
+class FitReport:
+    """What :func:`fit_run` wrote and measured."""
+
+    out: Path
+    """The folder written: ``RUN_DIR/field``."""
+    figures: dict
+    """The means over the held-out views (``psnr``, ``ssim``) and the fit's settings and times."""
+    rows: list[dict]
+    """Seconds per stage: test views, fit, fit (processor time), render + score."""
 
 
-def main(args: argparse.Namespace) -> int:
+def fit_run(run_dir: str | Path, run: RunImages, config: FieldConfig, test_views: int = 20, test_seed: int = 0,
+            test_resolution: tuple[int, int] = (100, 100), gif: bool = True, progress: bool = False) -> FitReport:
+    """Fit a field to the images of ``run`` (read from ``run_dir`` by :func:`load_run`), score
+    it on ``test_views`` held-out views of ``test_resolution`` (h, w) [px] drawn with
+    ``test_seed``, and write ``run_dir/field/`` (see the module docstring); the turntable
+    GIF only with ``gif``, a progress bar of the fit only with ``progress``."""
     import cv2
-    import torch
 
-    from ..bench._report import emit
     from ..evaluation.planner_comparison import capture_test_views
     from ..recorder import atomic_write_bytes, atomic_write_text, image_to_uint8, side_by_side
     from ..robot import Robot
     from ..scene import load_camera_config, load_scene
     from .fit import fit, score
 
-    for name in ("iterations", "test_views", "threads"):
-        if getattr(args, name) < 1:
-            raise ConfigError("command line", f"--{name.replace('_', '-')}", f"must be at least 1, got {getattr(args, name)}")
-    if args.minutes is not None and not args.minutes > 0:
-        raise ConfigError("command line", "--minutes", f"must be positive, got {args.minutes}")
-    torch.set_num_threads(args.threads)
-    config = replace(FieldConfig(), iterations=args.iterations, minutes=args.minutes, seed=args.seed,
-                     depth_weight=DEPTH_WEIGHT if args.depth else 0.0)
-    run = load_run(args.run_dir)
-    if args.depth and run.depth is None:
-        raise AssetError(args.run_dir, "--depth needs depth/NNN.png for every image; this run has none")
-    out = Path(args.run_dir) / "field"
+    out = Path(run_dir) / "field"
     t0 = time.perf_counter()
     scene = load_scene(run.object)
-    test = capture_test_views(Robot(run.robot), scene, load_camera_config(), args.test_seed, args.test_views,
-                              tuple(args.test_resolution))
+    test = capture_test_views(Robot(run.robot), scene, load_camera_config(), test_seed, test_views,
+                              tuple(test_resolution))
     t_test = time.perf_counter() - t0
     fitted = fit(run.images, run.camera_to_world, run.intrinsics, run.object_center,
                  config.inner_scale * run.object_radius, config, valid=run.valid, depth=run.depth, near=run.near,
-                 far=run.far, progress=not args.no_progress)
+                 far=run.far, progress=progress)
     fitted.save(out / "checkpoint.pt")
     t1 = time.perf_counter()
     p, s, rendered = score(fitted, test.camera_to_world, test.rgb, run.intrinsics)
     for k, (r, g) in enumerate(zip(rendered, test.rgb)):
         ok, png = cv2.imencode(".png", side_by_side(image_to_uint8(r), image_to_uint8(g))[..., ::-1])
         atomic_write_bytes(out / "test" / f"{k:03d}.png", png.tobytes())
-    if not args.no_gif:
+    if gif:
         import imageio.v2 as imageio
         import io
 
-        h, w = args.test_resolution
+        h, w = test_resolution
         poses = turntable_poses(run.object_center, scene.hemisphere.radius)
         frames, _ = fitted.render(poses, run.intrinsics.scaled(w, h))
         buf = io.BytesIO()
@@ -201,8 +180,8 @@ def main(args: argparse.Namespace) -> int:
         atomic_write_bytes(out / "turntable.gif", buf.getvalue())
     t_render = time.perf_counter() - t1
     figures = {"psnr": float(np.mean(p)), "ssim": float(np.mean(s)), "psnr_min": float(np.min(p)),
-               "images": len(run.images), "arm_masked": run.masked, "depth": bool(args.depth),
-               "test_views": len(p), "test_seed": args.test_seed, "test_views_sha": test.digest,
+               "images": len(run.images), "arm_masked": run.masked, "depth": config.depth_weight > 0,
+               "test_views": len(p), "test_seed": test_seed, "test_views_sha": test.digest,
                "iterations": fitted.iterations, "fit_s": round(fitted.seconds, 1),
                "fit_cpu_s": round(fitted.cpu_seconds, 1), "grid": fitted.field.resolution}
     atomic_write_text(out / "metrics.json", json.dumps({**figures, "psnr_views": [round(float(x), 4) for x in p],
@@ -211,6 +190,4 @@ def main(args: argparse.Namespace) -> int:
     rows = [{"stage": "test views", "s": round(t_test, 1)}, {"stage": "fit", "s": round(fitted.seconds, 1)},
             {"stage": "fit (processor time)", "s": round(fitted.cpu_seconds, 1)},
             {"stage": "render + score", "s": round(t_render, 1)}]
-    print(f"wrote {out}/: checkpoint.pt, test/, {'' if args.no_gif else 'turntable.gif, '}metrics.json")
-    emit(rows, figures, title=f"field fitted to {len(run.images)} images of {args.run_dir}")
-    return 0
+    return FitReport(out, figures, rows)

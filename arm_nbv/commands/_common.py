@@ -1,0 +1,58 @@
+"""What every command shares: how an error ends it, and how results are printed.
+
+:func:`run_command` is the one place where an error of arm-nbv becomes the command's end:
+an :class:`~arm_nbv.errors.ArmNbvError` (an :class:`~arm_nbv.validation.InputError`
+included) is one line ``arm-nbv: error: MESSAGE`` on stderr and exit code 2, never a
+traceback; Ctrl-C is ``arm-nbv: interrupted`` and exit code 130.
+
+:func:`emit` prints a result table, then the figures as the last line (one JSON object),
+as every benchmark and evaluation ends.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable, Mapping, Sequence
+
+from ..bench._report import Report, table
+from ..errors import ArmNbvError
+
+__all__ = ["run_command", "fail", "emit", "print_report"]
+
+
+def fail(message: str) -> int:
+    """Print ``arm-nbv: error: MESSAGE`` on stderr; the exit code of a refused command (2)."""
+    print(f"arm-nbv: error: {message}", file=sys.stderr)
+    return 2
+
+
+def run_command(main: Callable[[argparse.Namespace], int | None], args: argparse.Namespace) -> int:
+    """``main(args)``'s exit code; an error of arm-nbv or Ctrl-C ends it with one line on stderr."""
+    try:
+        return int(main(args) or 0)
+    except ArmNbvError as exc:
+        return fail(str(exc))
+    except KeyboardInterrupt:
+        print("arm-nbv: interrupted", file=sys.stderr)
+        return 130
+
+
+def emit(rows: Sequence[Mapping[str, object]], figures: Mapping[str, object], title: str = "") -> None:
+    """Print the table, then ``figures`` as the last line (one JSON object)."""
+    print(table(rows, title), flush=True)
+    print(json.dumps({k: (round(v, 6) if isinstance(v, float) else v) for k, v in figures.items()}), flush=True)
+
+
+def print_report(report: Report) -> int:
+    """Print a benchmark's :class:`~arm_nbv.bench._report.Report` (its message, its tables with
+    a blank line between, the figures as the last line); its exit code."""
+    if report.message:
+        print(report.message, flush=True)
+    *first, (title, rows) = report.tables or [("", [])]
+    for t, r in first:
+        print(table(r, t) + "\n", flush=True)
+    if report.figures is not None:
+        emit(rows, report.figures, title)
+    return report.exit_code
