@@ -169,6 +169,14 @@ def _command_line(package: str):
     return test
 
 
+def _argument_parsing(package: str):
+    command_line = _command_line(package)
+
+    def test(name: str, graph: dict[str, ModuleImports]) -> bool:
+        return name == "argparse" or command_line(name, graph)
+    return test
+
+
 @dataclass(frozen=True)
 class Rule:
     text: str
@@ -177,6 +185,8 @@ class Rule:
     """Packages or modules the rule is about (a package: it and every module under it)."""
     forbidden: object
     """``(name, graph) -> bool``: whether a module name may not be reached from the sources."""
+    exempt: tuple[str, ...] = ()
+    """Packages or modules under the sources that the rule is not about."""
 
 
 def rules(package: str = PACKAGE) -> list[Rule]:
@@ -189,6 +199,7 @@ def rules(package: str = PACKAGE) -> list[Rule]:
         Rule("the scorer never imports the simulator", (f"{p}.scorer",), simulator),
         Rule("the scorer never imports the command line", (f"{p}.scorer",), _command_line(p)),
         Rule("the scorer never imports the planners", (f"{p}.scorer",), _under(f"{p}.planners")),
+        Rule("the library never parses arguments", (p,), _argument_parsing(p), exempt=(f"{p}.cli", f"{p}.commands")),
         Rule("nn/ knows no robot", (f"{p}.nn",), robot),
         Rule("reach/ and motion/ need no torch", (f"{p}.reach", f"{p}.motion"), torch),
         Rule("planning geometry never comes from PyBullet", (f"{p}.reach", f"{p}.motion"), simulator),
@@ -197,7 +208,10 @@ def rules(package: str = PACKAGE) -> list[Rule]:
 
 def violations(graph: dict[str, ModuleImports], rule: Rule) -> list[str]:
     """One line per forbidden module the rule's sources reach: the chain that reaches it."""
-    starts = [m for m in graph if any(m == s or m.startswith(s + ".") for s in rule.sources)]
+    def under(m: str, prefixes: tuple[str, ...]) -> bool:
+        return any(m == s or m.startswith(s + ".") for s in prefixes)
+
+    starts = [m for m in graph if under(m, rule.sources) and not under(m, rule.exempt)]
     assert starts, f"no module of {rule.sources} in the graph: the rule would pass vacuously"
     found = []
     for start in starts:
@@ -225,9 +239,27 @@ def test_the_graph_holds_the_imports_the_rules_are_about():
     # The reach filter reaches Pinocchio through the robot; the simulator reaches both.
     assert "pinocchio" in import_chains(GRAPH, "arm_nbv.reach")
     assert {"pybullet", "arm_nbv.motion"} <= set(import_chains(GRAPH, "arm_nbv.sim.world"))
-    assert GRAPH["arm_nbv.mission"].command and not GRAPH["arm_nbv.scorer"].command
+    assert GRAPH["arm_nbv.commands.run"].command and GRAPH["arm_nbv.commands.bench.reach"].command
+    assert not GRAPH["arm_nbv.mission"].command and not GRAPH["arm_nbv.scorer"].command
     # The planners rank through the scorer: with the rule above, no cycle between the two.
     assert "arm_nbv.scorer" in GRAPH["arm_nbv.planners"].eager
+    # Every command of the CLI is a command module of commands/; the library parses nothing.
+    assert "argparse" in GRAPH["arm_nbv.commands.run"].eager and "arm_nbv.mission" in GRAPH["arm_nbv.commands.run"].eager
+
+
+def _prints(source: str) -> list[int]:
+    """The lines of the ``print(...)`` calls in ``source``."""
+    return sorted(node.lineno for node in ast.walk(ast.parse(source))
+                  if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "print")
+
+
+def test_only_the_command_line_prints():
+    # The library logs, or hands its progress to a callback; printing is the commands'.
+    library = {name: source for name, source in module_sources(ROOT).items()
+               if not (name == "arm_nbv.cli" or name.startswith("arm_nbv.commands"))}
+    assert "arm_nbv.mission" in library and "arm_nbv.commands.run" not in library
+    assert {name: _prints(source) for name, source in library.items() if _prints(source)} == {}
+    assert _prints(module_sources(ROOT)["arm_nbv.commands.run"])  # the check sees a print where there is one
 
 
 # A small package that breaks every rule, each in a way the graph must see: an import in
@@ -248,6 +280,9 @@ SYNTHETIC = {
     "pkg.nn": "",
     "pkg.nn.render": "import torch\nfrom ..views import sample\n",
     "pkg.views": "def sample():\n    from pkg import reach\n",
+    "pkg.commands": "",
+    "pkg.commands.go": "import argparse\nfrom .. import planners\n\ndef add_arguments(parser):\n    pass\n\n"
+                       "def main(args):\n    return 0\n",
 }
 
 
@@ -259,6 +294,9 @@ def test_the_rules_catch_a_package_that_breaks_them():
             "pkg.scorer -> pkg.sim", "pkg.scorer -> pkg.sim -> pybullet", "pkg.scorer -> pkg.sim.world"],
         "the scorer never imports the command line": ["pkg.scorer -> pkg.planners -> pkg.run"],
         "the scorer never imports the planners": ["pkg.scorer -> pkg.planners"],
+        "the library never parses arguments": [
+            "pkg.planners -> pkg.run", "pkg.planners -> pkg.run -> argparse", "pkg.run", "pkg.run -> argparse",
+            "pkg.scorer -> pkg.planners -> pkg.run", "pkg.scorer -> pkg.planners -> pkg.run -> argparse"],
         "nn/ knows no robot": [
             "pkg.nn.render -> pkg.views -> pkg.reach", "pkg.nn.render -> pkg.views -> pkg.reach -> pkg.robot",
             "pkg.nn.render -> pkg.views -> pkg.reach -> pkg.robot -> pinocchio",
@@ -286,7 +324,9 @@ def test_a_package_getattr_is_followed_only_when_the_package_is_imported():
 @pytest.mark.parametrize("imported, absent", [
     ("arm_nbv.motion, arm_nbv.reach", ["torch", "pybullet", "arm_nbv.nn", "arm_nbv.sim"]),
     ("arm_nbv.nn", ["pinocchio", "pybullet", "arm_nbv.robot", "arm_nbv.reach", "arm_nbv.motion", "arm_nbv.sim"]),
-    ("arm_nbv.scorer", ["pybullet", "arm_nbv.sim", "arm_nbv.cli", "arm_nbv.mission", "arm_nbv.planners"]),
+    ("arm_nbv.scorer", ["pybullet", "arm_nbv.sim", "arm_nbv.cli", "arm_nbv.commands", "arm_nbv.mission",
+                        "arm_nbv.planners"]),
+    ("arm_nbv.mission, arm_nbv.evaluation.planner_comparison, arm_nbv.bench.reach", ["arm_nbv.cli", "arm_nbv.commands"]),
 ])
 def test_importing_a_stage_loads_none_of_what_it_must_not_know(imported, absent):
     # The same rules at run time: what the graph cannot see (a dependency that imports
