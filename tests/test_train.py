@@ -327,8 +327,10 @@ def test_bench_train_prints_each_configuration_against_one_process(data_dir, cap
     assert 0.2 < figures["speedup_2x1"] < 4.0
     assert figures["max_weight_diff_2x1"] < 1e-4  # the same 20 steps as one process took
     assert any(line.startswith("2x1") for line in lines)
+    from arm_nbv.bench.train import _configs
+
     with pytest.raises(ArmNbvError, match="PROCESSESxTHREADS"):
-        bench._configs("two")
+        _configs("two")
 
 
 # Every flag of `arm-nbv train` before its flags came from TrainConfig's fields.

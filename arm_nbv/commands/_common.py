@@ -19,13 +19,7 @@ from collections.abc import Callable, Mapping, Sequence
 from ..bench._report import Report, table
 from ..errors import ArmNbvError
 
-__all__ = ["run_command", "fail", "emit", "print_report"]
-
-
-def fail(message: str) -> int:
-    """Print ``arm-nbv: error: MESSAGE`` on stderr; the exit code of a refused command (2)."""
-    print(f"arm-nbv: error: {message}", file=sys.stderr)
-    return 2
+__all__ = ["run_command", "emit", "print_report"]
 
 
 def run_command(main: Callable[[argparse.Namespace], int | None], args: argparse.Namespace) -> int:
@@ -33,7 +27,8 @@ def run_command(main: Callable[[argparse.Namespace], int | None], args: argparse
     try:
         return int(main(args) or 0)
     except ArmNbvError as exc:
-        return fail(str(exc))
+        print(f"arm-nbv: error: {exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("arm-nbv: interrupted", file=sys.stderr)
         return 130
