@@ -9,12 +9,20 @@ readable table, then as its very last line one JSON object.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 import time
 from pathlib import Path
 
+from ..data import list_objects
 from ..errors import ArmNbvError
+from ..evaluation import planner_comparison as pc
+from ..evaluation.calibration import calibrate_objects, calibration_table, write_calibration
+from ..evaluation.calibration_methods import (compare_methods, methods_markdown, methods_table, parse_method_models,
+                                              write_methods)
+from ..evaluation.planner_comparison import Protocol
+from ..sweep import Outcome, make_executor, run_sweep
 from ._common import emit
 
 EVALUATIONS = {
@@ -59,9 +67,7 @@ def add_calibration_arguments(parser: argparse.ArgumentParser) -> None:
 
 def calibration(args: argparse.Namespace) -> int:
     """``eval calibration``: SRCC, AUSE, PSNR and SSIM per held-out object, then their means."""
-    from ..data import list_objects
-    from ..evaluation.calibration import calibrate_objects, calibration_table, write_calibration
-    from ..nn import Renderer, load_model
+    from ..nn import Renderer, load_model  # torch
     from ..nn.runtime import set_threads
 
     set_threads(args.threads)
@@ -85,9 +91,6 @@ def calibration(args: argparse.Namespace) -> int:
 
 def calibration_methods(args: argparse.Namespace, folders: list[Path]) -> int:
     """``eval calibration --methods``: the methods of Table I side by side on the same test sets."""
-    from ..evaluation.calibration_methods import (compare_methods, methods_markdown, methods_table,
-                                                  parse_method_models, write_methods)
-
     models = parse_method_models(args.methods, args.method_model, args.model)
     comparison = compare_methods(models, folders, args.sets, args.references, args.resolution, args.seed, args.steps,
                                  progress=True)
@@ -108,8 +111,6 @@ def _words(text: str) -> list[str]:
 
 def add_planner_arguments(parser: argparse.ArgumentParser) -> None:
     """The flags of ``eval planners``."""
-    from ..evaluation import planner_comparison as pc
-
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.description = ("Compare NBV planners as the paper does (Sec. IV-C): per object and seed, fixed reachable "
                           "test views; each planner runs its mission; every 2 views the test views are rendered from "
@@ -163,12 +164,8 @@ def add_planner_arguments(parser: argparse.ArgumentParser) -> None:
                              "one core) and report each planner against the first by its held-out PSNR")
 
 
-def protocol_from_args(args: argparse.Namespace):
+def protocol_from_args(args: argparse.Namespace) -> Protocol:
     """The protocol named (or the defaults) with the options given on the command line over it."""
-    import dataclasses
-
-    from ..evaluation import planner_comparison as pc
-
     base = pc.load_protocol(args.protocol) if args.protocol else pc.DEFAULT_PROTOCOL
     given = {"objects": tuple(_words(args.objects)) if args.objects else None,
              "seeds": args.seeds, "budget": args.budget, "test_views": args.test_views,
@@ -179,9 +176,6 @@ def protocol_from_args(args: argparse.Namespace):
 
 def planners(args: argparse.Namespace) -> int:
     """``eval planners``: every mission of the comparison, then its table, plots and figures."""
-    from ..evaluation import planner_comparison as pc
-    from ..sweep import Outcome, make_executor, run_sweep
-
     protocol = protocol_from_args(args)
     for name in ("seeds", "budget", "test_views", "eval_every", "eval_from"):
         if getattr(protocol, name) < 1:
@@ -233,7 +227,7 @@ def planners(args: argparse.Namespace) -> int:
           f"in {time.perf_counter() - t0:.0f} s")
     rows, figures = pc.final_rows(comp, reference)
     if args.offline_field:
-        from ..field.comparison import report as field_report
+        from ..field.comparison import report as field_report  # torch
 
         figures.update(field_report(specs, out / "results", out, reference, show=print))
     figures.update({"reference": pc.planner_key(reference), "missions": len(specs), "failed": len(comp.failures)})

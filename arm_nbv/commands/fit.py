@@ -15,6 +15,7 @@ from dataclasses import replace
 
 from ..errors import AssetError, ConfigError
 from ..field.config import FieldConfig
+from ..field.runs import fit_run, load_run
 from ._common import emit
 from ._flags import DataclassFlags
 
@@ -45,8 +46,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     import torch
-
-    from ..field.runs import fit_run, load_run
 
     given = FIELD.given(args)
     counts = {"iterations": given.get("iterations", 1), "test_views": args.test_views, "threads": args.threads}

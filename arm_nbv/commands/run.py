@@ -23,11 +23,15 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
+from tqdm import tqdm
+
 from .. import config as config_io
 from ..errors import ConfigError, InputError, RunDirectoryError
 from ..mission import STAGES, Mission, MissionConfig, MissionError, MissionSummary, StepOutcome
-from ..planners import PlannerConfig, load_planner_config
+from ..planners import PlannerConfig, known_planners, load_planner_config
 from ..recorder import RunRecorder
+from ..robot import known_robots
+from ..scene import known_objects
 from ..validation import check_positive_int, check_seed
 from ._flags import DataclassFlags
 
@@ -46,10 +50,6 @@ PLANNER_FLAGS = {"budget": "--budget", "candidates": "--candidates", "initial_vi
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from ..planners import known_planners
-    from ..robot import known_robots
-    from ..scene import known_objects
-
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.description = ("Photograph an object with a wrist camera, choosing each next view with an NBV\n"
                           "planner, and write a run directory: config.yaml, steps.jsonl, images/, depth/,\n"
@@ -232,9 +232,7 @@ def _to_stderr(text: str) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
-    from ..nn.runtime import set_threads
+    from ..nn.runtime import set_threads  # torch
 
     set_threads(args.threads)
 

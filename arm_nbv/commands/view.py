@@ -12,6 +12,7 @@ import argparse
 import sys
 
 from ..viewer.live import DEFAULT_PORT, announcement, require_viser, serve
+from ..viewer.run_data import RunData, open_folder
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -35,8 +36,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from ..viewer.run_data import RunData, open_folder
-
     data = open_folder(args.folder)  # bad folders fail before a server starts
     require_viser()
     from ..viewer.eval_viewer import EvalViewer

@@ -30,6 +30,10 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from tqdm import tqdm
+
+from ..data import load_object
+from ..errors import ArmNbvError
 
 log = logging.getLogger(__name__)
 
@@ -186,11 +190,6 @@ def calibrate_objects(renderer, folders: Sequence[Path], sets: int = 100, refere
     Raises:
         ArmNbvError: a folder holds a train-split object (unless ``allow_train``).
     """
-    from tqdm import tqdm
-
-    from ..data import load_object
-    from ..errors import ArmNbvError
-
     results = []
     for k, folder in enumerate(tqdm(folders, desc="calibration", unit="obj", disable=not progress)):
         views = load_object(folder)
