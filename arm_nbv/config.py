@@ -19,6 +19,11 @@ from .errors import ConfigError
 
 T = TypeVar("T")
 
+OMIT = "arm_nbv.config.omit"
+"""Key of a field's ``metadata``: a function of the dataclass instance, true where
+:func:`to_dict` leaves the field out (a key that a file holds only sometimes); reading,
+:func:`from_dict` gives a left-out field its default."""
+
 
 def load_yaml(path: str | Path) -> dict[str, Any]:
     """Read a YAML mapping; a missing file or a non-mapping document is a ConfigError."""
@@ -58,9 +63,10 @@ def _convert(tp: Any, value: Any, source: str, key: str) -> Any:
         if value is None and type(None) in args:
             return None
         errors = []
-        for arg in args:
-            if arg is type(None):
-                continue
+        options = [arg for arg in args if arg is not type(None)]
+        if len(options) == 1 and dataclasses.is_dataclass(options[0]) and isinstance(value, dict):
+            return _convert(options[0], value, source, key)  # an optional mapping: its own error names the key in it
+        for arg in options:
             try:
                 return _convert(arg, value, source, key)
             except ConfigError as exc:
@@ -145,7 +151,8 @@ def from_dict(cls: type[T], data: dict[str, Any], source: str = "<config>", pref
 def to_dict(obj: Any) -> Any:
     """A plain, YAML/JSON-serialisable view of a (nested) config dataclass."""
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)
+                if not (OMIT in f.metadata and f.metadata[OMIT](obj))}
     if isinstance(obj, (list, tuple)):
         return [to_dict(v) for v in obj]
     if isinstance(obj, dict):

@@ -29,6 +29,7 @@ import sys
 import time
 from collections import Counter
 from collections.abc import Callable
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -41,7 +42,9 @@ from .errors import ArmNbvError, ConfigError, InputError, RunDirectoryError
 from .geometry import angle_between_rotations
 from .planners import (Collection, PlannerConfig, RandomPlanner, Ranking, load_planner_config, make_planner,
                        strategy_needs)
-from .recorder import RunRecorder, check_resumable, quantize, read_image
+from .recorder import RunRecorder, quantize, read_image
+from .records import (Candidate, Choice, Execution, Motion, MotionAttempt, StepRecord, Timings, TrajectoryCheck,
+                      finite_or_none, matrix, vector)
 from .scorer import UtilityRenderer
 from .validation import check_checkpoint_file, check_positive_int, check_seed
 from .sim import import_pybullet_quietly  # re-exported
@@ -49,7 +52,7 @@ from .sim import import_pybullet_quietly  # re-exported
 log = logging.getLogger(__name__)
 
 __all__ = ["MissionConfig", "MissionError", "Mission", "MissionSummary", "StepOutcome", "STAGES", "import_pybullet_quietly",
-           "add_arguments", "main"]
+           "timer", "add_arguments", "main"]
 
 STAGES = ("sample", "reach", "score", "motion", "execute", "capture", "map", "frames", "record")
 """Timed stages of a step; ``plan_step`` = sample + reach + score + motion."""
@@ -129,6 +132,7 @@ class StepOutcome:
     n_reachable: int
     reached: bool
     timings: dict
+    """Stage times [s] (:class:`~arm_nbv.records.Timings` as a mapping: ``reach_s``, ...)."""
 
 
 @dataclass(frozen=True)
@@ -136,7 +140,7 @@ class MissionSummary:
     """A finished run: where it is and how long its stages took."""
 
     run_dir: Path
-    steps: list[dict]
+    steps: list[StepRecord]
     wall_s: float
     """Wall-clock time [s] of this call: the new steps and the pictures at the end."""
     new_steps: int = -1
@@ -148,18 +152,18 @@ class MissionSummary:
 
     def stage_medians(self) -> dict[str, float]:
         out = {}
-        planned = [s for s in self.steps if s["kind"] == "planned"] or self.steps
+        planned = [s for s in self.steps if s.kind == "planned"] or self.steps
         for st in STAGES + ("plan_step",):
-            vals = [s["timings"].get(f"{st}_s", 0.0) for s in planned]
+            vals = [s.timings.stage(st) for s in planned]
             out[st] = float(np.median(vals)) if vals else float("nan")
         return out
 
     def stage_totals(self) -> dict[str, float]:
-        return {st: float(sum(s["timings"].get(f"{st}_s", 0.0) for s in self.steps)) for st in STAGES}
+        return {st: float(sum(s.timings.stage(st) for s in self.steps)) for st in STAGES}
 
     @property
     def reached_fraction(self) -> float:
-        return float(np.mean([bool(s["reached"]) for s in self.steps])) if self.steps else float("nan")
+        return float(np.mean([s.reached for s in self.steps])) if self.steps else float("nan")
 
 
 def planning_obstacles(obstacles, execution: str, tracking_margin: float) -> tuple:
@@ -177,54 +181,37 @@ def planning_obstacles(obstacles, execution: str, tracking_margin: float) -> tup
                  else ob for ob in obstacles)
 
 
-def _execution_ok(result) -> bool:
-    ok = getattr(result, "ok", None)
-    if ok is not None:
-        return bool(ok)
-    status = getattr(result, "status", None)
-    return getattr(status, "name", str(status)).upper() in ("SUCCESS", "OK", "COMPLETED", "REACHED")
-
-
-def _summarise_execution(result) -> dict:
-    out = {"ok": _execution_ok(result)}
-    status = getattr(result, "status", None)
-    if status is not None:
-        out["status"] = getattr(status, "name", str(status))
-    for key in ("tracking_error", "tracking_error_m", "object_distance", "goal_error", "simulated_time", "wall_time",
-                "mode", "message"):
-        if hasattr(result, key):
-            v = getattr(result, key)
-            out[key] = float(v) if isinstance(v, (float, np.floating)) else v
-    contacts = getattr(result, "contacts", ())
-    out["contacts"] = [str(c) for c in (contacts or ())][:10]
-    out["n_contacts"] = len(contacts or ())
-    return out
-
-
-def _attempt_failure(attempt: dict) -> str:
-    """Why one motion attempt of a step was not executed, in a few words."""
-    head = f"candidate {attempt['candidate']}"
-    if attempt["status"] != "SUCCESS":
-        return f"{head}: planning {attempt['status']}"
-    check = attempt.get("check")
-    if check is not None and not check["ok"]:
-        return f"{head}: trajectory check failed ({check['summary'] or ', '.join(check['failures'][:2])})"
-    execution = attempt.get("execution")
-    if execution is not None and not execution["ok"]:
-        why = execution.get("message") or execution.get("status") or f"{execution['n_contacts']} contacts"
-        return f"{head}: execution failed ({why})"
-    return f"{head}: not executed"
-
-
-def _summarise_check(report) -> dict:
-    out = {"ok": bool(report.ok)}
+@contextmanager
+def timer(times: dict[str, float], stage: str):
+    """Add the wall time [s] of the ``with`` block to ``times[stage]``."""
+    t = time.perf_counter()
     try:
-        out["summary"] = report.summary()
-    except Exception:  # a summary is a courtesy; never let it end a mission
-        out["summary"] = ""
-    fails = getattr(report, "failures", ()) or ()
-    out["failures"] = [str(f) for f in fails][:10]
-    return out
+        yield
+    finally:
+        times[stage] += time.perf_counter() - t
+
+
+def _timings(times: dict[str, float]) -> Timings:
+    """The record of a step's stage times (``times``: seconds by stage name)."""
+    return Timings(**{f"{s}_s": times[s] for s in STAGES}, plan_step_s=sum(times[s] for s in PLAN_STAGES))
+
+
+def _execution_record(result) -> Execution:
+    """An :class:`arm_nbv.sim.world.ExecutionResult` as the step's line holds it."""
+    from .sim import ExecutionStatus
+
+    return Execution(ok=result.status is ExecutionStatus.SUCCESS, status=result.status.name,
+                     tracking_error=float(result.tracking_error), tracking_error_m=float(result.tracking_error_m),
+                     object_distance=finite_or_none(result.object_distance), goal_error=float(result.goal_error),
+                     simulated_time=float(result.simulated_time), wall_time=float(result.wall_time),
+                     mode=result.mode, message=result.message, contacts=tuple(str(c) for c in result.contacts[:10]),
+                     n_contacts=len(result.contacts))
+
+
+def _check_record(report) -> TrajectoryCheck:
+    """An :class:`arm_nbv.motion.checks.CheckReport` as the step's line holds it."""
+    return TrajectoryCheck(ok=bool(report.ok), summary=report.summary(),
+                           failures=tuple(str(f) for f in report.failures[:10]))
 
 
 def _mean_off_arm(u_map: np.ndarray, arm_mask: np.ndarray | None) -> float | None:
@@ -333,7 +320,7 @@ class Mission:
         self.recorder = RunRecorder(run_dir, create=not resume)
         self.run_dir = self.recorder.root
         self.collection = Collection(self.intrinsics)
-        self.steps: list[dict] = []
+        self.steps: list[StepRecord] = []
         if resume:
             self.recorder.discard_partial_files()
             self._load_finished_steps()
@@ -391,17 +378,16 @@ class Mission:
     def _load_finished_steps(self) -> None:
         steps = self.recorder.read_steps(repair=True)
         for s in steps:
-            check_resumable(self.run_dir / "steps.jsonl", s)
-            image = read_image(self.run_dir / s["image"])
+            image = read_image(self.run_dir / s.image)
             if image.shape != (self.intrinsics.height, self.intrinsics.width, 3):
-                raise RunDirectoryError(self.run_dir / s["image"], f"{image.shape[1]}×{image.shape[0]} px, but the "
+                raise RunDirectoryError(self.run_dir / s.image, f"{image.shape[1]}×{image.shape[0]} px, but the "
                                         f"run's camera is {self.intrinsics.width}×{self.intrinsics.height} px")
-            if len(s["q_final"]) != self.robot.nq:
-                raise RunDirectoryError(self.run_dir / "steps.jsonl", f"step {s['step']}: q_final has "
-                                        f"{len(s['q_final'])} joints, {self.robot.config.name} has {self.robot.nq}")
-            self.collection.add(image, np.asarray(s["camera_to_world"], float))
+            if len(s.q_final) != self.robot.nq:
+                raise RunDirectoryError(self.run_dir / "steps.jsonl", f"step {s.step}: q_final has "
+                                        f"{len(s.q_final)} joints, {self.robot.config.name} has {self.robot.nq}")
+            self.collection.add(image, np.asarray(s.camera_to_world, float))
         if steps:
-            self.q_now = np.asarray(steps[-1]["q_final"], float)
+            self.q_now = np.asarray(steps[-1].q_final, float)
         self.steps = steps
         log.info("resuming %s after %d finished steps", self.run_dir, len(steps))
 
@@ -463,8 +449,8 @@ class Mission:
         if self.config.gif:
             write_gif(self.run_dir)
 
-    def _sample(self, step: int, rngs) -> tuple[np.ndarray, list, dict]:
-        """Candidates of a step and their reach verdicts: ``(poses (S, 4, 4), verdicts, timings)``.
+    def _sample(self, step: int, rngs, times: dict[str, float]) -> tuple[np.ndarray, list]:
+        """Candidates of a step and their reach verdicts: ``(poses (S, 4, 4), verdicts)``.
 
         Batches are sampled (on the whole hemisphere for the initial views, else within
         ``max_angle_deg`` of the current view) until ``candidates`` are reachable or
@@ -476,20 +462,17 @@ class Mission:
         initial = step < cfg.initial_views
         current = self.robot.camera_pose(self.q_now)
         poses_all, verdicts_all, n_ok = [], [], 0
-        timings = {"sample_s": 0.0, "reach_s": 0.0}
         while n_ok < cfg.candidates and sum(len(p) for p in poses_all) < cfg.max_samples:
             n = min(cfg.candidates if not poses_all else max(cfg.candidates - n_ok, 8),
                     cfg.max_samples - sum(len(p) for p in poses_all))
-            t = time.perf_counter()
-            if initial:
-                poses = views.sample_global(self.hemisphere, n, rngs["sample"])
-            else:
-                poses = views.sample_local(self.hemisphere, current, n, rngs["sample"], cfg.min_angle_deg,
-                                           cfg.max_angle_deg)
-            timings["sample_s"] += time.perf_counter() - t
-            t = time.perf_counter()
-            verdicts = reach.filter(self.robot, poses, self.q_now, self.obstacles, None, rngs["reach"])
-            timings["reach_s"] += time.perf_counter() - t
+            with timer(times, "sample"):
+                if initial:
+                    poses = views.sample_global(self.hemisphere, n, rngs["sample"])
+                else:
+                    poses = views.sample_local(self.hemisphere, current, n, rngs["sample"], cfg.min_angle_deg,
+                                               cfg.max_angle_deg)
+            with timer(times, "reach"):
+                verdicts = reach.filter(self.robot, poses, self.q_now, self.obstacles, None, rngs["reach"])
             poses_all.append(poses)
             verdicts_all.extend(verdicts)
             n_ok += sum(v.reachable for v in verdicts)
@@ -502,178 +485,204 @@ class Mission:
         if n_ok < cfg.candidates:
             log.warning("step %d: only %d reachable candidates after sampling %d (cap max_samples=%d)", step, n_ok,
                         len(poses), cfg.max_samples)
-        return poses, verdicts, timings
+        return poses, verdicts
 
-    def step(self) -> StepOutcome:
-        """Take the next view; the step is on disk when this returns."""
-        from . import motion
-
-        k = len(self.steps)
+    def _reachable(self, step: int, verdicts: list, times: dict[str, float]) -> tuple[list, dict]:
+        """The first ``candidates`` reachable verdicts, less those the arm would hide the
+        object in (``max_arm_fraction``, ``max_arm_image_fraction``), and the arm's share
+        of each view looked at (by candidate index)."""
         cfg = self.planner_config
-        kind = "initial" if k < cfg.initial_views else "planned"
-        rngs = self._rngs(k)
-        world = self._world()
-        timings = {f"{s}_s": 0.0 for s in STAGES}
-
-        poses, verdicts, t = self._sample(k, rngs)
-        timings.update(t)
         reachable = [v for v in verdicts if v.reachable][: cfg.candidates]
         if not reachable:
             counts = Counter(v.reason.name for v in verdicts)
-            raise MissionError(k, str(self.run_dir), f"none of {len(verdicts)} sampled candidates is reachable "
+            raise MissionError(step, str(self.run_dir), f"none of {len(verdicts)} sampled candidates is reachable "
                                f"({dict(counts)}); widen the hemisphere's elevation band or max_angle_deg")
         arm_seen: dict = {}
         if cfg.max_arm_fraction is not None or cfg.max_arm_image_fraction is not None:
             from .arm_occlusion import drop_occluded
 
-            t = time.perf_counter()
-            reachable, arm_seen = drop_occluded(reachable, self._occlusion, cfg.max_arm_fraction,
-                                                cfg.max_arm_image_fraction)
-            timings["reach_s"] += time.perf_counter() - t
+            with timer(times, "reach"):
+                reachable, arm_seen = drop_occluded(reachable, self._occlusion, cfg.max_arm_fraction,
+                                                    cfg.max_arm_image_fraction)
+        return reachable, arm_seen
 
-        t = time.perf_counter()
-        if kind == "initial":
-            ranking = RandomPlanner().select(reachable, self.collection, rngs["planner"])
-        else:
-            ranking = self.planner.select(reachable, self.collection, rngs["planner"])
-        timings["score_s"] = ranking.score_s if ranking.score_s > 0 else time.perf_counter() - t
+    def _attempt_motion(self, step: int, reachable: list, ranking: Ranking, rng: np.random.Generator,
+                        times: dict[str, float]):
+        """Move to the best-ranked candidates in turn (at most ``motion_attempts``) until one
+        is reached: plan, time and check a trajectory, execute it.
 
-        attempts, chosen, trajectory, execution = [], None, None, None
-        for rank, pos in enumerate(ranking.order[: cfg.motion_attempts]):
+        Returns:
+            ``(attempts, rank, pos, trajectory, execution)``: every attempt, the rank and the
+            position in ``reachable`` of the candidate reached, the trajectory executed and
+            its :class:`~arm_nbv.sim.world.ExecutionResult`.
+
+        Raises:
+            MissionError: none of them was reached.
+        """
+        from . import motion
+
+        world = self._world()
+        attempts: list[MotionAttempt] = []
+        for rank, pos in enumerate(ranking.order[: self.planner_config.motion_attempts]):
             cand = reachable[pos]
-            t = time.perf_counter()
-            res = motion.plan(self.robot, self.q_now, cand.q, self.obstacles, self.motion_settings, rngs["motion"])
-            attempt = {"candidate": cand.index, "rank": rank, "status": res.status.name, "plan_s": res.plan_s,
-                       "simplify_s": res.simplify_s, "message": res.message, "waypoints": int(len(res.path))}
+            trajectory = report = result = None
+            with timer(times, "motion"):
+                plan = motion.plan(self.robot, self.q_now, cand.q, self.obstacles, self.motion_settings, rng)
+                if plan.ok:
+                    trajectory = motion.time_parametrize(plan.path, self.robot, self.motion_settings, self.obstacles)
+                    report = motion.check(trajectory, self.robot, self.obstacles, world.settings.time_step,
+                                          self.motion_settings)
+            if report is not None and report.ok:
+                with timer(times, "execute"):
+                    result = world.execute(trajectory, mode=self.config.execution, verify=False)  # checked just above
+            attempt = MotionAttempt(
+                candidate=cand.index, rank=rank, status=plan.status.name, plan_s=plan.plan_s,
+                simplify_s=plan.simplify_s, message=plan.message, waypoints=int(len(plan.path)),
+                duration_s=float(trajectory.duration) if trajectory is not None else None,
+                check=_check_record(report) if report is not None else None,
+                execution=_execution_record(result) if result is not None else None)
             attempts.append(attempt)
-            if not res.ok:
-                timings["motion_s"] += time.perf_counter() - t
-                log.info("step %d: no path to candidate %d (rank %d): %s", k, cand.index, rank, res.message)
-                continue
-            traj = motion.time_parametrize(res.path, self.robot, self.motion_settings, self.obstacles)
-            report = motion.check(traj, self.robot, self.obstacles, world.settings.time_step, self.motion_settings)
-            timings["motion_s"] += time.perf_counter() - t
-            attempt["duration_s"] = float(traj.duration)
-            attempt["check"] = _summarise_check(report)
-            if not report.ok:
-                log.warning("step %d: trajectory to candidate %d failed its check: %s", k, cand.index,
-                            attempt["check"]["summary"])
-                continue
-            t = time.perf_counter()
-            execution = world.execute(traj, mode=self.config.execution, verify=False)  # checked just above
-            timings["execute_s"] += time.perf_counter() - t
-            attempt["execution"] = _summarise_execution(execution)
-            if not _execution_ok(execution):
+            if not plan.ok:
+                log.info("step %d: no path to candidate %d (rank %d): %s", step, cand.index, rank, plan.message)
+            elif not report.ok:
+                log.warning("step %d: trajectory to candidate %d failed its check: %s", step, cand.index,
+                            attempt.check.summary)
+            elif not attempt.execution.ok:
                 # The arm may have moved: plan the next attempt from where it is.
-                log.warning("step %d: execution to candidate %d failed: %s", k, cand.index, attempt["execution"])
-                self.q_now = np.asarray(getattr(execution, "q_final", self.q_now), float)
-                continue
-            chosen, trajectory = (rank, pos, cand), traj
-            break
-        if chosen is None:
-            raise MissionError(k, str(self.run_dir), f"no executable path to any of the {len(attempts)} best-ranked "
-                               f"candidates: {'; '.join(_attempt_failure(a) for a in attempts)}")
-        rank, pos, cand = chosen
+                log.warning("step %d: execution to candidate %d failed: %s", step, cand.index, attempt.execution)
+                self.q_now = np.asarray(result.q_final, float)
+            else:
+                return attempts, rank, pos, trajectory, result
+        raise MissionError(step, str(self.run_dir), f"no executable path to any of the {len(attempts)} best-ranked "
+                           f"candidates: {'; '.join(a.failure for a in attempts)}")
 
-        # The chosen view's predicted uncertainty, before its image joins the collection.
-        t = time.perf_counter()
-        u_map = None
-        if self.renderer is not None and cfg.save_uncertainty and len(self.collection):
+    def _predicted_uncertainty(self, cand, times: dict[str, float]) -> np.ndarray | None:
+        """The uncertainty ``(h, w)`` predicted at the chosen view before its image joins
+        the collection (None when not saved, or nothing collected yet)."""
+        cfg = self.planner_config
+        with timer(times, "map"):
+            if self.renderer is None or not cfg.save_uncertainty or not len(self.collection):
+                return None
             # the features the ranking used: no image is encoded twice
             encoded = self.collection.encoded(self.renderer, self.hemisphere.center, self.hemisphere.radius)
-            u_map = self.renderer.render(encoded, cand.camera_to_world[None], tuple(cfg.map_resolution),
-                                         max_references=cfg.max_references, steps=cfg.steps).uncertainty[0]
-        timings["map_s"] = time.perf_counter() - t
+            return self.renderer.render(encoded, cand.camera_to_world[None], tuple(cfg.map_resolution),
+                                        max_references=cfg.max_references, steps=cfg.steps).uncertainty[0]
 
-        t = time.perf_counter()
-        noise = rngs["noise"]  # the camera noise of step k, whether the run was resumed or not
-        cap = world.capture(noise)
-        q_final = np.asarray(getattr(execution, "q_final", cap.q), float)
-        third = world.third_person_image(320, 240) if self.config.third_person else None
-        timings["capture_s"] = time.perf_counter() - t
-
-        t = time.perf_counter()
+    def _capture(self, step: int, trajectory, q_final: np.ndarray, rng: np.random.Generator,
+                 times: dict[str, float]):
+        """The wrist camera's capture at the end of the motion, the third-person image
+        (None unless asked for) and the ``mission.gif`` frames along the motion (their
+        paths): ``(capture, third_person, frames)``."""
+        world = self._world()
+        with timer(times, "capture"):
+            cap = world.capture(rng)  # the camera noise of the step, whether the run was resumed or not
+            third = world.third_person_image(320, 240) if self.config.third_person else None
         frames = []
-        if third is not None and self.config.motion_frames > 0:
-            for j, t_j in enumerate(np.linspace(0.0, trajectory.duration, self.config.motion_frames + 2)[1:-1]):
-                world.set_configuration(trajectory.sample(float(t_j))[0])
-                frames.append(self.recorder.write_frame(k, j, world.capture(noise).rgb, world.third_person_image(320, 240)))
-            world.set_configuration(q_final)
-        timings["frames_s"] = time.perf_counter() - t
+        with timer(times, "frames"):
+            if third is not None and self.config.motion_frames > 0:
+                for j, t_j in enumerate(np.linspace(0.0, trajectory.duration, self.config.motion_frames + 2)[1:-1]):
+                    world.set_configuration(trajectory.sample(float(t_j))[0])
+                    frames.append(self.recorder.write_frame(step, j, world.capture(rng).rgb,
+                                                            world.third_person_image(320, 240)))
+                world.set_configuration(q_final)
+        return cap, third, frames
 
-        t = time.perf_counter()
-        pos_err = float(np.linalg.norm(cap.camera_to_world[:3, 3] - cand.camera_to_world[:3, 3]))
-        ang_err = float(angle_between_rotations(cap.camera_to_world[:3, :3], cand.camera_to_world[:3, :3]))
-        reached = pos_err <= self.config.position_tolerance and ang_err <= self.config.orientation_tolerance
-        if not reached:
-            log.warning("step %d: camera %.4f m / %.4f rad from the chosen view", k, pos_err, ang_err)
-        rec = self.recorder
-        files = {"image": rec.write_image(k, cap.rgb), "depth": rec.write_depth(k, cap.depth),
-                 "mask": rec.write_mask(k, cap.mask, cap.arm_mask), "trajectory": rec.write_trajectory(k, trajectory)}
-        if u_map is not None:
-            files["uncertainty"] = rec.write_uncertainty(k, u_map)
-        if third is not None:
-            files["third_person"] = rec.write_third_person(k, third)
-        if frames:
-            files["motion_frames"] = frames
-        score = float(ranking.scores[pos])
-        utility = score if ranking.score_name == "utility" else (float(u_map.mean()) if u_map is not None else None)
-        utility_without_arm = _mean_off_arm(u_map, cap.arm_mask) if u_map is not None else None
-        record = {
-            "step": k, "kind": kind, "planner": cfg.strategy if kind == "planned" else "random",
-            "n_sampled": len(poses), "n_reachable": sum(v.reachable for v in verdicts),
-            "reasons": dict(Counter(v.reason.name for v in verdicts)),
-            "candidates": [{**self._candidate_record(v, ranking, reachable),
-                            **({"arm_hidden": arm_seen[v.index].hidden_fraction,
-                                "arm_in_image": arm_seen[v.index].arm_fraction} if v.index in arm_seen else {})}
-                           for v in verdicts],
-            "score_name": ranking.score_name,
-            "ranking": [reachable[i].index for i in ranking.order],
-            "choice": {"candidate": cand.index, "rank": rank, "score": score, "utility": utility,
-                       "utility_without_arm": utility_without_arm,
-                       "camera_to_world": cand.camera_to_world, "q": cand.q, "roll": cand.roll},
-            "motion": {"attempts": attempts, "duration_s": float(trajectory.duration)},
-            "q_start": self.q_now, "q_final": q_final,
-            "camera_to_world": cap.camera_to_world,
-            "pose_error_m": pos_err, "pose_error_rad": ang_err, "reached": bool(reached),
-            "arm_fraction": cap.arm_fraction,
-            "camera_path": self._camera_path(trajectory),
-            **files,
-        }
-        timings["plan_step_s"] = sum(timings[f"{s}_s"] for s in PLAN_STAGES)
-        timings["record_s"] = time.perf_counter() - t
-        record["timings"] = timings
-        rec.append_step(record)  # the commit point of the step
+    def step(self) -> StepOutcome:
+        """Take the next view; the step is on disk when this returns."""
+        k = len(self.steps)
+        cfg = self.planner_config
+        kind = "initial" if k < cfg.initial_views else "planned"
+        rngs = self._rngs(k)
+        self._world()
+        times = dict.fromkeys(STAGES, 0.0)
+
+        poses, verdicts = self._sample(k, rngs, times)
+        reachable, arm_seen = self._reachable(k, verdicts, times)
+        planner = RandomPlanner() if kind == "initial" else self.planner
+        with timer(times, "score"):
+            ranking = planner.select(reachable, self.collection, rngs["planner"])
+        if ranking.score_s > 0:  # the planner's own measure, without its set-up
+            times["score"] = ranking.score_s
+        attempts, rank, pos, trajectory, execution = self._attempt_motion(k, reachable, ranking, rngs["motion"], times)
+        cand = reachable[pos]
+        u_map = self._predicted_uncertainty(cand, times)
+        q_final = np.asarray(execution.q_final, float)
+        cap, third, frames = self._capture(k, trajectory, q_final, rngs["noise"], times)
+
+        with timer(times, "record"):
+            files = self._write_files(k, cap, trajectory, u_map, third)
+            record = self._record(k, kind, poses, verdicts, reachable, arm_seen, ranking, attempts, rank, pos,
+                                  trajectory, u_map, cap, q_final, files, frames, times)
+        record = dataclasses.replace(record, timings=_timings(times))  # record_s known now
+        self.recorder.append_step(record)  # the commit point of the step
         self._write_transforms(extra=record)
         self.steps.append(record)
         self.collection.add(quantize(cap.rgb), cap.camera_to_world)
         self.q_now = q_final
-        return StepOutcome(k, kind, utility if utility is not None else float("nan"), len(reachable), bool(reached),
-                           timings)
+        utility = record.choice.utility
+        return StepOutcome(k, kind, utility if utility is not None else float("nan"), len(reachable), record.reached,
+                           config_io.to_dict(record.timings))
 
-    def _candidate_record(self, v, ranking: Ranking, reachable: list) -> dict:
-        out = {"index": v.index, "reason": v.reason.name, "camera_to_world": v.camera_to_world if v.reachable
-               else v.target}
-        if v.reachable:
-            out["q"] = v.q
-            out["roll"] = v.roll
-            try:
-                pos = next(i for i, r in enumerate(reachable) if r.index == v.index)
-                out["score"] = float(ranking.scores[pos])
-            except StopIteration:  # reachable but beyond the K candidates scored
-                out["score"] = None
-        return out
+    def _write_files(self, step: int, cap, trajectory, u_map, third) -> dict[str, str | None]:
+        """The step's image, depth, mask, trajectory, and uncertainty map and third-person
+        image where there are any: their paths in the run directory."""
+        rec = self.recorder
+        return {"image": rec.write_image(step, cap.rgb), "depth": rec.write_depth(step, cap.depth),
+                "mask": rec.write_mask(step, cap.mask, cap.arm_mask), "trajectory": rec.write_trajectory(step, trajectory),
+                "uncertainty": rec.write_uncertainty(step, u_map) if u_map is not None else None,
+                "third_person": rec.write_third_person(step, third) if third is not None else None}
 
-    def _camera_path(self, trajectory, n: int = 40) -> list:
+    def _record(self, step: int, kind: str, poses, verdicts, reachable, arm_seen, ranking: Ranking,
+                attempts: list[MotionAttempt], rank: int, pos: int, trajectory, u_map, cap, q_final, files: dict,
+                frames: list, times: dict[str, float]) -> StepRecord:
+        """The step's line of ``steps.jsonl``."""
+        cand = reachable[pos]
+        pos_err = float(np.linalg.norm(cap.camera_to_world[:3, 3] - cand.camera_to_world[:3, 3]))
+        ang_err = float(angle_between_rotations(cap.camera_to_world[:3, :3], cand.camera_to_world[:3, :3]))
+        reached = pos_err <= self.config.position_tolerance and ang_err <= self.config.orientation_tolerance
+        if not reached:
+            log.warning("step %d: camera %.4f m / %.4f rad from the chosen view", step, pos_err, ang_err)
+        score = finite_or_none(ranking.scores[pos])
+        utility = score if ranking.score_name == "utility" else (float(u_map.mean()) if u_map is not None else None)
+        scored = {v.index: i for i, v in enumerate(reachable)}
+        return StepRecord(
+            step=step, kind=kind, planner=self.planner_config.strategy if kind == "planned" else "random",
+            n_sampled=len(poses), n_reachable=sum(v.reachable for v in verdicts),
+            reasons=dict(Counter(v.reason.name for v in verdicts)),
+            candidates=tuple(self._candidate_record(v, ranking, scored, arm_seen) for v in verdicts),
+            score_name=ranking.score_name, ranking=tuple(int(reachable[i].index) for i in ranking.order),
+            choice=Choice(candidate=cand.index, rank=rank, score=score, utility=utility,
+                          utility_without_arm=_mean_off_arm(u_map, cap.arm_mask) if u_map is not None else None,
+                          camera_to_world=matrix(cand.camera_to_world), q=vector(cand.q), roll=float(cand.roll)),
+            motion=Motion(attempts=tuple(attempts), duration_s=float(trajectory.duration)),
+            q_start=vector(self.q_now), q_final=vector(q_final), camera_to_world=matrix(cap.camera_to_world),
+            pose_error_m=pos_err, pose_error_rad=ang_err, reached=bool(reached), arm_fraction=float(cap.arm_fraction),
+            camera_path=self._camera_path(trajectory), **files, motion_frames=tuple(frames) or None,
+            timings=_timings(times))
+
+    @staticmethod
+    def _candidate_record(v, ranking: Ranking, scored: dict[int, int], arm_seen: dict) -> Candidate:
+        """A candidate's verdict; ``scored``: the position in the ranked candidates by index."""
+        seen = arm_seen.get(v.index)
+        arm = {} if seen is None else {"arm_hidden": finite_or_none(seen.hidden_fraction),
+                                       "arm_in_image": finite_or_none(seen.arm_fraction)}
+        if not v.reachable:
+            return Candidate(index=v.index, reason=v.reason.name, camera_to_world=matrix(v.target), **arm)
+        pos = scored.get(v.index)  # None: reachable but beyond the K candidates scored
+        return Candidate(index=v.index, reason=v.reason.name, camera_to_world=matrix(v.camera_to_world),
+                         q=vector(v.q), roll=float(v.roll),
+                         score=finite_or_none(ranking.scores[pos]) if pos is not None else None, **arm)
+
+    def _camera_path(self, trajectory, n: int = 40) -> tuple:
         ts = np.linspace(0.0, float(trajectory.duration), n)
-        return [self.robot.camera_pose(trajectory.sample(t)[0])[:3, 3].tolist() for t in ts]
+        return tuple(tuple(self.robot.camera_pose(trajectory.sample(t)[0])[:3, 3].tolist()) for t in ts)
 
-    def _write_transforms(self, extra: dict | None = None) -> None:
+    def _write_transforms(self, extra: StepRecord | None = None) -> None:
         from .export import transforms_json
 
         steps = self.steps + ([extra] if extra is not None else [])
-        frames = [{"file_path": s["image"], "depth_file_path": s.get("depth"), "mask_path": s.get("mask"),
-                   "camera_to_world": s["camera_to_world"]} for s in steps]
+        frames = [{"file_path": s.image, "depth_file_path": s.depth, "mask_path": s.mask,
+                   "camera_to_world": s.camera_to_world} for s in steps]
         self.recorder.write_json("transforms.json", transforms_json(
             self.intrinsics, frames, self.scene.object_center, self.scene.object_radius))
 

@@ -63,11 +63,10 @@ def summary_figure(run_dir: str | Path, hemisphere_center, hemisphere_radius: fl
     the reachable ones), the views and the camera's path.
     """
     from .viewer.colors import REACHABLE_UNSCORED, REASON_COLORS, UTILITY_COLORMAP, candidate_colors, utility_range
-    from .viewer.run_data import StepRecord
+    from .viewer.run_data import StepView
 
     rec = RunRecorder(run_dir)
-    raw = rec.read_steps()
-    steps = [StepRecord.from_json(s) for s in raw]
+    steps = [StepView.of(s) for s in rec.read_steps()]
     n = len(steps)
     maps = {k: np.load(rec.root / s.uncertainty) for k, s in enumerate(steps) if s.uncertainty}
     # one colour scale for the whole run (the maps seldom come near the 0.25 bound)
@@ -206,17 +205,17 @@ def gif_frames(run_dir: str | Path, frame_s: float = 0.12, view_s: float = 1.0) 
     frames, durations = [], []
     n = len(steps)
     for s in steps:
-        k = s["step"]
-        u = (s.get("choice") or {}).get("utility")
-        head = f"view {k} ({k + 1} of {n})  {s['kind']}" + ("" if s["kind"] == "initial" else f" ({s.get('planner', '')})")
+        k = s.step
+        u = s.choice.utility
+        head = f"view {k} ({k + 1} of {n})  {s.kind}" + ("" if s.kind == "initial" else f" ({s.planner})")
         head += "" if u is None else f"  u={u:.4f}"
-        moving = s.get("motion_frames") or ()
+        moving = s.motion_frames or ()
         for j, f in enumerate(moving):
             frames.append(_label(image_to_uint8(read_image(rec.root / f)), f"{head}  moving {j + 1}/{len(moving)}"))
             durations.append(frame_s)
-        wrist = image_to_uint8(read_image(rec.root / s["image"]))
-        if s.get("third_person"):
-            wrist = side_by_side(wrist, image_to_uint8(read_image(rec.root / s["third_person"])))
+        wrist = image_to_uint8(read_image(rec.root / s.image))
+        if s.third_person:
+            wrist = side_by_side(wrist, image_to_uint8(read_image(rec.root / s.third_person)))
         frames.append(_label(wrist, f"{head}  captured"))
         durations.append(view_s)
     return frames, durations

@@ -10,7 +10,7 @@ finished step, and files left by an unfinished one are simply overwritten on res
 Layout::
 
     config.yaml            the resolved configuration (enough to repeat or resume the run)
-    steps.jsonl            one JSON object per finished step
+    steps.jsonl            one JSON object per finished step (arm_nbv.records.StepRecord)
     images/NNN.png         wrist-camera RGB, 8 bit
     depth/NNN.png          depth along the optical axis, 16-bit PNG in millimetres (0 = none)
     masks/NNN.png          segmentation, 8-bit grey: 0 arm, 128 the rest, 255 object (nerfstudio's mask)
@@ -35,12 +35,14 @@ from typing import Any
 import numpy as np
 import yaml
 
+from . import config as config_io
 from .errors import ArmNbvError, AssetError, ConfigError, InputError, RunDirectoryError
+from .records import StepRecord, read_step
 
 log = logging.getLogger(__name__)
 
 __all__ = ["RunRecorder", "atomic_write_bytes", "atomic_write_text", "image_to_uint8", "quantize", "read_image", "read_depth",
-           "check_resumable", "read_mask", "MASK_ARM", "MASK_REST", "MASK_OBJECT"]
+           "read_mask", "step_line", "MASK_ARM", "MASK_REST", "MASK_OBJECT"]
 
 STEPS = "steps.jsonl"
 MASK_ARM, MASK_REST, MASK_OBJECT = 0, 128, 255
@@ -333,22 +335,23 @@ class RunRecorder:
         return atomic_write_text(self.root / name, json.dumps(_jsonable(obj), indent=2))
 
     # ----------------------------------------------------------------- steps
-    def append_step(self, record: dict) -> None:
+    def append_step(self, record: StepRecord) -> None:
         """Append one finished step to ``steps.jsonl`` (flushed and synced: the commit point)."""
-        line = json.dumps(_jsonable(record), separators=(",", ":"))
+        line = step_line(record)
         with open(self.root / STEPS, "a", encoding="utf-8") as f:
             f.write(line + "\n")
             f.flush()
             os.fsync(f.fileno())
 
-    def read_steps(self, repair: bool = False) -> list[dict]:
+    def read_steps(self, repair: bool = False) -> list[StepRecord]:
         """Finished steps, in order.
 
         A torn last line (a crash while appending: no newline at its end, or not JSON) is
         ignored, and with ``repair`` cut off the file so that appending continues cleanly.
         Anything else that is wrong is an error, never silently dropped: a garbled line
-        before the last, a line that is not a step record, step indices other than
-        0, 1, 2, … (a duplicated or missing line).
+        before the last, a line that is not a step record (an unknown or missing key, a
+        value of the wrong type: :class:`~arm_nbv.records.StepRecordError` names the line
+        and the key), step indices other than 0, 1, 2, … (a duplicated or missing line).
 
         Raises:
             RunDirectoryError: ``steps.jsonl`` is not a consistent record of steps.
@@ -369,7 +372,7 @@ class RunRecorder:
                     break
                 raise RunDirectoryError(path, f"line {i + 1} is not JSON, and finished steps follow it: the "
                                         "file was damaged; restore it or start a new run") from None
-            steps.append(_check_step(path, i, record))
+            steps.append(_check_index(path, i, read_step(record, path, i + 1)))
             good += len(line) + 1
         if tail:
             log.warning("%s: ignoring an unfinished last line (%d bytes)", path, len(raw) - good)
@@ -379,36 +382,18 @@ class RunRecorder:
         return steps
 
 
-STEP_KEYS = ("step", "kind", "image", "camera_to_world", "q_final")
-"""Keys every ``steps.jsonl`` record holds (what resume reads back)."""
+def step_line(record: StepRecord) -> str:
+    """A step's line of ``steps.jsonl``, without its newline: the keys of the record in the
+    order of its fields, compact, non-finite floats as ``null``."""
+    if not isinstance(record, StepRecord):
+        raise TypeError(f"a step is written as a StepRecord, not a {type(record).__name__}")
+    return json.dumps(_jsonable(config_io.to_dict(record)), separators=(",", ":"))
 
 
-def _check_step(path: Path, i: int, record) -> dict:
-    if not isinstance(record, dict):
-        raise RunDirectoryError(path, f"line {i + 1} is a JSON {type(record).__name__}, not a step record")
-    if "step" not in record:
-        raise RunDirectoryError(path, f"line {i + 1} is not a step record (no 'step')")
-    k = record["step"]
-    if k != i or not isinstance(k, int) or isinstance(k, bool):
-        what = ("not a step index" if not isinstance(k, int) or isinstance(k, bool)
-                else "a duplicated or out-of-order line" if k < i else "a missing line")
-        raise RunDirectoryError(path, f"line {i + 1} holds step {k!r}, expected step {i}: {what}; steps must "
+def _check_index(path: Path, i: int, record: StepRecord) -> StepRecord:
+    k = record.step
+    if k != i:
+        what = "a duplicated or out-of-order line" if k < i else "a missing line"
+        raise RunDirectoryError(path, f"line {i + 1} holds step {k}, expected step {i}: {what}; steps must "
                                 "run 0, 1, 2, …")
-    return record
-
-
-def check_resumable(path: Path, record: dict) -> dict:
-    """A step record holds what resuming reads back: its image, pose and final joints."""
-    i = record.get("step")
-    missing = [k for k in STEP_KEYS if k not in record]
-    if missing:
-        raise RunDirectoryError(path, f"step {i}: the record has no {', '.join(missing)}")
-    try:
-        T = np.asarray(record["camera_to_world"], float)
-        q = np.asarray(record["q_final"], float)
-    except (TypeError, ValueError):
-        T, q = np.zeros(0), np.zeros(0)
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)) or q.ndim != 1 or not np.all(np.isfinite(q)) \
-            or not isinstance(record["image"], str):
-        raise RunDirectoryError(path, f"step {i}: camera_to_world, q_final or image is malformed")
     return record

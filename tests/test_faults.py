@@ -72,8 +72,7 @@ elif stage == "append":
     real = recorder.RunRecorder.append_step
     def append(self, record):
         if due():
-            import json
-            line = json.dumps(recorder._jsonable(record), separators=(",", ":"))
+            line = recorder.step_line(record)
             with open(self.root / recorder.STEPS, "a") as f:
                 f.write(line[: len(line) // 2])
                 f.flush()

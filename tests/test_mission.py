@@ -11,10 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import step_records
 from arm_nbv import cli
 from arm_nbv.export import OPENCV_TO_OPENGL, transforms_json
 from arm_nbv.camera import Intrinsics
 from arm_nbv.recorder import MASK_ARM, MASK_OBJECT, MASK_REST, RunRecorder, quantize, read_image, read_mask
+from arm_nbv.records import vector
 
 BUDGET = 4
 MODEL: str | None = os.environ.get("ARM_NBV_TEST_MODEL")  # None: the shipped model
@@ -106,6 +108,19 @@ def test_run_writes_every_artefact(full_run: Path):
     assert imageio.imread(d / "summary.png").ndim == 3
     gif = imageio.mimread(d / "mission.gif")
     assert len(gif) == BUDGET * 9  # eight frames along each motion, then the view
+
+
+def test_each_line_of_a_run_reads_as_a_step_record_and_writes_back_the_same_bytes(full_run: Path):
+    from arm_nbv.mission import PLAN_STAGES
+    from arm_nbv.recorder import step_line
+
+    lines = (full_run / "steps.jsonl").read_text().splitlines()
+    steps = RunRecorder(full_run, create=False).read_steps()
+    assert [step_line(s) for s in steps] == lines
+    for s in steps:
+        assert s.motion.attempts[-1].execution.ok and s.motion.attempts[-1].execution.status == "SUCCESS"
+        assert s.timings.plan_step_s == pytest.approx(sum(s.timings.stage(st) for st in PLAN_STAGES), abs=1e-12)
+        assert s.choice.candidate == s.ranking[s.choice.rank] and len(s.candidates) == s.n_sampled
 
 
 def test_every_executed_trajectory_passed_the_check_and_touched_nothing(full_run: Path):
@@ -253,18 +268,18 @@ def test_recorder_repairs_a_torn_last_line_and_images_round_trip(tmp_path: Path)
     img = rng.random((5, 7, 3)).astype(np.float32)
     path = rec.write_image(0, img)
     np.testing.assert_array_equal(read_image(tmp_path / path), quantize(img))
-    rec.append_step({"step": 0, "x": np.float64(1.5), "q": np.arange(3)})
-    rec.append_step({"step": 1})
+    rec.append_step(step_records.step(0, q_final=vector(np.arange(6))))
+    rec.append_step(step_records.step(1))
     size = (tmp_path / "steps.jsonl").stat().st_size
     with open(tmp_path / "steps.jsonl", "a") as f:
         f.write('{"step": 2')
-    assert [s["step"] for s in rec.read_steps()] == [0, 1]
+    assert [s.step for s in rec.read_steps()] == [0, 1]
     assert (tmp_path / "steps.jsonl").stat().st_size > size  # read alone does not touch the file
-    assert [s["step"] for s in rec.read_steps(repair=True)] == [0, 1]
+    assert [s.step for s in rec.read_steps(repair=True)] == [0, 1]
     assert (tmp_path / "steps.jsonl").stat().st_size == size
-    rec.append_step({"step": 2})
-    assert [s["step"] for s in rec.read_steps()] == [0, 1, 2]
-    assert rec.read_steps()[0]["q"] == [0, 1, 2]
+    rec.append_step(step_records.step(2))
+    assert [s.step for s in rec.read_steps()] == [0, 1, 2]
+    assert rec.read_steps()[0].q_final == (0.0, 1.0, 2.0, 3.0, 4.0, 5.0)
     depth = np.array([[0.5, 1.2345], [np.nan, 3.0]])
     from arm_nbv.recorder import read_depth
 
@@ -362,15 +377,20 @@ def test_bench_mission_prints_a_table_then_its_figures_as_the_last_line(capsys):
 
 
 def test_a_step_without_executable_path_says_why_each_attempt_failed():
-    from arm_nbv.mission import _attempt_failure
+    import dataclasses
 
-    planned = {"candidate": 3, "status": "SUCCESS"}
-    assert _attempt_failure({"candidate": 1, "status": "NO_PATH"}) == "candidate 1: planning NO_PATH"
-    bad_check = {**planned, "check": {"ok": False, "summary": "jerk of joint 2 exceeds its limit", "failures": []}}
-    assert _attempt_failure(bad_check) == "candidate 3: trajectory check failed (jerk of joint 2 exceeds its limit)"
-    touched = {**planned, "check": {"ok": True, "summary": "", "failures": []},
-               "execution": {"ok": False, "message": "contact: forearm_link touched table_top", "n_contacts": 1}}
-    assert _attempt_failure(touched) == "candidate 3: execution failed (contact: forearm_link touched table_top)"
+    from arm_nbv.records import TrajectoryCheck
+
+    no_path = dataclasses.replace(step_records.NO_PATH, candidate=1)
+    assert no_path.failure == "candidate 1: planning NO_PATH"
+    planned = dataclasses.replace(step_records.EXECUTED, candidate=3, execution=None)
+    bad_check = dataclasses.replace(planned, check=TrajectoryCheck(ok=False, summary="jerk of joint 2 exceeds its limit",
+                                                                   failures=()))
+    assert bad_check.failure == "candidate 3: trajectory check failed (jerk of joint 2 exceeds its limit)"
+    touched = dataclasses.replace(step_records.EXECUTED, candidate=3, execution=dataclasses.replace(
+        step_records.EXECUTED.execution, ok=False, status="CONTACT", message="contact: forearm_link touched table_top",
+        n_contacts=1))
+    assert touched.failure == "candidate 3: execution failed (contact: forearm_link touched table_top)"
 
 
 # ------------------------------------------------------------ faults and bad input
@@ -516,7 +536,7 @@ def test_run_files_follow_the_umask(tmp_path: Path, umask: int, mode: int):
         rec.write_config({"mission": {"seed": 0}})
         rec.write_image(0, np.zeros((4, 5, 3), np.float32))
         rec.write_json("transforms.json", {"frames": []})
-        rec.append_step({"step": 0})
+        rec.append_step(step_records.step(0))
         files = [p for p in (tmp_path / "run").rglob("*") if p.is_file()]
         assert len(files) == 4
         assert {p.name: oct(p.stat().st_mode & 0o777) for p in files} == {p.name: oct(mode) for p in files}

@@ -3,13 +3,16 @@ the planner comparison's figure with the paired differences."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+import step_records
 from arm_nbv.plots import gif_frames, summary_figure, write_gif, write_summary
 from arm_nbv.recorder import RunRecorder
+from arm_nbv.records import Candidate, matrix
 
 N_VIEWS = 5
 MOTION_FRAMES = 8
@@ -27,21 +30,22 @@ def run_dir(tmp_path) -> Path:
     rng = np.random.default_rng(0)
     rec = RunRecorder(tmp_path / "run")
     for k in range(N_VIEWS):
-        rec_step = {"step": k, "kind": "initial" if k < 2 else "planned", "planner": "random" if k < 2 else "uncertainty",
-                    "score_name": "random" if k < 2 else "utility",
-                    "candidates": [{"index": i, "reason": r, "camera_to_world": _pose(0.4 + 0.05 * i, 0.1, 0.3),
-                                    **({"score": 0.01 * (i + 1)} if r == "REACHABLE" else {})}
-                                   for i, r in enumerate(["REACHABLE", "REACHABLE", "NO_IK", "SELF_COLLISION"])],
-                    "choice": {"candidate": 1, "utility": None if k == 0 else 0.01 * k},
-                    "camera_to_world": _pose(0.4, 0.0, 0.2 + 0.05 * k),
-                    "camera_path": [[0.4, 0.0, 0.2], [0.4, 0.0, 0.2 + 0.05 * k]],
-                    "image": rec.write_image(k, rng.random((60, 60, 3))),
-                    "third_person": rec.write_third_person(k, rng.random((48, 64, 3))),
-                    "motion_frames": [rec.write_frame(k, j, rng.random((60, 60, 3)), rng.random((48, 64, 3)))
-                                      for j in range(MOTION_FRAMES)]}
-        if k > 0:  # nothing to predict the first view from
-            rec_step["uncertainty"] = rec.write_uncertainty(k, rng.random((12, 12)) * 0.1 * k)
-        rec.append_step(rec_step)
+        candidates = [
+            Candidate(index=i, reason=r, camera_to_world=matrix(_pose(0.4 + 0.05 * i, 0.1, 0.3)),
+                      **({"q": (0.0,) * 6, "roll": 0.0, "score": 0.01 * (i + 1)} if r == "REACHABLE" else {}))
+            for i, r in enumerate(["REACHABLE", "REACHABLE", "NO_IK", "SELF_COLLISION"])]
+        step = step_records.step(k, candidates, score_name="random" if k < 2 else "utility",
+                                 utility=None if k == 0 else 0.01 * k)
+        rec.append_step(dataclasses.replace(
+            step, choice=dataclasses.replace(step.choice, candidate=1),
+            camera_to_world=matrix(_pose(0.4, 0.0, 0.2 + 0.05 * k)),
+            camera_path=((0.4, 0.0, 0.2), (0.4, 0.0, 0.2 + 0.05 * k)),
+            image=rec.write_image(k, rng.random((60, 60, 3))),
+            third_person=rec.write_third_person(k, rng.random((48, 64, 3))),
+            motion_frames=tuple(rec.write_frame(k, j, rng.random((60, 60, 3)), rng.random((48, 64, 3)))
+                                for j in range(MOTION_FRAMES)),
+            # nothing to predict the first view from
+            uncertainty=rec.write_uncertainty(k, rng.random((12, 12)) * 0.1 * k) if k > 0 else None))
     return rec.root
 
 

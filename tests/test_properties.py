@@ -249,10 +249,9 @@ def test_a_damaged_trajectory_file_reads_as_an_asset_error(trajectory_bytes, dat
 
 # ------------------------------------------------------------------ steps.jsonl
 def _record(k: int) -> dict:
-    T = np.eye(4)
-    T[0, 3] = 0.1 * k
-    return {"step": k, "kind": "initial", "image": f"images/{k:03d}.png", "camera_to_world": T.tolist(),
-            "q_final": [0.1 * k] * 6}
+    import step_records
+
+    return config_io.to_dict(step_records.step(k))
 
 
 @st.composite
@@ -292,7 +291,7 @@ def test_any_steps_file_reads_as_a_prefix_of_the_steps_or_a_run_directory_error(
     except RunDirectoryError:
         assert (d / "steps.jsonl").read_bytes() == raw  # an error cuts nothing off
         return
-    assert [s["step"] for s in steps] == list(range(len(steps)))
+    assert [s.step for s in steps] == list(range(len(steps)))
     assert len(steps) <= raw.count(b"\n")
     repaired = (d / "steps.jsonl").read_bytes()
     assert raw.startswith(repaired) and (not repaired or repaired.endswith(b"\n"))

@@ -17,11 +17,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+import step_records
 from test_mission import SMALL as SMALL_MISSION
 
 from arm_nbv import cli
+from arm_nbv import config as config_io
 from arm_nbv.viewer.colors import REACHABLE_UNSCORED, REASON_COLORS, candidate_colors, utility_range
-from arm_nbv.viewer.run_data import EvalData, NotViewableError, RunData, StepRecord, open_folder
+from arm_nbv.viewer.run_data import EvalData, NotViewableError, RunData, StepView, open_folder
 
 UR5_LINKS = ["base_link", "shoulder_link", "upper_arm_link", "forearm_link", "wrist_1_link", "wrist_2_link",
              "wrist_3_link"]
@@ -33,30 +35,21 @@ def _pose(x: float, y: float, z: float) -> list:
     return T.tolist()
 
 
-def _candidate(i: int, reason: str, score=None) -> dict:
-    c = {"index": i, "reason": reason, "camera_to_world": _pose(0.1 * i, 0.0, 0.3)}
-    if reason == "REACHABLE":
-        c["score"] = score
-    return c
+_candidate = step_records.candidate
+_step = step_records.step
 
 
-def _step(k: int, candidates: list, score_name: str = "utility", utility=0.02) -> dict:
-    return {"step": k, "kind": "planned" if k >= 2 else "initial", "planner": "uncertainty",
-            "score_name": score_name, "candidates": candidates,
-            "choice": {"candidate": 0, "utility": utility}, "camera_to_world": _pose(0.4, 0.0, 0.4),
-            "camera_path": [[0.0, 0.0, 0.5], [0.4, 0.0, 0.4]], "q_start": [0.0] * 6, "q_final": [0.1] * 6,
-            "motion": {"duration_s": 1.5}, "reached": True, "pose_error_m": 0.0001,
-            "timings": {"reach_s": 0.5, "score_s": 1.0, "plan_step_s": 1.6}, "image": f"images/{k:03d}.png",
-            "trajectory": f"trajectories/{k:03d}.npz"}
+def _line(step) -> str:
+    return json.dumps(config_io.to_dict(step), separators=(",", ":")) + "\n"
 
 
-def _fake_run(root: Path, steps: list[dict], torn: str = "") -> Path:
+def _fake_run(root: Path, steps: list, torn: str = "") -> Path:
     root.mkdir(parents=True, exist_ok=True)
     (root / "config.yaml").write_text(yaml.safe_dump({
         "mission": {"robot": "ur5", "object": "car", "seed": 0, "planner": {"strategy": "uncertainty", "budget": 4}},
         "robot": {}, "scene": {}, "hemisphere": {"center": [0.45, 0.0, 0.03], "radius": 0.4, "min_elevation_deg": 15.0},
         "intrinsics": {"width": 200, "height": 100, "fx": 150.0, "fy": 150.0, "cx": 100.0, "cy": 50.0}}))
-    (root / "steps.jsonl").write_text("".join(json.dumps(s) + "\n" for s in steps) + torn)
+    (root / "steps.jsonl").write_text("".join(_line(s) for s in steps) + torn)
     return root
 
 
@@ -64,7 +57,7 @@ def _fake_run(root: Path, steps: list[dict], torn: str = "") -> Path:
 def test_candidates_are_coloured_by_reason_and_by_utility():
     from matplotlib import colormaps
 
-    s = StepRecord.from_json(_step(2, [_candidate(0, "REACHABLE", 0.04), _candidate(1, "REACHABLE", 0.01),
+    s = StepView.of(_step(2, [_candidate(0, "REACHABLE", 0.04), _candidate(1, "REACHABLE", 0.01),
                                        _candidate(2, "NO_IK"), _candidate(3, "SELF_COLLISION"),
                                        _candidate(4, "ENVIRONMENT_COLLISION"), _candidate(5, "REACHABLE", None)]))
     assert utility_range([s]) == pytest.approx(0.04)
@@ -78,7 +71,7 @@ def test_candidates_are_coloured_by_reason_and_by_utility():
     assert tuple(rgb[4]) == REASON_COLORS["ENVIRONMENT_COLLISION"]
     assert tuple(rgb[5]) == REACHABLE_UNSCORED  # reachable, beyond the candidates scored
     # another planner's scores are not utilities: reachable ones all get the plain colour
-    r = StepRecord.from_json(_step(3, [_candidate(0, "REACHABLE", 0.7)], score_name="random"))
+    r = StepView.of(_step(3, [_candidate(0, "REACHABLE", 0.7)], score_name="random"))
     assert tuple(candidate_colors(r, vmax=0.04)[0]) == REACHABLE_UNSCORED
     assert utility_range([r]) == pytest.approx(1e-3)
 
@@ -86,7 +79,7 @@ def test_candidates_are_coloured_by_reason_and_by_utility():
 # ------------------------------------------------------------------------------ reading
 def test_run_data_reads_finished_steps_and_follows_a_growing_run(tmp_path):
     steps = [_step(k, [_candidate(0, "REACHABLE", 0.01 * (k + 1)), _candidate(1, "NO_IK")]) for k in range(3)]
-    line2 = json.dumps(steps[2]) + "\n"
+    line2 = _line(steps[2])
     root = _fake_run(tmp_path / "run", steps[:2], torn=line2[:40])  # the third line half written
     run = open_folder(root)
     assert isinstance(run, RunData)
@@ -100,7 +93,7 @@ def test_run_data_reads_finished_steps_and_follows_a_growing_run(tmp_path):
     assert s.duration == 1.5 and s.timings["plan_step_s"] == 1.6
     assert run.uncertainty(1) is None and run.trajectory(1) is None  # not on disk: none, not an error
     with open(root / "steps.jsonl", "w") as f:  # the line is finished
-        f.write("".join(json.dumps(x) + "\n" for x in steps))
+        f.write("".join(_line(x) for x in steps))
     assert [n.step for n in run.refresh()] == [2]
     assert run.refresh() == [] and len(run.steps) == 3
 

@@ -59,7 +59,7 @@ def main(args: argparse.Namespace) -> int:
     rows = [{"stage": st, "median_s": med[st], "total_s": tot[st]} for st in STAGES]
     rows.append({"stage": "plan_step", "median_s": med["plan_step"], "total_s": float("nan")})
     rows.append({"stage": "mission", "median_s": float("nan"), "total_s": mission_s})
-    planned = [s for s in summary.steps if s["kind"] == "planned"]
+    planned = [s for s in summary.steps if s.kind == "planned"]
     figures = {
         "plan_step_s": med["plan_step"],
         **{f"{st}_s": med[st] for st in STAGES},
@@ -71,8 +71,8 @@ def main(args: argparse.Namespace) -> int:
         "candidates": planner.candidates,
         "rays_per_view": planner.rays_per_view,
         "torch_threads": torch.get_num_threads(),
-        "mean_reachable": sum(s["n_reachable"] for s in summary.steps) / max(1, summary.views),
-        "motion_fallbacks": sum(len(s["motion"]["attempts"]) - 1 for s in summary.steps),
+        "mean_reachable": sum(s.n_reachable for s in summary.steps) / max(1, summary.views),
+        "motion_fallbacks": sum(len(s.motion.attempts) - 1 for s in summary.steps),
         "plan_step_target_s": TARGETS["plan_step_s"],
         "mission_target_s": TARGETS["mission_s"],
         "meets_targets": bool(med["plan_step"] <= TARGETS["plan_step_s"] and mission_s <= TARGETS["mission_s"]
@@ -84,7 +84,7 @@ def main(args: argparse.Namespace) -> int:
     return 0
 
 
-def _fidelity(mission, steps: list[dict], k: int) -> dict:
+def _fidelity(mission, steps: list, k: int) -> dict:
     """Rank agreement of the planner's fast utilities with full-resolution ones on ``k``
     planned steps: the same inputs (the images before the step, read back from the run
     directory, and its reachable candidates), every pixel of ``resolution`` rendered."""
@@ -95,25 +95,25 @@ def _fidelity(mission, steps: list[dict], k: int) -> dict:
     from ..scorer import rank_by_utility
 
     cfg = mission.planner_config
-    planned = [i for i, s in enumerate(steps) if s["kind"] == "planned" and s["score_name"] == "utility"]
+    planned = [i for i, s in enumerate(steps) if s.kind == "planned" and s.score_name == "utility"]
     if not planned or mission.renderer is None:
         return {}
     picks = [planned[int(j)] for j in np.linspace(0, len(planned) - 1, min(k, len(planned)))]
     same, rhos = 0, []
     for i in picks:
         s = steps[i]
-        cands = [c for c in s["candidates"] if c["reason"] == "REACHABLE" and c.get("score") is not None]
-        poses = np.array([c["camera_to_world"] for c in cands])
-        fast = np.array([c["score"] for c in cands])
-        images = np.stack([read_image(mission.run_dir / steps[j]["image"]) for j in range(i)])
-        refs = np.array([steps[j]["camera_to_world"] for j in range(i)])
+        cands = [c for c in s.candidates if c.reachable and c.score is not None]
+        poses = np.array([c.camera_to_world for c in cands])
+        fast = np.array([c.score for c in cands])
+        images = np.stack([read_image(mission.run_dir / steps[j].image) for j in range(i)])
+        refs = np.array([steps[j].camera_to_world for j in range(i)])
         h = mission.hemisphere
         full = rank_by_utility(mission.renderer, images, refs, mission.intrinsics, poses,
                                scene_center=np.asarray(h.center), scene_radius=h.radius,
                                max_references=cfg.max_references, resolution=cfg.resolution, rays_per_view=None,
                                steps=cfg.steps)
-        first = s["ranking"][0]  # the planner's winner (candidate index)
-        same += int(cands[int(np.argmax(full.scores))]["index"] == first)
+        first = s.ranking[0]  # the planner's winner (candidate index)
+        same += int(cands[int(np.argmax(full.scores))].index == first)
         rhos.append(float(spearmanr(full.scores, fast)[0]))
     return {"fidelity_steps": len(picks), "fidelity_same_choice": same / len(picks),
             "fidelity_spearman_median": float(np.median(rhos))}

@@ -313,7 +313,7 @@ class PlannerMission:
                 images = mission.collection.image_array
                 poses = mission.collection.pose_array
                 intrinsics = mission.intrinsics
-                depths = [read_depth(mission.run_dir / st["depth"]) for st in mission.steps]
+                depths = [read_depth(mission.run_dir / st.depth) for st in mission.steps]
             t_mission = time.perf_counter() - t1
         finally:
             if tmp is not None:
@@ -337,7 +337,7 @@ class PlannerMission:
 
             extra["offline_field"] = mission_field_metrics(robot, scene, camera, spec.seed, images, poses, intrinsics)
             extra["offline_field_s"] = round(time.perf_counter() - t3, 2)
-        plan_steps = [st["timings"]["plan_step_s"] for st in summary.steps if st["kind"] == "planned"]
+        plan_steps = [st.timings.plan_step_s for st in summary.steps if st.kind == "planned"]
         return {
             **metrics,
             **extra,

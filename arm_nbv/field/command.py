@@ -83,18 +83,18 @@ def load_run(run_dir: str | Path) -> RunImages:
         raise AssetError(root, "not a run directory (no config.yaml and steps.jsonl); make one with `arm-nbv run`")
     rec = RunRecorder(root)
     cfg = rec.read_config()
-    steps = [s for s in rec.read_steps() if s.get("image")]
+    steps = rec.read_steps()
     if not steps:
         raise AssetError(root, "the run has no captured image yet; run or resume it (`arm-nbv run --resume DIR`)")
     images, poses, depth, valid = [], [], [], []
     for s in steps:
-        path = root / s["image"]
+        path = root / s.image
         if not path.is_file():
-            raise AssetError(path, f"image of step {s['step']} is missing; the run directory is incomplete")
+            raise AssetError(path, f"image of step {s.step} is missing; the run directory is incomplete")
         images.append(read_image(path))
-        poses.append(np.asarray(s["camera_to_world"], float))
-        d = root / s["depth"] if s.get("depth") else None
-        depth.append(read_depth(d) if d is not None and d.is_file() else None)
+        poses.append(np.asarray(s.camera_to_world, float))
+        d = root / s.depth
+        depth.append(read_depth(d) if d.is_file() else None)
         valid.append(_valid_pixels(root, path, images[-1].shape[:2]))
     masked = (root / "masks").is_dir()
     if not any(v.any() for v in valid):

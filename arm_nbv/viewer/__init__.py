@@ -17,6 +17,6 @@ draws (:mod:`.mission_scene`, :mod:`.mission_viewer`, :mod:`.eval_viewer`,
 
 from __future__ import annotations
 
-from .run_data import EvalData, NotViewableError, RunData, StepRecord, open_folder
+from .run_data import EvalData, NotViewableError, RunData, StepView, open_folder
 
-__all__ = ["EvalData", "NotViewableError", "RunData", "StepRecord", "open_folder"]
+__all__ = ["EvalData", "NotViewableError", "RunData", "StepView", "open_folder"]

@@ -52,7 +52,7 @@ def utility_range(steps) -> float:
 
 
 def candidate_colors(step, vmax: float) -> np.ndarray:
-    """``(N, 3)`` uint8 RGB of each candidate of ``step`` (a :class:`~.run_data.StepRecord`)."""
+    """``(N, 3)`` uint8 RGB of each candidate of ``step`` (a :class:`~.run_data.StepView`)."""
     reasons = step.candidate_reasons
     out = np.array([REASON_COLORS.get(r, UNKNOWN_REASON) for r in reasons], np.uint8).reshape(-1, 3)
     ok = np.array([r == "REACHABLE" for r in reasons], bool)

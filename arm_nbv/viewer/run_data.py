@@ -23,10 +23,11 @@ import yaml
 from .. import config as config_io
 from ..errors import ArmNbvError
 from ..recorder import image_to_uint8, read_image
+from ..records import StepRecord, StepRecordError, read_step
 
 log = logging.getLogger(__name__)
 
-__all__ = ["NotViewableError", "StepRecord", "RunData", "EvalMission", "EvalData", "open_folder"]
+__all__ = ["NotViewableError", "StepView", "RunData", "EvalMission", "EvalData", "open_folder"]
 
 CONFIG = "config.yaml"
 STEPS = "steps.jsonl"
@@ -49,8 +50,9 @@ class NotViewableError(ArmNbvError):
 
 
 @dataclass(frozen=True)
-class StepRecord:
-    """One finished step of a run, as far as the viewer needs it (a line of ``steps.jsonl``)."""
+class StepView:
+    """One finished step of a run as the viewer shows it, drawn from its
+    :class:`~arm_nbv.records.StepRecord` (a line of ``steps.jsonl``)."""
 
     step: int
     kind: str
@@ -81,30 +83,23 @@ class StepRecord:
     timings: dict
     """Stage times [s], ``<stage>_s``."""
     image: str
-    """Paths relative to the run directory; ``uncertainty`` and ``trajectory`` may be empty."""
+    """Paths relative to the run directory; ``uncertainty`` may be empty."""
     uncertainty: str
     trajectory: str
 
     @classmethod
-    def from_json(cls, s: dict) -> "StepRecord":
-        cands = s.get("candidates") or []
-        pos = np.array([np.asarray(c["camera_to_world"], float)[:3, 3] for c in cands]).reshape(-1, 3)
-        scores = np.array([np.nan if c.get("score") is None else float(c["score"]) for c in cands], float)
-        choice = s.get("choice") or {}
-        utility = choice.get("utility")
+    def of(cls, s: StepRecord) -> "StepView":
+        pos = np.array([c.camera_to_world for c in s.candidates], float).reshape(-1, 4, 4)[:, :3, 3]
         return cls(
-            step=int(s["step"]), kind=str(s.get("kind", "")), planner=str(s.get("planner", "")),
-            score_name=str(s.get("score_name", "")),
-            utility=float("nan") if utility is None else float(utility),
-            candidate_positions=pos, candidate_reasons=tuple(str(c.get("reason", "")) for c in cands),
-            candidate_scores=scores, chosen=int(choice.get("candidate", -1)),
-            camera_to_world=np.asarray(s["camera_to_world"], float),
-            camera_path=np.asarray(s.get("camera_path") or [], float).reshape(-1, 3),
-            q_start=np.asarray(s.get("q_start") or [], float), q_final=np.asarray(s.get("q_final") or [], float),
-            duration=float((s.get("motion") or {}).get("duration_s", 0.0)),
-            reached=bool(s.get("reached", False)), pose_error_m=float(s.get("pose_error_m", float("nan"))),
-            timings=dict(s.get("timings") or {}), image=str(s["image"]), uncertainty=str(s.get("uncertainty") or ""),
-            trajectory=str(s.get("trajectory") or ""),
+            step=s.step, kind=s.kind, planner=s.planner, score_name=s.score_name,
+            utility=float("nan") if s.choice.utility is None else s.choice.utility,
+            candidate_positions=pos, candidate_reasons=tuple(c.reason for c in s.candidates),
+            candidate_scores=np.array([np.nan if c.score is None else c.score for c in s.candidates], float),
+            chosen=s.choice.candidate, camera_to_world=np.asarray(s.camera_to_world, float),
+            camera_path=np.asarray(s.camera_path, float).reshape(-1, 3),
+            q_start=np.asarray(s.q_start, float), q_final=np.asarray(s.q_final, float), duration=s.motion.duration_s,
+            reached=s.reached, pose_error_m=s.pose_error_m, timings=config_io.to_dict(s.timings), image=s.image,
+            uncertainty=s.uncertainty or "", trajectory=s.trajectory,
         )
 
     @property
@@ -112,19 +107,23 @@ class StepRecord:
         return sum(r == "REACHABLE" for r in self.candidate_reasons)
 
 
-def _read_steps(path: Path) -> list[dict]:
+def _finished_lines(path: Path) -> list[bytes]:
     """The finished lines of ``steps.jsonl``; a torn last line (being written) is left out."""
     if not path.is_file():
         return []
-    steps = []
+    lines = []
     for line in path.read_bytes().splitlines(keepends=True):
         if not line.endswith(b"\n"):
             break
-        try:
-            steps.append(json.loads(line))
-        except json.JSONDecodeError:
-            break
-    return steps
+        lines.append(line)
+    return lines
+
+
+def _json(line: bytes, path: Path, number: int):
+    try:
+        return json.loads(line)
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        raise StepRecordError(path, number, None, "not JSON") from None
 
 
 class RunData:
@@ -152,13 +151,19 @@ class RunData:
             raise NotViewableError(root, f"{CONFIG} has no {', '.join(missing)}: not written by 'arm-nbv run'")
         self.root = root
         self.config: dict = config
-        self.steps: list[StepRecord] = []
+        self.steps: list[StepView] = []
         self.refresh()
 
-    def refresh(self) -> list[StepRecord]:
-        """Read the steps finished since the last call; returns the new ones."""
-        lines = _read_steps(self.root / STEPS)
-        new = [StepRecord.from_json(s) for s in lines[len(self.steps):]]
+    def refresh(self) -> list[StepView]:
+        """Read the steps finished since the last call; returns the new ones.
+
+        Raises:
+            arm_nbv.records.StepRecordError: a finished line is not a step record.
+        """
+        path = self.root / STEPS
+        lines = _finished_lines(path)
+        new = [StepView.of(read_step(_json(line, path, i + 1), path, i + 1))
+               for i, line in enumerate(lines[len(self.steps):], start=len(self.steps))]
         self.steps.extend(new)
         return new
 
