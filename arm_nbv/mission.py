@@ -33,7 +33,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal, NamedTuple
 
 import numpy as np
 
@@ -48,6 +48,10 @@ from .records import (Candidate, Choice, Execution, Motion, MotionAttempt, StepR
 from .scorer import UtilityRenderer
 from .validation import check_checkpoint_file, check_positive_int, check_seed
 from .sim import import_pybullet_quietly  # re-exported
+
+if TYPE_CHECKING:
+    from .motion import Trajectory
+    from .sim import ExecutionResult
 
 log = logging.getLogger(__name__)
 
@@ -189,6 +193,19 @@ def timer(times: dict[str, float], stage: str):
         yield
     finally:
         times[stage] += time.perf_counter() - t
+
+
+class _Moved(NamedTuple):
+    """Where :meth:`Mission._attempt_motion` got to."""
+
+    attempts: list[MotionAttempt]
+    """Every attempt, the last one the motion executed."""
+    rank: int
+    """The rank of the candidate reached ..."""
+    pos: int
+    """... and its position among the reachable ones."""
+    trajectory: Trajectory
+    execution: ExecutionResult
 
 
 def _timings(times: dict[str, float]) -> Timings:
@@ -449,8 +466,8 @@ class Mission:
         if self.config.gif:
             write_gif(self.run_dir)
 
-    def _sample(self, step: int, rngs, times: dict[str, float]) -> tuple[np.ndarray, list]:
-        """Candidates of a step and their reach verdicts: ``(poses (S, 4, 4), verdicts)``.
+    def _sample(self, step: int, rngs, times: dict[str, float]) -> list:
+        """Candidates of a step: their reach verdicts, one per sample.
 
         Batches are sampled (on the whole hemisphere for the initial views, else within
         ``max_angle_deg`` of the current view) until ``candidates`` are reachable or
@@ -476,16 +493,15 @@ class Mission:
             poses_all.append(poses)
             verdicts_all.extend(verdicts)
             n_ok += sum(v.reachable for v in verdicts)
-        poses = np.concatenate(poses_all)
         # indices relative to the concatenated samples
         verdicts = [dataclasses.replace(v, index=i) for i, v in enumerate(verdicts_all)]
-        if len(poses) > cfg.candidates:
-            log.info("step %d: %d of %d sampled candidates reachable (%d wanted, cap %d)", step, n_ok, len(poses),
+        if len(verdicts) > cfg.candidates:
+            log.info("step %d: %d of %d sampled candidates reachable (%d wanted, cap %d)", step, n_ok, len(verdicts),
                      cfg.candidates, cfg.max_samples)
         if n_ok < cfg.candidates:
             log.warning("step %d: only %d reachable candidates after sampling %d (cap max_samples=%d)", step, n_ok,
-                        len(poses), cfg.max_samples)
-        return poses, verdicts
+                        len(verdicts), cfg.max_samples)
+        return verdicts
 
     def _reachable(self, step: int, verdicts: list, times: dict[str, float]) -> tuple[list, dict]:
         """The first ``candidates`` reachable verdicts, less those the arm would hide the
@@ -507,14 +523,9 @@ class Mission:
         return reachable, arm_seen
 
     def _attempt_motion(self, step: int, reachable: list, ranking: Ranking, rng: np.random.Generator,
-                        times: dict[str, float]):
+                        times: dict[str, float]) -> _Moved:
         """Move to the best-ranked candidates in turn (at most ``motion_attempts``) until one
         is reached: plan, time and check a trajectory, execute it.
-
-        Returns:
-            ``(attempts, rank, pos, trajectory, execution)``: every attempt, the rank and the
-            position in ``reachable`` of the candidate reached, the trajectory executed and
-            its :class:`~arm_nbv.sim.world.ExecutionResult`.
 
         Raises:
             MissionError: none of them was reached.
@@ -552,7 +563,7 @@ class Mission:
                 log.warning("step %d: execution to candidate %d failed: %s", step, cand.index, attempt.execution)
                 self.q_now = np.asarray(result.q_final, float)
             else:
-                return attempts, rank, pos, trajectory, result
+                return _Moved(attempts, rank, pos, trajectory, result)
         raise MissionError(step, str(self.run_dir), f"no executable path to any of the {len(attempts)} best-ranked "
                            f"candidates: {'; '.join(a.failure for a in attempts)}")
 
@@ -596,23 +607,22 @@ class Mission:
         self._world()
         times = dict.fromkeys(STAGES, 0.0)
 
-        poses, verdicts = self._sample(k, rngs, times)
+        verdicts = self._sample(k, rngs, times)
         reachable, arm_seen = self._reachable(k, verdicts, times)
         planner = RandomPlanner() if kind == "initial" else self.planner
         with timer(times, "score"):
             ranking = planner.select(reachable, self.collection, rngs["planner"])
         if ranking.score_s > 0:  # the planner's own measure, without its set-up
             times["score"] = ranking.score_s
-        attempts, rank, pos, trajectory, execution = self._attempt_motion(k, reachable, ranking, rngs["motion"], times)
-        cand = reachable[pos]
-        u_map = self._predicted_uncertainty(cand, times)
-        q_final = np.asarray(execution.q_final, float)
-        cap, third, frames = self._capture(k, trajectory, q_final, rngs["noise"], times)
+        moved = self._attempt_motion(k, reachable, ranking, rngs["motion"], times)
+        u_map = self._predicted_uncertainty(reachable[moved.pos], times)
+        q_final = np.asarray(moved.execution.q_final, float)
+        cap, third, frames = self._capture(k, moved.trajectory, q_final, rngs["noise"], times)
 
         with timer(times, "record"):
-            files = self._write_files(k, cap, trajectory, u_map, third)
-            record = self._record(k, kind, poses, verdicts, reachable, arm_seen, ranking, attempts, rank, pos,
-                                  trajectory, u_map, cap, q_final, files, frames, times)
+            files = self._write_files(k, cap, moved.trajectory, u_map, third)
+            record = self._record(k, kind, verdicts, reachable, arm_seen, ranking, moved, u_map, cap, q_final,
+                                  {**files, "motion_frames": tuple(frames) or None}, times)
         record = dataclasses.replace(record, timings=_timings(times))  # record_s known now
         self.recorder.append_step(record)  # the commit point of the step
         self._write_transforms(extra=record)
@@ -632,33 +642,32 @@ class Mission:
                 "uncertainty": rec.write_uncertainty(step, u_map) if u_map is not None else None,
                 "third_person": rec.write_third_person(step, third) if third is not None else None}
 
-    def _record(self, step: int, kind: str, poses, verdicts, reachable, arm_seen, ranking: Ranking,
-                attempts: list[MotionAttempt], rank: int, pos: int, trajectory, u_map, cap, q_final, files: dict,
-                frames: list, times: dict[str, float]) -> StepRecord:
-        """The step's line of ``steps.jsonl``."""
-        cand = reachable[pos]
+    def _record(self, step: int, kind: str, verdicts: list, reachable: list, arm_seen: dict, ranking: Ranking,
+                moved: _Moved, u_map: np.ndarray | None, cap, q_final: np.ndarray, files: dict,
+                times: dict[str, float]) -> StepRecord:
+        """The step's line of ``steps.jsonl`` (``files``: its files' paths by key)."""
+        cand = reachable[moved.pos]
         pos_err = float(np.linalg.norm(cap.camera_to_world[:3, 3] - cand.camera_to_world[:3, 3]))
         ang_err = float(angle_between_rotations(cap.camera_to_world[:3, :3], cand.camera_to_world[:3, :3]))
         reached = pos_err <= self.config.position_tolerance and ang_err <= self.config.orientation_tolerance
         if not reached:
             log.warning("step %d: camera %.4f m / %.4f rad from the chosen view", step, pos_err, ang_err)
-        score = finite_or_none(ranking.scores[pos])
+        score = finite_or_none(ranking.scores[moved.pos])
         utility = score if ranking.score_name == "utility" else (float(u_map.mean()) if u_map is not None else None)
         scored = {v.index: i for i, v in enumerate(reachable)}
         return StepRecord(
             step=step, kind=kind, planner=self.planner_config.strategy if kind == "planned" else "random",
-            n_sampled=len(poses), n_reachable=sum(v.reachable for v in verdicts),
+            n_sampled=len(verdicts), n_reachable=sum(v.reachable for v in verdicts),
             reasons=dict(Counter(v.reason.name for v in verdicts)),
             candidates=tuple(self._candidate_record(v, ranking, scored, arm_seen) for v in verdicts),
             score_name=ranking.score_name, ranking=tuple(int(reachable[i].index) for i in ranking.order),
-            choice=Choice(candidate=cand.index, rank=rank, score=score, utility=utility,
+            choice=Choice(candidate=cand.index, rank=moved.rank, score=score, utility=utility,
                           utility_without_arm=_mean_off_arm(u_map, cap.arm_mask) if u_map is not None else None,
                           camera_to_world=matrix(cand.camera_to_world), q=vector(cand.q), roll=float(cand.roll)),
-            motion=Motion(attempts=tuple(attempts), duration_s=float(trajectory.duration)),
+            motion=Motion(attempts=tuple(moved.attempts), duration_s=float(moved.trajectory.duration)),
             q_start=vector(self.q_now), q_final=vector(q_final), camera_to_world=matrix(cap.camera_to_world),
             pose_error_m=pos_err, pose_error_rad=ang_err, reached=bool(reached), arm_fraction=float(cap.arm_fraction),
-            camera_path=self._camera_path(trajectory), **files, motion_frames=tuple(frames) or None,
-            timings=_timings(times))
+            camera_path=self._camera_path(moved.trajectory), **files, timings=_timings(times))
 
     @staticmethod
     def _candidate_record(v, ranking: Ranking, scored: dict[int, int], arm_seen: dict) -> Candidate:
