@@ -3,6 +3,7 @@ against finite differences, checkpoints, run directories, and fits of a ray-cast
 
 import json
 import math
+import os
 from dataclasses import replace
 
 import numpy as np
@@ -117,9 +118,10 @@ LIGHT = np.array([0.4, -0.3, 0.87]) / np.linalg.norm([0.4, -0.3, 0.87])
 BACKGROUND = np.array([0.55, 0.6, 0.65])
 
 
-def raycast(camera_to_world: np.ndarray, intr: Intrinsics) -> np.ndarray:
+def raycast(camera_to_world: np.ndarray, intr: Intrinsics, with_depth: bool = False):
     """``(H, W, 3)`` image of a sphere coloured by its height and a blue box, Lambert-shaded,
-    before a plain background (no perspective effect on colour: a Lambertian scene)."""
+    before a plain background (no perspective effect on colour: a Lambertian scene); with
+    ``with_depth`` also ``(H, W)`` depth along the optical axis (0 where the ray hits nothing)."""
     from arm_nbv.camera import rays
 
     o, d = rays(camera_to_world, intr)
@@ -146,7 +148,12 @@ def raycast(camera_to_world: np.ndarray, intr: Intrinsics) -> np.ndarray:
     n = np.zeros_like(d)
     n[np.arange(len(d)), face] = -np.sign(d[np.arange(len(d)), face])
     colour[hit] = (np.array([0.15, 0.3, 0.9]) * (0.35 + 0.65 * np.clip(n @ LIGHT, 0, 1))[:, None])[hit]
-    return colour.reshape(intr.height, intr.width, 3).astype(np.float32)
+    best[hit] = tmin[hit]
+    rgb = colour.reshape(intr.height, intr.width, 3).astype(np.float32)
+    if not with_depth:
+        return rgb
+    depth = np.where(np.isfinite(best), best * (d @ camera_to_world[:3, 2]), 0.0)  # ray length → optical axis
+    return rgb, depth.reshape(intr.height, intr.width).astype(np.float32)
 
 
 def ring(n: int, radius: float, elevation_deg: float, phase: float = 0.0) -> np.ndarray:
@@ -198,6 +205,49 @@ def test_the_pixels_left_out_are_never_fitted():
     assert torch.isfinite(fitted.field.grid).all()
     with pytest.raises(ValueError, match="no valid pixel"):
         fit(images, TRAIN[:3], INTR, np.zeros(3), 0.9, config, valid=np.zeros_like(valid), near=0.1, far=20.0)
+
+
+def test_the_arms_pixels_of_a_held_out_view_are_left_out_of_its_scores():
+    from arm_nbv.evaluation.metrics import psnr_ssim_batch
+
+    images = np.stack([raycast(T, INTR) for T in TRAIN[:4]])
+    config = replace(QUICK, iterations=60, rays_per_batch=512, resolutions=(24,), grow_at=(), alpha_init=1e-2)
+    fitted = fit(images, TRAIN[:4], INTR, np.zeros(3), 0.9, config, near=0.1, far=20.0)
+    truth = np.stack([raycast(T, INTR) for T in TEST[:2]])
+    arm = np.zeros(truth.shape[:3], bool)
+    arm[0, 25:, 10:30] = True  # the arm reaching into the first view's lower edge
+    seen = truth.copy()
+    seen[arm] = (0.9, 0.1, 0.9)  # the arm's colour where the scene lies
+    p_clean, s_clean, rendered = score(fitted, TEST[:2], truth, INTR)
+    p_arm, s_arm, _ = score(fitted, TEST[:2], seen, INTR)
+    p_left, s_left, _ = score(fitted, TEST[:2], seen, INTR, arm_mask=arm)
+    assert p_arm[0] < p_clean[0] - 3.0  # counting the arm costs the field for what it never saw
+    # left out, the arm's pixels weigh nothing: the clean image scored on the same pixels
+    p_ref, s_ref = psnr_ssim_batch(rendered, truth, ~arm)
+    assert p_left.tolist() == pytest.approx(p_ref.tolist(), abs=1e-9)
+    assert s_left.tolist() == pytest.approx(s_ref.tolist(), abs=1e-9)
+    assert p_left[1] == pytest.approx(p_clean[1], abs=1e-9) and s_left[1] == pytest.approx(s_clean[1], abs=1e-9)
+    whole = np.zeros_like(arm)
+    whole[0] = True  # a view the arm covers wholly has no score
+    p_none, _, _ = score(fitted, TEST[:2], seen, INTR, arm_mask=whole)
+    assert math.isnan(p_none[0]) and p_none[1] == pytest.approx(p_clean[1], abs=1e-9)
+
+
+def test_depth_supervision_changes_the_fit_and_brings_its_depth_closer():
+    pairs = [raycast(T, INTR, with_depth=True) for T in TRAIN[:6]]
+    images, depth = np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs])
+    assert 0.05 < float((depth > 0).mean()) < 0.8
+    config = replace(QUICK, iterations=100, rays_per_batch=512, resolutions=(32,), grow_at=(), alpha_init=1e-2)
+    truth = [raycast(T, INTR, with_depth=True) for T in TEST[:2]]
+    hit = np.stack([t[1] for t in truth]) > 0
+    errors = {}
+    for weight in (0.0, 0.1):
+        fitted = fit(images, TRAIN[:6], INTR, np.zeros(3), 0.9, replace(config, depth_weight=weight), depth=depth,
+                     near=0.1, far=20.0)
+        _, d = fitted.render(TEST[:2], INTR)
+        errors[weight] = float(np.abs(d - np.stack([t[1] for t in truth]))[hit].mean())
+    assert FieldConfig().depth_weight == 0.0  # off unless asked for (`arm-nbv fit --depth`)
+    assert errors[0.1] < 0.8 * errors[0.0], errors
 
 
 @pytest.mark.slow
@@ -278,3 +328,27 @@ def test_the_paired_report_of_a_sweep_matches_a_hand_computation(tmp_path):
     assert (tmp_path / "plots" / "offline_field.png").stat().st_size > 1000
     only = paired_differences({"a": {1: 1.0}, "b": {1: 0.0}}, "b")["a"]
     assert only.pairs == 1 and only.wins == 1 and math.isnan(only.se)
+
+
+@pytest.mark.slow
+def test_eval_planners_fits_the_offline_field_through_a_local_ray_instance(tmp_path, capsys):
+    pytest.importorskip("ray")
+    from arm_nbv.cli import main
+    from arm_nbv.sweep import load_results
+
+    out = tmp_path / "eval"
+    rc = main(["eval", "planners", "--objects", "car", "--planners", "random", "--seeds", "1", "--budget", "3",
+               "--test-views", "2", "--resolution", "16", "16", "--eval-every", "2", "--offline-field",
+               "--field-iterations", "20", "--ray", "local", "--out", str(out)])
+    printed = capsys.readouterr().out
+    assert rc == 0, printed
+    (record,) = [r for r in load_results(out / "results") if r["spec"]["seed"] == 0]
+    assert record["status"] == "ok" and record["worker"].rsplit(":", 1)[-1] != str(os.getpid())  # a Ray worker
+    field = record["result"]["offline_field"]
+    assert field["seeds"] == [0, 1] and field["iterations"] == [20, 20]
+    psnr = np.array(field["psnr"])
+    assert psnr.shape == (2, 20) and np.isfinite(psnr).all() and 5.0 < psnr.mean() < 40.0
+    assert record["spec"]["settings"]["offline_field"]["iterations"] == 20
+    last = json.loads(printed.strip().splitlines()[-1])
+    assert last["field_psnr_random"] == pytest.approx(float(psnr.mean()), abs=1e-6)
+    assert "Offline voxel field" in (out / "table.md").read_text()

@@ -162,6 +162,11 @@ def add_planner_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--offline-field", action="store_true",
                         help="also fit a voxel radiance field to each mission's images (2 seeds, about 3 min each on "
                              "one core) and report each planner against the first by its held-out PSNR")
+    parser.add_argument("--field-seeds", type=int, default=None, metavar="N",
+                        help="fields fitted to each mission's images with --offline-field, seeds 0..N-1 (default: 2)")
+    parser.add_argument("--field-iterations", type=int, default=None, metavar="N",
+                        help="optimisation steps of each --offline-field fit (default: `arm-nbv fit`'s); fewer make "
+                             "a quick smoke test, not a measurement")
 
 
 def protocol_from_args(args: argparse.Namespace) -> Protocol:
@@ -196,6 +201,7 @@ def planners(args: argparse.Namespace) -> int:
     specs = pc.mission_specs(objects, robots, planner_names, range(protocol.seeds), protocol.budget,
                              protocol.test_views, tuple(protocol.resolution), protocol.eval_every, args.max_references,
                              args.model, args.candidates, offline_field=args.offline_field,
+                             field_iterations=args.field_iterations, field_seeds=args.field_seeds,
                              eval_from=protocol.eval_from)
     out = Path(args.out)
     task = pc.PlannerMission(str(out / "runs") if args.keep_runs and args.ray is None else None)

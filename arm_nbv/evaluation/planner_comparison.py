@@ -314,6 +314,7 @@ class PlannerMission:
                 poses = mission.collection.pose_array
                 intrinsics = mission.intrinsics
                 depths = [read_depth(mission.run_dir / st.depth) for st in mission.steps]
+                arm = [_arm_pixels(mission.run_dir / st.mask) if st.mask else None for st in mission.steps]
             t_mission = time.perf_counter() - t1
         finally:
             if tmp is not None:
@@ -335,7 +336,11 @@ class PlannerMission:
         if s.get("offline_field"):
             from ..field.comparison import mission_field_metrics
 
-            extra["offline_field"] = mission_field_metrics(robot, scene, camera, spec.seed, images, poses, intrinsics)
+            valid = None if any(a is None for a in arm) else ~np.stack(arm)
+            extra["offline_field"] = mission_field_metrics(robot, scene, camera, spec.seed, images, poses, intrinsics,
+                                                           iterations=s["offline_field"].get("iterations"),
+                                                           seeds=s["offline_field"]["seeds"],
+                                                           valid=valid)
             extra["offline_field_s"] = round(time.perf_counter() - t3, 2)
         plan_steps = [st.timings.plan_step_s for st in summary.steps if st.kind == "planned"]
         return {
@@ -354,10 +359,20 @@ class PlannerMission:
         }
 
 
+def _arm_pixels(mask_path: Path) -> np.ndarray:
+    """``(H, W)`` bool: the arm's pixels of a run's ``masks/NNN.png``."""
+    import cv2
+
+    from ..field.runs import arm_pixels
+
+    return arm_pixels(cv2.imread(str(mask_path), cv2.IMREAD_UNCHANGED))
+
+
 def mission_specs(objects: Sequence[str], robots: Sequence[str], planners: Sequence[str], seeds: Sequence[int],
                   budget: int, test_views: int = 100, resolution: tuple[int, int] = (32, 32), eval_every: int = 2,
                   max_references: int = 5, model: str | None = None, candidates: int | None = None,
-                  offline_field: bool = False, eval_from: int | None = None) -> list[MissionSpec]:
+                  offline_field: bool = False, eval_from: int | None = None,
+                  field_iterations: int | None = None, field_seeds: int | None = None) -> list[MissionSpec]:
     """Every (object, robot, planner, seed) of a comparison; the evaluation settings and
     the model (by content) are part of each mission's id."""
     from ..nn import DEFAULT_CHECKPOINT
@@ -371,10 +386,17 @@ def mission_specs(objects: Sequence[str], robots: Sequence[str], planners: Seque
     if candidates:
         settings["candidates"] = int(candidates)
     if offline_field:
-        from ..field.comparison import FIELD_RESOLUTION, FIELD_SEEDS, FIELD_TEST_VIEWS
+        from ..field.comparison import FIELD_RESOLUTION, FIELD_SEEDS, FIELD_TEST_VIEWS, field_settings_digest
 
-        settings["offline_field"] = {"seeds": list(FIELD_SEEDS), "test_views": FIELD_TEST_VIEWS,
-                                     "resolution": list(FIELD_RESOLUTION)}
+        seeds = list(FIELD_SEEDS) if field_seeds is None else list(range(int(field_seeds)))
+        if not seeds:
+            raise ArmNbvError(f"--field-seeds must be at least 1, got {field_seeds}")
+        settings["offline_field"] = {"seeds": seeds, "test_views": FIELD_TEST_VIEWS,
+                                     "resolution": list(FIELD_RESOLUTION), "fit": field_settings_digest()}
+        if field_iterations is not None:
+            if int(field_iterations) < 1:
+                raise ArmNbvError(f"--field-iterations must be at least 1, got {field_iterations}")
+            settings["offline_field"]["iterations"] = int(field_iterations)
     if eval_from is not None and int(eval_from) != 2:
         settings["eval_from"] = int(eval_from)
     return [MissionSpec(o, r, p, int(seed), int(budget), settings)

@@ -1,10 +1,13 @@
 """The offline field in ``arm-nbv eval planners --offline-field``: per mission, fields fitted
 to the collected images; over the sweep, each planner against the reference planner.
 
-Per mission, :func:`mission_field_metrics` fits one field per seed in ``FIELD_SEEDS`` to
+Per mission, :func:`mission_field_metrics` fits one field per seed (``FIELD_SEEDS`` unless
+``--field-seeds`` says how many) to
 the mission's images and scores each on ``FIELD_TEST_VIEWS`` views captured from the
 simulator at ``FIELD_RESOLUTION``, drawn with the mission's seed: the views
-``arm-nbv fit RUN --test-seed SEED`` scores, the same for every planner of that seed.
+``arm-nbv fit RUN --test-seed SEED`` scores, the same for every planner of that seed. As
+there, the arm's pixels are left out of the fit (the mission's masks) and of the scores
+(the test views' segmentation).
 
 Over the sweep, :func:`paired_differences` pairs each planner's missions with the
 reference planner's on the same (object, robot, seed). A mission's score is the mean over
@@ -15,12 +18,14 @@ interval ``mean ± t_{0.975, n−1} · SE``; ``wins`` counts the pairs where the
 
 from __future__ import annotations
 
+import hashlib
 import io
+import json
 import math
 import os
 from collections import defaultdict
 from collections.abc import Callable, Sequence
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -31,17 +36,28 @@ from ..sweep import load_results
 from .config import FieldConfig
 from .fit import fit_and_score
 
-__all__ = ["FIELD_SEEDS", "FIELD_TEST_VIEWS", "FIELD_RESOLUTION", "mission_field_metrics", "paired_differences",
-           "report"]
+__all__ = ["FIELD_SEEDS", "FIELD_TEST_VIEWS", "FIELD_RESOLUTION", "field_settings_digest", "mission_field_metrics",
+           "paired_differences", "report"]
 
 FIELD_SEEDS = (0, 1)
 FIELD_TEST_VIEWS = 20
 FIELD_RESOLUTION = (100, 100)  # [px] (h, w)
 
 
+def field_settings_digest() -> str:
+    """A digest of the fit's settings (:class:`~arm_nbv.field.config.FieldConfig`'s
+    defaults) and of what is left out of it: part of each mission's id, so that a sweep
+    fitted with other settings does not reuse these results."""
+    text = json.dumps({"config": asdict(FieldConfig()), "arm": "left out of the fit and the scores"}, sort_keys=True)
+    return hashlib.sha1(text.encode()).hexdigest()[:12]
+
+
 def mission_field_metrics(robot, scene, camera, seed: int, images: np.ndarray, camera_to_world: np.ndarray,
-                          intrinsics, iterations: int | None = None) -> dict:
-    """Fit and score the fields of one mission (see the module docstring).
+                          intrinsics, iterations: int | None = None, valid: np.ndarray | None = None,
+                          seeds: Sequence[int] = FIELD_SEEDS) -> dict:
+    """Fit and score the fields of one mission (see the module docstring); ``valid``
+    ``(N, H, W)`` bool leaves the arm's pixels of the images out of the fit, and the test
+    views' arm pixels are left out of the scores.
 
     Returns :func:`arm_nbv.field.fit.fit_and_score`'s dict with ``test_views_sha``, the
     digest of the test views' poses.
@@ -51,8 +67,8 @@ def mission_field_metrics(robot, scene, camera, seed: int, images: np.ndarray, c
     test = capture_test_views(robot, scene, camera, seed, FIELD_TEST_VIEWS, FIELD_RESOLUTION)
     config = FieldConfig() if iterations is None else replace(FieldConfig(), iterations=int(iterations))
     out = fit_and_score(images, camera_to_world, intrinsics, test.camera_to_world, test.rgb, scene.object_center,
-                        config.inner_scale * scene.object_radius, config, seeds=FIELD_SEEDS, near=camera.near,
-                        far=camera.far)
+                        config.inner_scale * scene.object_radius, config, seeds=tuple(seeds),
+                        test_arm_mask=test.arm_mask, valid=valid, near=camera.near, far=camera.far)
     out["test_views_sha"] = test.digest
     return out
 
@@ -85,8 +101,8 @@ def report(specs: Sequence, results_dir: str | os.PathLike, out: str | os.PathLi
         field = (rec or {}).get("result", {}).get("offline_field") if (rec or {}).get("status") == "ok" else None
         if field:
             key = (spec.object, spec.robot, spec.seed)
-            psnr[spec.planner][key] = float(np.mean(field["psnr"]))
-            ssim[spec.planner][key] = float(np.mean(field["ssim"]))
+            psnr[spec.planner][key] = float(np.nanmean(field["psnr"]))
+            ssim[spec.planner][key] = float(np.nanmean(field["ssim"]))
     figures: dict[str, float] = {}
     lines = ["", "### Offline voxel field fitted to each mission's images (mean over objects, seeds, field seeds "
              "and held-out views)", "", "| planner | missions | PSNR [dB] | SSIM | ΔPSNR vs " + reference +

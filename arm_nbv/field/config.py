@@ -9,7 +9,7 @@ from dataclasses import dataclass
 class FieldConfig:
     """How a voxel-grid radiance field is fitted to a set of posed images."""
 
-    iterations: int = 1000
+    iterations: int = 850
     """Optimisation steps, each on one batch of random rays."""
     minutes: float | None = None
     """Wall-clock budget [min]; the fit ends at whichever of ``iterations`` and ``minutes``
@@ -33,6 +33,10 @@ class FieldConfig:
     alpha_init: float = 1e-4
     """Opacity of one fine voxel step in the initial field, where a camera sees it (the
     rest starts empty)."""
+    mean_colour_init: bool = True
+    """Start every vertex's colour and the background at the mean colour of the pixels fitted
+    (the best constant under the squared error) instead of grey; what no training ray
+    reaches keeps it."""
     min_views: int = 2
     """Vertices fewer training cameras see than this start, and stay, empty (what a single
     view sees can hold floaters that fit that view alone)."""

@@ -163,6 +163,8 @@ def fit(images: np.ndarray, camera_to_world: np.ndarray, intrinsics: Intrinsics,
     gen = torch.Generator().manual_seed(int(config.seed))
     field = VoxelField(config.resolutions[0], config.alpha_init * (config.resolutions[-1] - 1)
                        / (config.resolutions[0] - 1))
+    if config.mean_colour_init:
+        field.fill_colour(target.mean(0))
     field.empty_out(_unseen_vertices(field, camera_to_world, intrinsics, center, half_size, near, config.min_views))
     stage = 0
 
@@ -253,21 +255,30 @@ def _density_tv(field: VoxelField, gen: torch.Generator) -> torch.Tensor:
     return ((s[i + r * r] - centre) ** 2 + (s[i + r] - centre) ** 2 + (s[i + 1] - centre) ** 2).mean()
 
 
-def score(fitted: FittedField, camera_to_world: np.ndarray, rgb: np.ndarray,
-          intrinsics: Intrinsics) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def score(fitted: FittedField, camera_to_world: np.ndarray, rgb: np.ndarray, intrinsics: Intrinsics,
+          arm_mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """PSNR [dB] ``(T,)``, SSIM ``(T,)`` and the renders ``(T, h, w, 3)`` of views
     ``camera_to_world`` ``(T, 4, 4)`` against their images ``rgb`` ``(T, h, w, 3)``;
-    ``intrinsics`` is the camera at any resolution (it is scaled to ``w × h``)."""
+    ``intrinsics`` is the camera at any resolution (it is scaled to ``w × h``).
+
+    ``arm_mask`` ``(T, h, w)`` bool marks the pixels of the arm in the images, which are
+    left out of both metrics (the field holds the scene without the arm: the fit never
+    sees the arm's pixels); SSIM then counts the pixels whose window misses the arm
+    (:func:`arm_nbv.evaluation.metrics.ssim`). A view the arm covers wholly scores NaN.
+    """
     h, w = rgb.shape[1:3]
     rendered, _ = fitted.render(camera_to_world, intrinsics.scaled(w, h))
-    p, s = psnr_ssim_batch(rendered, np.asarray(rgb, np.float32))
+    keep = None if arm_mask is None else ~np.asarray(arm_mask, bool)
+    p, s = psnr_ssim_batch(rendered, np.asarray(rgb, np.float32), keep)
     return p, s, rendered
 
 
 def fit_and_score(images: np.ndarray, camera_to_world: np.ndarray, intrinsics: Intrinsics,
                   test_camera_to_world: np.ndarray, test_rgb: np.ndarray, center: np.ndarray, half_size: float,
-                  config: FieldConfig = FieldConfig(), seeds: tuple[int, ...] = (0,), **fit_options) -> dict:
-    """Fit one field per seed in ``seeds`` and score each on the test views.
+                  config: FieldConfig = FieldConfig(), seeds: tuple[int, ...] = (0,),
+                  test_arm_mask: np.ndarray | None = None, **fit_options) -> dict:
+    """Fit one field per seed in ``seeds`` and score each on the test views (their
+    ``test_arm_mask`` pixels left out, see :func:`score`).
 
     Returns ``{"seeds": [...], "psnr": [[T values] per seed], "ssim": [...],
     "psnr_mean", "ssim_mean" (over seeds and views), "iterations", "seconds", "cpu_seconds": [...]}``.
@@ -276,13 +287,13 @@ def fit_and_score(images: np.ndarray, camera_to_world: np.ndarray, intrinsics: I
     for seed in seeds:
         fitted = fit(images, camera_to_world, intrinsics, center, half_size, replace(config, seed=int(seed)),
                      **fit_options)
-        p, s, _ = score(fitted, test_camera_to_world, test_rgb, intrinsics)
+        p, s, _ = score(fitted, test_camera_to_world, test_rgb, intrinsics, test_arm_mask)
         out["seeds"].append(int(seed))
         out["psnr"].append([round(float(x), 4) for x in p])
         out["ssim"].append([round(float(x), 5) for x in s])
         out["iterations"].append(fitted.iterations)
         out["seconds"].append(round(fitted.seconds, 2))
         out["cpu_seconds"].append(round(fitted.cpu_seconds, 2))
-    out["psnr_mean"] = float(np.mean(out["psnr"]))
-    out["ssim_mean"] = float(np.mean(out["ssim"]))
+    out["psnr_mean"] = float(np.nanmean(out["psnr"]))
+    out["ssim_mean"] = float(np.nanmean(out["ssim"]))
     return out

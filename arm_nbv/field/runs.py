@@ -4,7 +4,10 @@ scored on held-out views from the simulator (:func:`fit_run`, ``arm-nbv fit RUN_
 The held-out views are drawn and captured as ``arm-nbv eval planners`` does
 (:func:`arm_nbv.evaluation.planner_comparison.capture_test_views`): reachable hemisphere
 views seeded by the test seed alone, so every run of the same robot and object, whichever
-planner took it, is scored on the same views; never the run's own images.
+planner took it, is scored on the same views; never the run's own images. The arm holds
+the camera, so it can reach into a held-out view too: the simulator's segmentation marks
+its pixels (any full-resolution arm pixel marks the scored pixel it falls in), and they are
+left out of PSNR and SSIM, as the fit leaves the arm's pixels of the run's images out.
 
 :func:`fit_run` writes ``RUN_DIR/field/``: ``checkpoint.pt``, ``test/NNN.png`` (render |
 ground truth), ``turntable.gif``, ``metrics.json``.
@@ -164,7 +167,7 @@ def fit_run(run_dir: str | Path, run: RunImages, config: FieldConfig, test_views
                  far=run.far, progress=progress)
     fitted.save(out / "checkpoint.pt")
     t1 = time.perf_counter()
-    p, s, rendered = score(fitted, test.camera_to_world, test.rgb, run.intrinsics)
+    p, s, rendered = score(fitted, test.camera_to_world, test.rgb, run.intrinsics, test.arm_mask)
     for k, (r, g) in enumerate(zip(rendered, test.rgb)):
         ok, png = cv2.imencode(".png", side_by_side(image_to_uint8(r), image_to_uint8(g))[..., ::-1])
         atomic_write_bytes(out / "test" / f"{k:03d}.png", png.tobytes())
@@ -179,8 +182,9 @@ def fit_run(run_dir: str | Path, run: RunImages, config: FieldConfig, test_views
         imageio.mimsave(buf, list(image_to_uint8(frames)), format="GIF", duration=100, loop=0)
         atomic_write_bytes(out / "turntable.gif", buf.getvalue())
     t_render = time.perf_counter() - t1
-    figures = {"psnr": float(np.mean(p)), "ssim": float(np.mean(s)), "psnr_min": float(np.min(p)),
+    figures = {"psnr": float(np.nanmean(p)), "ssim": float(np.nanmean(s)), "psnr_min": float(np.nanmin(p)),
                "images": len(run.images), "arm_masked": run.masked, "depth": config.depth_weight > 0,
+               "test_arm_fraction": round(float(test.arm_mask.mean()), 5),
                "test_views": len(p), "test_seed": test_seed, "test_views_sha": test.digest,
                "iterations": fitted.iterations, "fit_s": round(fitted.seconds, 1),
                "fit_cpu_s": round(fitted.cpu_seconds, 1), "grid": fitted.field.resolution}

@@ -163,6 +163,13 @@ class VoxelField:
         return torch.stack(torch.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
 
     @torch.no_grad()
+    def fill_colour(self, rgb: torch.Tensor) -> None:
+        """Set every vertex's colour and the background to ``rgb`` ``(3,)`` in (0, 1)."""
+        raw = torch.logit(torch.as_tensor(rgb, dtype=torch.float32).clamp(0.02, 0.98))
+        self.grid[:, 1:] = raw
+        self.background.copy_(raw)
+
+    @torch.no_grad()
     def empty_out(self, vertices: torch.Tensor) -> None:
         """Make the vertices ``(K,)`` (indices) empty: density ~0, hence skipped."""
         self.grid[vertices, 0] = EMPTY_RAW - self.density_bias
