@@ -10,6 +10,7 @@ exit code 2, never a traceback (:func:`arm_nbv.commands._common.run_command`).
 from __future__ import annotations
 
 import argparse
+import atexit
 import importlib
 import logging
 import os
@@ -36,8 +37,6 @@ def _silence_native_exit_noise() -> None:
     They are module-level singletons, not real leaks; the CLI closes stderr's file
     descriptor just before exit so that its output stays clean.
     """
-    import atexit
-
     def _close():
         try:
             sys.stderr.flush()
@@ -99,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(args, "_missing", False):
         parser.error(f"'{args.command}' is not available in this build")
     _silence_native_exit_noise()
-    from .sim import import_pybullet_quietly
+    from .sim import import_pybullet_quietly  # imports pybullet: after parsing, so --help stays light
 
     import_pybullet_quietly()  # pybullet's import banner is not arm-nbv's output
     return run_command(importlib.import_module(args._module).main, args)

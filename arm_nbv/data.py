@@ -149,7 +149,7 @@ def _random_color(rng: np.random.Generator) -> tuple[float, float, float, float]
 
 def render_object(client_id: int, entry: ObjectEntry, folder: Path, seed: int, opts: DataOptions) -> dict:
     """Render one object into ``folder`` (see the module docstring); returns its cameras.json."""
-    import pybullet as p
+    import pybullet as p  # with sim/ below: only when rendering
 
     from .scene import load_camera_config, load_scene  # scipy's rotations, for the renders only
     from .sim.objects import load_into

@@ -21,9 +21,11 @@ conditions on) and the last configuration, continues as the uninterrupted run wo
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import logging
 import math
 import os
+import platform
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -35,17 +37,25 @@ from typing import TYPE_CHECKING, Literal, NamedTuple
 
 import numpy as np
 
+from . import __version__, motion, reach, views
 from . import config as config_io
+from .arm_occlusion import ArmOcclusion, drop_occluded
 from .errors import ArmNbvError, ConfigError, RunDirectoryError
+from .export import transforms_json
 from .geometry import angle_between_rotations
+from .motion import load_motion_settings
 from .planners import (Collection, PlannerConfig, RandomPlanner, Ranking, load_planner_config, make_planner,
                        strategy_needs)
+from .plots import write_gif, write_summary
 from .recorder import RunRecorder, quantize, read_image
 from .records import (Candidate, Choice, Execution, Motion, MotionAttempt, StepRecord, Timings, TrajectoryCheck,
                       finite_or_none, matrix, vector)
+from .robot import Robot
+from .scene import load_camera_config, load_scene
 from .scorer import UtilityRenderer
 from .validation import check_checkpoint_file
-from .sim import import_pybullet_quietly  # re-exported
+from .sim import ExecutionStatus, World, import_pybullet_quietly  # import_pybullet_quietly: re-exported
+from .sim.world import load_execution_settings
 
 if TYPE_CHECKING:
     from .motion import Trajectory
@@ -215,8 +225,6 @@ def _timings(times: dict[str, float]) -> Timings:
 
 def _execution_record(result) -> Execution:
     """An :class:`arm_nbv.sim.world.ExecutionResult` as the step's line holds it."""
-    from .sim import ExecutionStatus
-
     return Execution(ok=result.status is ExecutionStatus.SUCCESS, status=result.status.name,
                      tracking_error=float(result.tracking_error), tracking_error_m=float(result.tracking_error_m),
                      object_distance=finite_or_none(result.object_distance), goal_error=float(result.goal_error),
@@ -237,7 +245,7 @@ def _mean_off_arm(u_map: np.ndarray, arm_mask: np.ndarray | None) -> float | Non
     u = np.asarray(u_map, float)
     if arm_mask is None or not np.any(arm_mask):
         return float(u.mean())
-    import cv2
+    import cv2  # only with an arm mask
 
     h, w = u.shape
     covered = cv2.resize(np.asarray(arm_mask, np.float32), (w, h), interpolation=cv2.INTER_AREA) > 0
@@ -245,8 +253,6 @@ def _mean_off_arm(u_map: np.ndarray, arm_mask: np.ndarray | None) -> float | Non
 
 
 def _file_sha1(path: str) -> str | None:
-    import hashlib
-
     try:
         with open(path, "rb") as f:
             return hashlib.sha1(f.read()).hexdigest()[:16]
@@ -256,7 +262,7 @@ def _file_sha1(path: str) -> str | None:
 
 def _check_device(device: str) -> None:
     """A clear error for a torch device this machine does not have."""
-    import torch
+    import torch  # only with a renderer
 
     try:
         dev = torch.device(device)
@@ -286,18 +292,12 @@ class Mission:
 
     def __init__(self, config: MissionConfig, run_dir: str | os.PathLike, gui: bool = False, device: str = "cpu",
                  resume: bool = False, backend: str | None = None):
-        from .motion import load_motion_settings
-        from .robot import Robot
-        from .scene import load_camera_config, load_scene
-
         self.config = config
         self.gui = gui
         self.device = device
         # Everything that can reject user input first, before a directory is written.
         self.robot = Robot(config.robot)
         self.scene = load_scene(config.object, up=config.object_up, size=config.object_size)
-        from .sim.world import load_execution_settings
-
         self.execution_settings = load_execution_settings()
         self.obstacles = planning_obstacles(self.scene.obstacles, config.execution,
                                             self.execution_settings.tracking_margin)
@@ -311,7 +311,7 @@ class Mission:
         self.planner_config = config.planner
         self.renderer: UtilityRenderer | None = None
         if "renderer" in strategy_needs(config.planner.strategy) or config.planner.save_uncertainty:
-            from .nn import Renderer, load_model
+            from .nn import Renderer, load_model  # torch: only for the strategies that render
 
             if config.model is not None:
                 check_checkpoint_file(config.model, "--model" if not resume else "model (config.yaml)")
@@ -323,8 +323,6 @@ class Mission:
         p = config.planner
         if (p.strategy == "uncertainty" and p.utility_without_arm) or p.max_arm_fraction is not None \
                 or p.max_arm_image_fraction is not None:
-            from .arm_occlusion import ArmOcclusion
-
             self._occlusion = ArmOcclusion(self.robot, self.scene, self.intrinsics, self.camera.near)
         self.planner = make_planner(config.planner, self.hemisphere, self.renderer, self._occlusion)
         if not resume and RunRecorder.holds_run(run_dir):
@@ -354,15 +352,11 @@ class Mission:
     # ------------------------------------------------------------------ config
     def resolved_config(self) -> dict:
         """The configuration as run: the mission, and every preset it resolved."""
-        import platform
-
-        import torch
-
-        from . import __version__
+        import torch  # its version, once per run
 
         model_path = self.config.model
         if model_path is None:
-            from .nn import DEFAULT_CHECKPOINT
+            from .nn import DEFAULT_CHECKPOINT  # torch
 
             model_path = str(DEFAULT_CHECKPOINT)
         h = self.hemisphere
@@ -412,8 +406,6 @@ class Mission:
     def _world(self):
         if self.world is None:
             import_pybullet_quietly()
-            from .sim import World
-
             self.world = World(self.robot, self.scene, camera=self.camera, gui=self.gui,
                                noise_std=self.camera.noise_std, seed=self.config.seed,
                                settings=self.execution_settings)
@@ -457,8 +449,6 @@ class Mission:
 
     def finish(self) -> None:
         """The pictures and the NeRF export of the finished run."""
-        from .plots import write_gif, write_summary
-
         self._write_transforms()
         h = self.hemisphere
         if self.config.summary:
@@ -473,8 +463,6 @@ class Mission:
         ``max_angle_deg`` of the current view) until ``candidates`` are reachable or
         ``max_samples`` were drawn; verdict indices count over all batches.
         """
-        from . import reach, views
-
         cfg = self.planner_config
         initial = step < cfg.initial_views
         current = self.robot.camera_pose(self.q_now)
@@ -515,8 +503,6 @@ class Mission:
                                f"({dict(counts)}); widen the hemisphere's elevation band or max_angle_deg")
         arm_seen: dict = {}
         if cfg.max_arm_fraction is not None or cfg.max_arm_image_fraction is not None:
-            from .arm_occlusion import drop_occluded
-
             with timer(times, "reach"):
                 reachable, arm_seen = drop_occluded(reachable, self._occlusion, cfg.max_arm_fraction,
                                                     cfg.max_arm_image_fraction)
@@ -530,8 +516,6 @@ class Mission:
         Raises:
             MissionError: none of them was reached.
         """
-        from . import motion
-
         world = self._world()
         attempts: list[MotionAttempt] = []
         for rank, pos in enumerate(ranking.order[: self.planner_config.motion_attempts]):
@@ -687,8 +671,6 @@ class Mission:
         return tuple(tuple(self.robot.camera_pose(trajectory.sample(t)[0])[:3, 3].tolist()) for t in ts)
 
     def _write_transforms(self, extra: StepRecord | None = None) -> None:
-        from .export import transforms_json
-
         steps = self.steps + ([extra] if extra is not None else [])
         frames = [{"file_path": s.image, "depth_file_path": s.depth, "mask_path": s.mask,
                    "camera_to_world": s.camera_to_world} for s in steps]

@@ -42,6 +42,7 @@ Each strategy class declares what it needs (``needs``: ``"renderer"`` for the ne
 from __future__ import annotations
 
 import logging
+import math
 import os
 import time
 from collections.abc import Sequence
@@ -54,6 +55,7 @@ from .camera import Intrinsics
 from .errors import ArmNbvError
 from .presets import known_presets, load_preset
 from .scorer import Ranking, UtilityRenderer, rank_by_utility
+from .views import _poses, angular_distance, view_direction
 
 log = logging.getLogger(__name__)
 
@@ -265,7 +267,7 @@ class Collection:
         """The images encoded by ``renderer`` (:class:`arm_nbv.nn.EncodedReferences`) in the
         scene frame of ``scene_center`` [m] and ``scene_radius`` [m]: each image is encoded
         once, when it is first asked for, and its features stay with the collection."""
-        from .nn import ReferenceCache
+        from .nn import ReferenceCache  # torch: only for the renderer's encodings
 
         cache = self._references.get(id(renderer))
         if cache is None or cache.renderer is not renderer:
@@ -309,8 +311,6 @@ class MaxViewDistancePlanner:
 
     def view_distances(self, candidate_poses: np.ndarray, taken_poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Smallest and summed angle [rad] from each candidate ``(M, 4, 4)`` to the taken views ``(N, 4, 4)``."""
-        from .views import angular_distance, view_direction
-
         if len(candidate_poses) == 0:
             return np.zeros(0), np.zeros(0)
         if len(taken_poses) == 0:
@@ -348,8 +348,6 @@ class PaperMaxViewDistancePlanner:
     def scores(self, candidate_poses: np.ndarray, taken_poses: np.ndarray) -> np.ndarray:
         """``(M,)`` mean cosine distance [-] from each candidate ``(M, 4, 4)`` to the taken
         views ``(N, 4, 4)`` within ``near_distance``; :attr:`FARTHEST` where none is."""
-        from .views import view_direction
-
         if len(candidate_poses) == 0:
             return np.zeros(0)
         if len(taken_poses) == 0:
@@ -392,8 +390,6 @@ class UncertaintyPlanner:
 
     def select(self, candidates: Sequence, collection: Collection, rng: np.random.Generator,
                return_maps: bool = False) -> Ranking:
-        import time
-
         t0 = time.perf_counter()
         center, radius = np.asarray(self.hemisphere.center, float), float(self.hemisphere.radius)
         encoded = collection.encoded(self.renderer, center, radius)  # only the images new since the last step
@@ -484,8 +480,6 @@ class UncertaintyCoveragePlanner:
 def probe_directions(hemisphere, count: int) -> np.ndarray:
     """``(count, 3)`` unit directions evenly spread (a Fibonacci lattice: uniform in area)
     over the hemisphere's elevation band."""
-    import math
-
     z_lo = math.sin(math.radians(hemisphere.min_elevation_deg))
     z_hi = math.sin(math.radians(hemisphere.max_elevation_deg))
     i = np.arange(count) + 0.5
@@ -501,8 +495,6 @@ def probe_gains(candidate_dirs: np.ndarray, taken_dirs: np.ndarray, probe_dirs: 
     ``Σ_j u_j · max(0, θ_j − ∠(c, p_j)) / Σ_j u_j`` over the probes ``p_j (P, 3)`` with
     utility ``u_j (P,)``, ``θ_j`` the angle from probe ``j`` to its nearest taken direction
     ``(N, 3)``."""
-    from .views import angular_distance
-
     c = np.asarray(candidate_dirs, float)
     p = np.asarray(probe_dirs, float)
     u = np.clip(np.asarray(probe_utility, float), 0.0, None)
@@ -550,8 +542,6 @@ class ProbeErrorReductionPlanner:
     """Weigh every probe alike, whatever ``fusion.probe_weights`` says."""
 
     def __init__(self, renderer: UtilityRenderer, hemisphere, config: PlannerConfig):
-        from .views import _poses
-
         self.renderer = renderer
         self.hemisphere = hemisphere
         self.config = config
@@ -560,8 +550,6 @@ class ProbeErrorReductionPlanner:
         self.probe_poses = _poses(hemisphere, self.probe_dirs)
 
     def select(self, candidates: Sequence, collection: Collection, rng: np.random.Generator) -> Ranking:
-        from .views import view_direction
-
         t0 = time.perf_counter()
         poses = _poses_of(candidates)
         if len(poses) == 0:

@@ -19,6 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from .recorder import RunRecorder, atomic_write_bytes, image_to_uint8, read_image, side_by_side
+from .viewer.colors import REACHABLE_UNSCORED, REASON_COLORS, UTILITY_COLORMAP, candidate_colors, utility_range
+from .viewer.run_data import StepView
 
 log = logging.getLogger(__name__)
 
@@ -62,9 +64,6 @@ def summary_figure(run_dir: str | Path, hemisphere_center, hemisphere_radius: fl
     every candidate coloured as ``arm-nbv view`` colours it (reach verdict, and utility for
     the reachable ones), the views and the camera's path.
     """
-    from .viewer.colors import REACHABLE_UNSCORED, REASON_COLORS, UTILITY_COLORMAP, candidate_colors, utility_range
-    from .viewer.run_data import StepView
-
     rec = RunRecorder(run_dir)
     steps = [StepView.of(s) for s in rec.read_steps()]
     n = len(steps)
@@ -179,7 +178,7 @@ def _fmt(v) -> str:
 def _label(frame: np.ndarray, text: str) -> np.ndarray:
     """``frame`` (uint8 RGB) under a dark bar carrying ``text``; the parts of ``text`` (split
     at double spaces) go on as many lines as the frame's width needs."""
-    import cv2
+    import cv2  # only for the GIF's captions
 
     font, scale = cv2.FONT_HERSHEY_SIMPLEX, 0.45
     lines: list[str] = []

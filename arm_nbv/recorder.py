@@ -25,6 +25,7 @@ Layout::
 
 from __future__ import annotations
 
+import io
 import json
 import logging
 import os
@@ -95,7 +96,7 @@ def quantize(rgb: np.ndarray) -> np.ndarray:
 
 
 def _png_bytes(array: np.ndarray) -> bytes:
-    import cv2
+    import cv2  # images only: sweep.py imports this module for its file writing
 
     a = np.asarray(array)
     if a.ndim == 3:
@@ -108,7 +109,7 @@ def _png_bytes(array: np.ndarray) -> bytes:
 
 def read_image(path: str | os.PathLike) -> np.ndarray:
     """A PNG written here as ``(H, W, 3)`` float32 in [0, 1]."""
-    import cv2
+    import cv2  # images only: sweep.py imports this module for its file writing
 
     a = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if a is None:
@@ -118,7 +119,7 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
 
 def read_depth(path: str | os.PathLike) -> np.ndarray:
     """A depth PNG written here as ``(H, W)`` float32 [m] (0 where there was none)."""
-    import cv2
+    import cv2  # images only: sweep.py imports this module for its file writing
 
     a = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if a is None:
@@ -128,7 +129,7 @@ def read_depth(path: str | os.PathLike) -> np.ndarray:
 
 def read_mask(path: str | os.PathLike) -> np.ndarray:
     """A mask PNG written here as ``(H, W)`` uint8 (:data:`MASK_ARM`, :data:`MASK_REST`, :data:`MASK_OBJECT`)."""
-    import cv2
+    import cv2  # images only: sweep.py imports this module for its file writing
 
     a = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if a is None:
@@ -138,7 +139,7 @@ def read_mask(path: str | os.PathLike) -> np.ndarray:
 
 def side_by_side(*images: np.ndarray) -> np.ndarray:
     """uint8 RGB images next to each other, each scaled to the tallest one's height."""
-    import cv2
+    import cv2  # images only: sweep.py imports this module for its file writing
 
     h = max(im.shape[0] for im in images)
     out = []
@@ -299,9 +300,7 @@ class RunRecorder:
 
     def write_uncertainty(self, step: int, uncertainty: np.ndarray) -> str:
         """Per-pixel uncertainty ``(h, w)`` as ``.npy`` and a colour-mapped ``.png``."""
-        import io
-
-        from matplotlib import colormaps
+        from matplotlib import colormaps  # only with save_uncertainty
 
         u = np.asarray(uncertainty, np.float32)
         buf = io.BytesIO()

@@ -20,6 +20,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
+
 from . import config as config_io
 from .errors import ConfigError, RunDirectoryError
 
@@ -46,15 +48,11 @@ ONLY_REACHABLE = {config_io.OMIT: _only_reachable}
 
 def matrix(a) -> Matrix4:
     """A 4×4 array (or nested sequence) as the rows of a record."""
-    import numpy as np
-
     return tuple(tuple(row) for row in np.asarray(a, float).reshape(4, 4).tolist())
 
 
 def vector(a) -> Vector:
     """A 1-D array (or sequence) as a record's tuple of floats."""
-    import numpy as np
-
     return tuple(np.asarray(a, float).reshape(-1).tolist())
 
 

@@ -322,7 +322,7 @@ class ReachableViewScorer:
                  rays_per_view: int | None = 144, steps: int | None = None, prescreen_rays: int | None = 64,
                  refine_top: int = 10, utility_without_arm: bool = True, reach_options=None, device: str = "cpu",
                  renderer: UtilityRenderer | None = None, backend: str | None = None):
-        from .robot import Robot
+        from .robot import Robot  # pinocchio: for this class only; rank_by_utility needs no robot
 
         self.robot = robot if isinstance(robot, Robot) else Robot(str(robot))
         self.obstacles = check_obstacles(obstacles)
@@ -353,7 +353,7 @@ class ReachableViewScorer:
         self._occlusions: dict = {}  # Intrinsics -> ArmOcclusion, built at the first call that needs it
         self.reach_options = reach_options
         if renderer is None:
-            from .nn import Renderer, load_model
+            from .nn import Renderer, load_model  # torch: only without a renderer given
 
             if model is None or isinstance(model, (str, bytes)) or hasattr(model, "__fspath__"):
                 model = load_model(model, device=device)
@@ -361,7 +361,7 @@ class ReachableViewScorer:
         elif backend is not None:
             raise ScorerInputError("backend", "give a backend or a renderer, not both (the renderer has its own)")
         self.renderer = renderer
-        from .nn import ReferenceCache
+        from .nn import ReferenceCache  # torch
 
         self._references = ReferenceCache(renderer)
         self._added_images: list[np.ndarray] = []
@@ -448,7 +448,7 @@ class ReachableViewScorer:
                                   self.intrinsics if intrinsics is None else intrinsics)
 
     def _score(self, images, poses, intrinsics, cands, q_now, return_uncertainty, rng) -> ScoreResult:
-        from . import reach
+        from . import reach  # pinocchio, as Robot above
 
         rng = np.random.default_rng(0) if rng is None else rng
         t0 = time.perf_counter()
@@ -478,7 +478,7 @@ class ReachableViewScorer:
     def _arm_masks(self, reachable, intrinsics: Intrinsics):
         """``arm_masks(positions, grid)`` for :func:`rank_by_utility`: the rays the arm covers
         in each reachable candidate's image, posed by the IK solution that reaches it."""
-        from .arm_occlusion import ArmOcclusion
+        from .arm_occlusion import ArmOcclusion  # pinocchio, as Robot above
 
         occlusion = self._occlusions.get(intrinsics)
         if occlusion is None:

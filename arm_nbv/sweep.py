@@ -184,7 +184,7 @@ def _worker_init(threads: int) -> None:
     os.environ["OMP_NUM_THREADS"] = str(threads)
     os.environ["MKL_NUM_THREADS"] = str(threads)
     try:
-        import torch
+        import torch  # a worker's threads; the sweep itself needs no torch
 
         torch.set_num_threads(threads)
     except ImportError:  # pragma: no cover - torch is a dependency
@@ -226,7 +226,7 @@ class RayExecutor:
     def __init__(self, address: str | None = None, num_cpus: int | None = None, cpus_per_task: float = 1.0,
                  threads_per_task: int = 1):
         try:
-            import ray
+            import ray  # optional: only for a Ray cluster
         except ImportError:
             raise ArmNbvError(
                 "running a sweep on Ray needs the ray package: pip install \"arm-nbv[ray]\" (or \"ray[default]>=2.9\")"

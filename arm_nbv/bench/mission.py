@@ -16,6 +16,9 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
+from ..recorder import read_image
 from ._report import Report
 
 TARGETS = {"plan_step_s": 1.5, "mission_s": 90.0, "reached_fraction": 1.0}
@@ -54,6 +57,8 @@ def run(args: Settings) -> Report:
     """Run the mission and time its stages (see the module docstring)."""
     import torch
 
+    # Only when it runs, so that `bench mission --help` stays light: pybullet (mission),
+    # torch (nn) and scipy (planners, scorer).
     from ..mission import STAGES, Mission, MissionConfig
     from ..nn.runtime import set_threads
     from ..planners import load_planner_config
@@ -101,10 +106,8 @@ def _fidelity(mission, steps: list, k: int) -> dict:
     """Rank agreement of the planner's fast utilities with full-resolution ones on ``k``
     planned steps: the same inputs (the images before the step, read back from the run
     directory, and its reachable candidates), every pixel of ``resolution`` rendered."""
-    import numpy as np
-    from scipy.stats import spearmanr
+    from scipy.stats import spearmanr  # only with --fidelity, as the scorer below
 
-    from ..recorder import read_image
     from ..scorer import rank_by_utility
 
     cfg = mission.planner_config

@@ -33,6 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import views
+from ..errors import ArmNbvError
 from ._report import Report
 
 
@@ -59,7 +61,7 @@ class Settings:
 def toppra_duration(path: np.ndarray, velocity_limits: np.ndarray, acceleration_limits: np.ndarray) -> float:
     """Time-optimal duration [s] of ``path`` (M, nq) under velocity and acceleration limits
     (TOPPRA on a not-a-knot cubic spline through the waypoints, chord-length parameter)."""
-    import toppra as ta
+    import toppra as ta  # the baseline, only when compared
     import toppra.algorithm as algo
     import toppra.constraint as constraint
 
@@ -75,8 +77,7 @@ def toppra_duration(path: np.ndarray, velocity_limits: np.ndarray, acceleration_
 
 def _view_chain(robot, scene, n_views: int, rng: np.random.Generator, max_angle_deg: float):
     """``n_views`` reachable configurations, each a local view change from the previous."""
-    from .. import reach, views
-    from ..errors import ArmNbvError
+    from .. import reach  # pinocchio and scipy (reach, motion, robot, geometry, scene): only when it runs
 
     obstacles = scene.obstacles
     hemisphere = scene.hemisphere

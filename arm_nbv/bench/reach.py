@@ -29,9 +29,11 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from .. import reach, views
 from ..robot import Robot
+from ..scene import load_scene
 from ._report import Report
 
 PERTURBATION = 0.5  # [rad] half-width of the box around q_now the known-reachable targets come from
@@ -57,14 +59,12 @@ class PyBulletIk:
     """PyBullet's IK for the camera of ``robot``: same URDF, a DIRECT client, fixed base."""
 
     def __init__(self, robot: Robot):
-        import pybullet as pb
+        import pybullet as pb  # the baseline solver, only when compared
 
         self.pb = pb
         self.robot = robot
         self.client = pb.connect(pb.DIRECT)
         base = robot.base_to_world
-        from scipy.spatial.transform import Rotation
-
         self.body = pb.loadURDF(robot.urdf_path, base[:3, 3].tolist(), Rotation.from_matrix(base[:3, :3]).as_quat().tolist(),
                                 useFixedBase=True, physicsClientId=self.client)
         names = {}
@@ -90,8 +90,6 @@ class PyBulletIk:
     def solve(self, camera_to_world: np.ndarray, q_start: np.ndarray) -> np.ndarray:
         """PyBullet's answer for camera pose ``camera_to_world``, starting at ``q_start``."""
         pb = self.pb
-        from scipy.spatial.transform import Rotation
-
         for j, v in zip(self.joint_ids, q_start):
             pb.resetJointState(self.body, j, float(v), physicsClientId=self.client)
         for j, v in self.locked.items():
@@ -168,8 +166,6 @@ def _targets(robot: Robot, q_now: np.ndarray, obstacles, n: int, rng) -> np.ndar
 
 def run(opts: Settings) -> Report:
     """Time the filter and both IK solvers (see the module docstring)."""
-    from ..scene import load_scene
-
     robot = Robot(opts.robot)
     scene = load_scene(opts.scene)
     obstacles = tuple(scene.obstacles)

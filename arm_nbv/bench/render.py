@@ -30,6 +30,7 @@ from typing import Literal
 
 import numpy as np
 
+from ..views import sample_global, sample_local
 from ._report import Report
 
 
@@ -96,7 +97,7 @@ def flops_per_ray(config, references: int) -> float:
 def matmul_rate(dtype_name: str = "float32", seconds: float = 1.0) -> float:
     """This CPU's rate [FLOP/s] on ``(16384, 64) @ (64, 64)`` products, MLP_feat's shape, on
     torch's current threads: the median over about ``seconds`` of CPU time."""
-    import torch
+    import torch  # only when measured
 
     dtype = getattr(torch, dtype_name)
     a, b, c = (torch.randn(16384, 64, dtype=dtype), torch.randn(64, 64, dtype=dtype),
@@ -119,7 +120,7 @@ def _timed(fn):
 
 def run(opts: Settings) -> Report:
     """Time the scoring step and the full ranking per backend (see the module docstring)."""
-    import pybullet as p
+    import pybullet as p  # with torch (nn), sim/ and scipy below: only when it runs
     from scipy.stats import spearmanr
 
     from ..nn import Renderer, load_model
@@ -129,7 +130,6 @@ def run(opts: Settings) -> Report:
     from ..scorer import rank_by_utility
     from ..sim.objects import load_into
     from ..sim.render import render_view
-    from ..views import sample_global, sample_local
 
     set_threads(opts.threads)
     default = resolve_backend(opts.backend)
@@ -231,7 +231,7 @@ def run(opts: Settings) -> Report:
                "backends": {n: {k: round(v, 6) if isinstance(v, float) else v for k, v in f.items()}
                             for n, f in per.items()}}
     if opts.vs == "volume":
-        from ..nn.volume import compare_with_volume
+        from ..nn.volume import compare_with_volume  # torch, only with --vs volume
 
         vs = compare_with_volume(model, images, collected, intr, candidates, center, radius,
                                  repeats=opts.repeats, max_references=opts.references, rays_per_view=opts.rays,

@@ -55,7 +55,7 @@ class Settings:
 
 def run(opts: Settings) -> Report:
     """Time captures and executions in one world (see the module docstring)."""
-    from ..sim import World
+    from ..sim import World  # pybullet: only when it runs
     from ..sim.render import render_view
 
     robot = Robot(opts.robot)

@@ -61,7 +61,7 @@ def _configs(text: str) -> list[tuple[int, int]]:
 def run(opts: Settings, note: Callable[[str], None] | None = None) -> Report:
     """Train in each configuration (see the module docstring); ``note`` hears what is being
     done before the timed runs."""
-    import torch
+    import torch  # with train/ and nn/ below; cv2 and tqdm (data): only when it runs
 
     from ..data import DataOptions, object_list, render_dataset
     from ..nn import load_model

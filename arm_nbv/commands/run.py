@@ -253,10 +253,10 @@ def main(args: argparse.Namespace) -> int:
         resume = False
     viewer = None
     if args.viewer:  # viser is imported only here; a port in use fails before anything is written
-        from ..viewer.live import LiveViewer
+        from ..viewer.live import LiveViewer  # viser: only with --viewer
 
         viewer = LiveViewer(port=args.viewer_port, announce=_to_stderr)
-    from ..nn.backends import resolve_backend
+    from ..nn.backends import resolve_backend  # torch
 
     backend = resolve_backend(args.backend)  # an unknown or uninstalled one is refused before anything is written
     mission = Mission(cfg, run_dir, gui=args.gui, device=args.device, resume=resume, backend=backend)

@@ -38,7 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     data = open_folder(args.folder)  # bad folders fail before a server starts
     require_viser()
-    from ..viewer.eval_viewer import EvalViewer
+    from ..viewer.eval_viewer import EvalViewer  # viser, with the two below: only when a viewer starts
     from ..viewer.mission_viewer import MissionViewer
     from ..viewer.server import start_server
 

@@ -34,6 +34,9 @@ from tqdm import tqdm
 
 from ..data import load_object
 from ..errors import ArmNbvError
+from ..views import angular_distance
+from .metrics import psnr as psnr_fn
+from .metrics import ssim as ssim_fn
 
 log = logging.getLogger(__name__)
 
@@ -102,7 +105,7 @@ class ObjectCalibration:
 
 def spearman(a: np.ndarray, b: np.ndarray) -> float:
     """Spearman's rank correlation of two samples; NaN when either one is constant."""
-    from scipy.stats import spearmanr
+    from scipy.stats import spearmanr  # scipy.stats: only when calibrating
 
     if np.ptp(a) == 0 or np.ptp(b) == 0:
         return float("nan")
@@ -141,10 +144,6 @@ def calibrate_object(renderer, views, sets: int = 100, references: int = 3, reso
                      rng: np.random.Generator | None = None, steps: int | None = None,
                      samples: int = 100, seed: int = 0) -> ObjectCalibration:
     """Run the protocol on one object's :class:`arm_nbv.data.ObjectViews`."""
-    from ..views import angular_distance
-    from .metrics import psnr as psnr_fn
-    from .metrics import ssim as ssim_fn
-
     table, res = render_test_sets(renderer, views, sets, references, resolution, rng, steps, samples, seed)
     refs = [list(row[:references]) for row in table]
     tests = table[:, references]

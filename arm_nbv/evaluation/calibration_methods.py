@@ -17,15 +17,18 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
+from ..data import load_object
 from ..errors import ArmNbvError
+from .calibration import calibrate_object
 
 __all__ = ["parse_method_models", "compare_methods", "methods_table", "methods_markdown", "write_methods"]
 
 
 def parse_method_models(methods: str, pairs: Sequence[str], default_ours: str | None) -> dict[str, str | None]:
     """``{method: checkpoint}`` in the order of ``methods``; clear errors for what is missing."""
-    from ..nn.methods import METHODS
+    from ..nn.methods import METHODS  # torch
 
     names = [m.strip() for m in methods.split(",") if m.strip()]
     unknown = [m for m in names if m not in METHODS]
@@ -57,11 +60,7 @@ def compare_methods(models: dict[str, str | None], folders: Sequence[Path], sets
 
     Returns ``{"objects": [names], "results": {method: [ObjectCalibration per object]}}``.
     """
-    from tqdm import tqdm
-
-    from ..data import load_object
-    from ..nn.methods import load_method_renderer
-    from .calibration import calibrate_object
+    from ..nn.methods import load_method_renderer  # torch
 
     views = [load_object(f) for f in folders]
     results = {}

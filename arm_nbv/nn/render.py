@@ -24,7 +24,8 @@ import numpy as np
 import torch
 
 from ..camera import Intrinsics, as_intrinsics, invert_pose, rays
-from .backends import Backend
+from ..errors import ArmNbvError
+from .backends import Backend, resolve_backend
 from .checkpoint import load_model
 from .loss import sample_colour
 from .march import FeatureTable, MarchInputs, feature_table
@@ -177,11 +178,7 @@ class Renderer:
         name = backend
         if type(self.model) is not UncertaintyNetwork or self.device.type != "cpu":
             if backend not in (None, "auto", "eager"):
-                from .backends import resolve_backend
-
                 resolve_backend(backend)  # an unknown name is still an error
-                from ..errors import ArmNbvError
-
                 raise ArmNbvError(f"backend '{backend}' runs an UncertaintyNetwork on the CPU; this renderer has a "
                                  f"{type(self.model).__name__} on {self.device}: use backend='eager'")
             name = "eager"

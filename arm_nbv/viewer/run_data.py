@@ -180,14 +180,14 @@ class RunData:
     @cached_property
     def robot_config(self):
         """The :class:`arm_nbv.robot.RobotConfig` the run used."""
-        from ..robot import RobotConfig
+        from ..robot import RobotConfig  # pinocchio: the reader needs no robot model
 
         return config_io.from_dict(RobotConfig, self.config["robot"], source=str(self.root / CONFIG), prefix="robot.")
 
     @cached_property
     def scene_config(self):
         """The :class:`arm_nbv.scene.SceneConfig` the run used."""
-        from ..scene import SceneConfig
+        from ..scene import SceneConfig  # scipy: only when the scene is shown
 
         return config_io.from_dict(SceneConfig, self.config["scene"], source=str(self.root / CONFIG), prefix="scene.")
 
@@ -226,7 +226,7 @@ class RunData:
         rel = self.steps[k].trajectory
         if not rel or not (self.root / rel).is_file():
             return None
-        from ..motion import Trajectory
+        from ..motion import Trajectory  # pinocchio and ruckig, as robot_config
 
         return Trajectory.load(self.root / rel)
 
