@@ -343,7 +343,8 @@ def test_eval_planners_fits_the_offline_field_through_a_local_ray_instance(tmp_p
     printed = capsys.readouterr().out
     assert rc == 0, printed
     records = load_results(out / "results")
-    (record,) = [r for r in records if r["spec"]["seed"] == 0]
+    (record,) = records  # one mission: --seeds 1 is the missions' seeds, the fits have their own
+    assert record["spec"]["seed"] == 0
     assert record["status"] == "ok" and record["worker"].rsplit(":", 1)[-1] != str(os.getpid())  # a Ray worker
     field = record["result"]["offline_field"]
     assert field["seeds"] == [0, 1] and field["iterations"] == [20, 20]
@@ -351,6 +352,5 @@ def test_eval_planners_fits_the_offline_field_through_a_local_ray_instance(tmp_p
     assert psnr.shape == (2, 20) and np.isfinite(psnr).all() and 5.0 < psnr.mean() < 40.0
     assert record["spec"]["settings"]["offline_field"]["iterations"] == 20
     last = json.loads(printed.strip().splitlines()[-1])
-    missions = [float(np.mean(r["result"]["offline_field"]["psnr"])) for r in records]
-    assert last["field_psnr_random"] == pytest.approx(float(np.mean(missions)), abs=1e-5)
+    assert last["field_psnr_random"] == pytest.approx(float(psnr.mean()), abs=1e-5)
     assert "Offline voxel field" in (out / "table.md").read_text()

@@ -151,6 +151,16 @@ def test_tiny_sweep_writes_csv_table_plots_and_resumes_without_changes(tmp_path,
     assert after == before
 
 
+def test_the_offline_fields_seeds_are_not_the_missions_seeds():
+    specs = mission_specs(["car"], ["ur5"], ["random", "max-view-distance"], [0, 1, 2], 4, offline_field=True,
+                          field_seeds=1)
+    assert sorted((s.planner, s.seed) for s in specs) == [(p, k) for p in ("max-view-distance", "random")
+                                                          for k in (0, 1, 2)]
+    assert all(s.settings_dict["offline_field"]["seeds"] == [0] for s in specs)
+    (one,) = mission_specs(["car"], ["ur5"], ["random"], [0], 4, offline_field=True)
+    assert one.settings_dict["offline_field"]["seeds"] == [0, 1]
+
+
 def test_mission_specs_refuse_a_missing_model(tmp_path):
     from arm_nbv.errors import ArmNbvError
 

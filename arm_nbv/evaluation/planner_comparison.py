@@ -388,10 +388,10 @@ def mission_specs(objects: Sequence[str], robots: Sequence[str], planners: Seque
     if offline_field:
         from ..field.comparison import FIELD_RESOLUTION, FIELD_SEEDS, FIELD_TEST_VIEWS, field_settings_digest
 
-        seeds = list(FIELD_SEEDS) if field_seeds is None else list(range(int(field_seeds)))
-        if not seeds:
+        fit_seeds = list(FIELD_SEEDS) if field_seeds is None else list(range(int(field_seeds)))
+        if not fit_seeds:
             raise ArmNbvError(f"--field-seeds must be at least 1, got {field_seeds}")
-        settings["offline_field"] = {"seeds": seeds, "test_views": FIELD_TEST_VIEWS,
+        settings["offline_field"] = {"seeds": fit_seeds, "test_views": FIELD_TEST_VIEWS,
                                      "resolution": list(FIELD_RESOLUTION), "fit": field_settings_digest()}
         if field_iterations is not None:
             if int(field_iterations) < 1:
