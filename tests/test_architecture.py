@@ -78,6 +78,14 @@ class _ImportCollector(ast.NodeVisitor):
 
     visit_FunctionDef = visit_AsyncFunctionDef = _function
 
+    def visit_Assign(self, node):  # ``add_arguments, main = settings_command("reach")`` defines them too
+        if self.depth == 0:
+            for target in node.targets:
+                for t in (target.elts if isinstance(target, ast.Tuple) else [target]):
+                    if isinstance(t, ast.Name):
+                        self.top_functions.add(t.id)
+        self.generic_visit(node)
+
     def visit_Lambda(self, node):
         self.depth += 1
         self.generic_visit(node)

@@ -6,6 +6,9 @@ Each benchmark's settings are the ``Settings`` dataclass of its module, one flag
 figures as the last line (one JSON object).
 """
 
+import argparse
+import importlib
+
 BENCHES = {
     "reach": "IK + collision reachability filter vs PyBullet IK",
     "motion": "OMPL planning + simplification + Ruckig timing vs TOPPRA",
@@ -15,3 +18,21 @@ BENCHES = {
     "train": "training throughput: one process against data-parallel ones",
 }
 """bench NAME -> one-line help; the command is ``arm_nbv.commands.bench.NAME``."""
+
+
+def settings_command(name: str):
+    """``(add_arguments, main)`` of ``bench NAME`` whose every flag is a field of
+    ``arm_nbv.bench.NAME.Settings`` and whose result is that module's ``run(settings)``."""
+    from .._common import print_report  # the flags' machinery loads only for the bench that runs,
+    from .._flags import DataclassFlags  # not for every `arm-nbv` (cli imports BENCHES from here)
+
+    bench = importlib.import_module(f"arm_nbv.bench.{name}")
+    flags = DataclassFlags(bench.Settings, config_flag=None)
+
+    def add_arguments(parser: argparse.ArgumentParser) -> None:
+        flags.add_to(parser)
+
+    def main(args: argparse.Namespace) -> int:
+        return print_report(bench.run(flags.build(args)))
+
+    return add_arguments, main

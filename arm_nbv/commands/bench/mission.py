@@ -1,20 +1,5 @@
-"""``arm-nbv bench mission``: the benchmark of :mod:`arm_nbv.bench.mission`, its flags made from its
-``Settings``."""
+"""``arm-nbv bench mission``: :mod:`arm_nbv.bench.mission`, every flag a field of its ``Settings``."""
 
-from __future__ import annotations
+from . import settings_command
 
-import argparse
-
-from ...bench import mission as bench
-from .._common import print_report
-from .._flags import DataclassFlags
-
-SETTINGS = DataclassFlags(bench.Settings, config_flag=None)
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    SETTINGS.add_to(parser)
-
-
-def main(args: argparse.Namespace) -> int:
-    return print_report(bench.run(SETTINGS.build(args)))
+add_arguments, main = settings_command("mission")
