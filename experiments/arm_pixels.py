@@ -67,8 +67,8 @@ def main(argv=None) -> int:
         camera = dataclasses.replace(camera, noise_std=float(cfg.noise_std))
     r = args.resolution
     test = capture_test_views(robot, scene, camera, args.seed, args.test_views, (r, r))
-    images = np.stack([read_image(rec.root / s["image"]) for s in steps])
-    poses = np.stack([np.asarray(s["camera_to_world"], float) for s in steps])
+    images = np.stack([read_image(rec.root / s.image) for s in steps])
+    poses = np.stack([np.asarray(s.camera_to_world, float) for s in steps])
     cleaned = 0
     if args.arm_free_references:
         from arm_nbv.recorder import MASK_ARM, read_mask
@@ -77,7 +77,7 @@ def main(argv=None) -> int:
 
         with World(robot, scene, camera=camera, noise_std=0.0) as world:
             for i, s in enumerate(steps):
-                arm = read_mask(rec.root / s["mask"]) == MASK_ARM
+                arm = read_mask(rec.root / s.mask) == MASK_ARM
                 if arm.any():
                     alone, _, _ = render_view(world._view_client, poses[i], camera.intrinsics, camera.near, camera.far,
                                               world.lighting)
