@@ -107,6 +107,23 @@ class CollisionResult:
         return self.kind == "free"
 
 
+def reduce_locked_joints(config: RobotConfig, full, geometry, urdf_name: str):
+    """``(model, geometry)``: ``full`` (a Pinocchio model) and its ``geometry`` model with
+    the preset's ``locked_joints`` fixed at their values (a copy of ``geometry`` when none
+    are locked). The collision model and the viewer's visual model go through the same
+    reduction, so their frames agree."""
+    lock_ids, q_ref = [], pin.neutral(full)
+    for joint, value in config.locked_joints.items():
+        if not full.existJointName(joint):
+            raise ConfigError(config.source, f"locked_joints.{joint}", f"no such joint in {urdf_name}")
+        jid = full.getJointId(joint)
+        lock_ids.append(jid)
+        q_ref[full.joints[jid].idx_q] = value
+    if lock_ids:
+        return pin.buildReducedModel(full, geometry, lock_ids, q_ref)
+    return full, geometry.copy()
+
+
 class Robot:
     """A fixed-base arm with a wrist camera.
 
@@ -128,18 +145,7 @@ class Robot:
         full = loader.robot.model
         full_geom = loader.robot.collision_model
 
-        lock_ids = []
-        q_ref = pin.neutral(full)
-        for joint, value in config.locked_joints.items():
-            if not full.existJointName(joint):
-                raise ConfigError(config.source, f"locked_joints.{joint}", f"no such joint in {Path(self.urdf_path).name}")
-            jid = full.getJointId(joint)
-            lock_ids.append(jid)
-            q_ref[full.joints[jid].idx_q] = value
-        if lock_ids:
-            model, geom = pin.buildReducedModel(full, full_geom, lock_ids, q_ref)
-        else:
-            model, geom = full, full_geom.copy()
+        model, geom = reduce_locked_joints(config, full, full_geom, Path(self.urdf_path).name)
         if model.nq != model.nv:
             kinds = sorted({model.joints[i].shortname() for i in range(1, model.njoints) if model.joints[i].nq != 1})
             raise ConfigError(config.source, "loader", f"'{config.loader}' has joints of types {', '.join(kinds)} "

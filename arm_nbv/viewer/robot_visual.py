@@ -13,12 +13,14 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 from example_robot_data.robots_loader import ROBOTS
 
-from ..errors import AssetError, ConfigError
+from ..errors import AssetError
+from ..robot import reduce_locked_joints
 from ..validation import check_joint_vector
 
 log = logging.getLogger(__name__)
@@ -75,17 +77,7 @@ class RobotVisual:
     def __init__(self, config):
         loader = ROBOTS[config.loader]()
         full, visual = loader.robot.model, loader.robot.visual_model
-        lock_ids, q_ref = [], pin.neutral(full)
-        for joint, value in config.locked_joints.items():
-            if not full.existJointName(joint):
-                raise ConfigError(config.source, f"locked_joints.{joint}", "no such joint in the robot's URDF")
-            jid = full.getJointId(joint)
-            lock_ids.append(jid)
-            q_ref[full.joints[jid].idx_q] = value
-        if lock_ids:
-            model, visual = pin.buildReducedModel(full, visual, lock_ids, q_ref)
-        else:
-            model = full
+        model, visual = reduce_locked_joints(config, full, visual, Path(loader.df_path).name)
         self.model = model
         self.data = model.createData()
         self.nq = model.nq
