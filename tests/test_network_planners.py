@@ -11,6 +11,7 @@ import pytest
 
 from arm_nbv import cli
 from arm_nbv.planners import known_planners, load_planner_config, strategy_needs
+from tiny_model import save_tiny_model
 
 SMALL_FUSION = """\
 strategy: uncertainty-coverage
@@ -30,16 +31,7 @@ fusion:
 
 @pytest.fixture(scope="module")
 def tiny_model(tmp_path_factory):
-    import torch
-
-    from arm_nbv.nn import ModelConfig, UncertaintyNetwork, save_checkpoint
-
-    torch.manual_seed(0)
-    cfg = ModelConfig(input_height=32, input_width=32, encoder_channels=(8, 16), feature_dim=8, pe_frequencies=2,
-                      feat_hidden=16, agg_dim=8, lstm_hidden=8, out_hidden=16, steps=2)
-    path = tmp_path_factory.mktemp("model") / "tiny.pt"
-    save_checkpoint(path, UncertaintyNetwork(cfg))
-    return str(path)
+    return save_tiny_model(tmp_path_factory.mktemp("model") / "tiny.pt", steps=2)
 
 
 def test_every_network_preset_declares_the_renderer():

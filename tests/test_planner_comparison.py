@@ -10,22 +10,14 @@ import pytest
 from arm_nbv.evaluation.planner_comparison import (ALL, aggregate, capture_test_views, evaluation_points,
                                                    final_figures, markdown_table, mission_specs, write_outputs)
 from arm_nbv.sweep import MissionSpec, result_path
+from tiny_model import save_tiny_model
 
 
 @pytest.fixture(scope="module")
 def tiny_model(tmp_path_factory):
     """A small, randomly initialised renderer: the plumbing under test does not depend on
     what the network learned, and it keeps the sweep quick."""
-    import torch
-
-    from arm_nbv.nn import ModelConfig, UncertaintyNetwork, save_checkpoint
-
-    torch.manual_seed(0)
-    cfg = ModelConfig(input_height=32, input_width=32, encoder_channels=(8, 16), feature_dim=8, pe_frequencies=2,
-                      feat_hidden=16, agg_dim=8, lstm_hidden=8, out_hidden=16, steps=4)
-    path = tmp_path_factory.mktemp("model") / "tiny.pt"
-    save_checkpoint(path, UncertaintyNetwork(cfg))
-    return str(path)
+    return save_tiny_model(tmp_path_factory.mktemp("model") / "tiny.pt", steps=4)
 
 
 def test_evaluation_points_every_two_views_up_to_the_budget():
