@@ -73,11 +73,9 @@ def test_each_installed_backend_matches_eager_on_a_small_model(name):
 @pytest.fixture(scope="module")
 def scene():
     """Four PyBullet images of the car at 64 px and 16 candidate views around them."""
-    import pybullet as p
 
     from arm_nbv.scene import load_camera_config, load_scene
-    from arm_nbv.sim.objects import load_into
-    from arm_nbv.sim.render import render_view
+    from arm_nbv.sim.objects import render_scene_views
     from arm_nbv.views import sample_global, sample_local
 
     sc = load_scene("car")
@@ -85,12 +83,7 @@ def scene():
     intr = Intrinsics.from_fov(64, 64, cam.fov_deg)
     rng = np.random.default_rng(3)
     poses = sample_global(hemi, 4, rng)
-    cid = p.connect(p.DIRECT)
-    try:
-        load_into(cid, sc)
-        images = np.stack([render_view(cid, T, intr, cam.near, cam.far)[0] for T in poses])
-    finally:
-        p.disconnect(cid)
+    images = render_scene_views(sc, poses, intr, cam.near, cam.far)
     return dict(images=images, poses=poses, intr=intr, center=hemi.center_array, radius=hemi.radius,
                 candidates=sample_local(hemi, poses[-1], 16, rng))
 

@@ -30,11 +30,9 @@ _MODEL = os.environ.get("ARM_NBV_TEST_MODEL")  # None: the shipped model
 @pytest.fixture(scope="module")
 def setup():
     """UR5, the car scene, three images rendered by PyBullet at reachable views."""
-    import pybullet as p
 
     from arm_nbv.nn import Renderer, load_model
-    from arm_nbv.sim.objects import load_into
-    from arm_nbv.sim.render import render_view
+    from arm_nbv.sim.objects import render_scene_views
 
     robot = Robot("ur5")
     scene = load_scene("car")
@@ -45,12 +43,7 @@ def setup():
     verdicts = reach.filter(robot, sample_global(hemi, 30, rng), robot.home, scene.obstacles, None, rng)
     ok = [v for v in verdicts if v.reachable][:3]
     assert len(ok) == 3
-    cid = p.connect(p.DIRECT)
-    try:
-        load_into(cid, scene)
-        images = np.stack([render_view(cid, v.camera_to_world, intr, cam.near, cam.far)[0] for v in ok])
-    finally:
-        p.disconnect(cid)
+    images = render_scene_views(scene, [v.camera_to_world for v in ok], intr, cam.near, cam.far)
     poses = np.stack([v.camera_to_world for v in ok])
     q_now = ok[-1].q
     candidates = sample_local(hemi, poses[-1], 16, np.random.default_rng(2))

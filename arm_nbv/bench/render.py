@@ -120,7 +120,6 @@ def _timed(fn):
 
 def run(opts: Settings) -> Report:
     """Time the scoring step and the full ranking per backend (see the module docstring)."""
-    import pybullet as p  # with torch (nn), sim/ and scipy below: only when it runs
     from scipy.stats import spearmanr
 
     from ..nn import Renderer, load_model
@@ -128,8 +127,7 @@ def run(opts: Settings) -> Report:
     from ..nn.runtime import set_threads
     from ..scene import load_camera_config, load_scene
     from ..scorer import rank_by_utility
-    from ..sim.objects import load_into
-    from ..sim.render import render_view
+    from ..sim.objects import render_scene_views
 
     set_threads(opts.threads)
     default = resolve_backend(opts.backend)
@@ -148,12 +146,7 @@ def run(opts: Settings) -> Report:
     hemi = scene.hemisphere
     collected = sample_global(hemi, opts.collected, rng)
     candidates = sample_local(hemi, collected[-1], opts.candidates, rng, max_angle_deg=60.0)
-    cid = p.connect(p.DIRECT)
-    try:
-        load_into(cid, scene)
-        images = np.stack([render_view(cid, T, intr, camera.near, camera.far)[0] for T in collected])
-    finally:
-        p.disconnect(cid)
+    images = render_scene_views(scene, collected, intr, camera.near, camera.far)
     model = load_model(opts.model)
     center, radius = hemi.center_array, hemi.radius
     renderers = {n: Renderer(model, backend=n) for n in names}

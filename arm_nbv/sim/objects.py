@@ -24,6 +24,7 @@ from ..errors import AssetError
 from ..geometry import Box
 from ..presets import preset_dir
 from ..scene import ObjectPart, Scene
+from .render import render_view
 
 log = logging.getLogger(__name__)
 
@@ -261,3 +262,14 @@ def remove(bodies: SceneBodies) -> None:
     bodies.decorations.clear()
     bodies.names.clear()
 
+
+
+def render_scene_views(scene: Scene, camera_to_world, intrinsics, near: float, far: float) -> np.ndarray:
+    """``(N, H, W, 3)`` RGB in [0, 1] of ``scene`` alone (no robot) from each of the
+    ``camera_to_world (N, 4, 4)`` poses, in a PyBullet session of its own."""
+    cid = p.connect(p.DIRECT)
+    try:
+        load_into(cid, scene)
+        return np.stack([render_view(cid, T, intrinsics, near, far)[0] for T in camera_to_world])
+    finally:
+        p.disconnect(cid)
