@@ -45,7 +45,7 @@ from .export import transforms_json
 from .geometry import angle_between_rotations
 from .motion import load_motion_settings
 from .planners import (Collection, PlannerConfig, RandomPlanner, Ranking, load_planner_config, make_planner,
-                       strategy_needs)
+                       planner_needs, reachable_probe_poses, strategy_needs)
 from .plots import write_gif, write_summary
 from .recorder import RunRecorder, quantize, read_image
 from .records import (Candidate, Choice, Execution, Motion, MotionAttempt, StepRecord, Timings, TrajectoryCheck,
@@ -324,7 +324,10 @@ class Mission:
         if (p.strategy == "uncertainty" and p.utility_without_arm) or p.max_arm_fraction is not None \
                 or p.max_arm_image_fraction is not None:
             self._occlusion = ArmOcclusion(self.robot, self.scene, self.intrinsics, self.camera.near)
-        self.planner = make_planner(config.planner, self.hemisphere, self.renderer, self._occlusion)
+        probes = None
+        if "reachable_probes" in planner_needs(p):
+            probes = reachable_probe_poses(self.robot, self.hemisphere, p.fusion.probes, config.seed, self.obstacles)
+        self.planner = make_planner(config.planner, self.hemisphere, self.renderer, self._occlusion, probes)
         if not resume and RunRecorder.holds_run(run_dir):
             raise ArmNbvError(f"{run_dir} already holds a run: resume it (arm-nbv run --resume {run_dir}) "
                               "or write elsewhere")

@@ -80,6 +80,8 @@ __all__ = [
     "probe_gains",
     "probe_weights",
     "ProbeCoveragePlanner",
+    "planner_needs",
+    "reachable_probe_poses",
 ]
 
 STRATEGIES = ("uncertainty", "max-view-distance", "max-view-distance-paper", "random", "uncertainty-coverage",
@@ -108,6 +110,12 @@ class FusionConfig:
     probe_weights: Literal["utility", "uniform"] = "utility"
     """``uncertainty-probes``: weigh each probe by the network's utility there, or all
     alike (geometry alone, a control: the network is not run)."""
+    probe_set: Literal["band", "reachable"] = "band"
+    """Where the probes lie: ``band``, evenly over the hemisphere's elevation band
+    (:func:`probe_directions`); ``reachable``, ``probes`` views drawn uniformly over the band
+    among those the arm reaches from its home configuration (the distribution the
+    comparison draws its test views from), drawn once per mission from its seed
+    (:func:`reachable_probe_poses`)."""
     probe_exponent: float = 1.0
     """``uncertainty-probes``: weigh probe ``j`` by ``(u_j / max u) ** probe_exponent``; 1
     is proportional to the utility, larger values put the weight on the probes the network
@@ -541,13 +549,21 @@ class ProbeErrorReductionPlanner:
     uniform = False
     """Weigh every probe alike, whatever ``fusion.probe_weights`` says."""
 
-    def __init__(self, renderer: UtilityRenderer, hemisphere, config: PlannerConfig):
+    def __init__(self, renderer: UtilityRenderer, hemisphere, config: PlannerConfig,
+                 probe_poses: np.ndarray | None = None):
         self.renderer = renderer
         self.hemisphere = hemisphere
         self.config = config
         self.distance = MaxViewDistancePlanner(hemisphere)
-        self.probe_dirs = probe_directions(hemisphere, config.fusion.probes)
-        self.probe_poses = _poses(hemisphere, self.probe_dirs)
+        if config.fusion.probe_set == "reachable":
+            if probe_poses is None or len(probe_poses) == 0:
+                raise ArmNbvError(f"the '{config.name or config.strategy}' planner (fusion.probe_set: reachable) needs "
+                                  "reachable probe views (reachable_probe_poses)")
+            self.probe_poses = np.asarray(probe_poses, float)
+            self.probe_dirs = view_direction(self.probe_poses, hemisphere)
+        else:
+            self.probe_dirs = probe_directions(hemisphere, config.fusion.probes)
+            self.probe_poses = _poses(hemisphere, self.probe_dirs)
 
     def select(self, candidates: Sequence, collection: Collection, rng: np.random.Generator) -> Ranking:
         t0 = time.perf_counter()
@@ -580,8 +596,8 @@ class ProbeCoveragePlanner(ProbeErrorReductionPlanner):
     needs: frozenset[str] = frozenset()
     uniform = True
 
-    def __init__(self, hemisphere, config: PlannerConfig):
-        super().__init__(None, hemisphere, config)
+    def __init__(self, hemisphere, config: PlannerConfig, probe_poses: np.ndarray | None = None):
+        super().__init__(None, hemisphere, config, probe_poses)
 
 
 _STRATEGY_CLASSES = {"random": RandomPlanner, "max-view-distance": MaxViewDistancePlanner,
@@ -599,17 +615,50 @@ def strategy_needs(strategy: str) -> frozenset[str]:
         raise ArmNbvError(f"unknown strategy '{strategy}'; known: {', '.join(STRATEGIES)}") from None
 
 
-def make_planner(config: PlannerConfig, hemisphere, renderer: UtilityRenderer | None = None, occlusion=None):
+def planner_needs(config: PlannerConfig) -> frozenset[str]:
+    """What the planner of preset ``config`` needs: its strategy's :func:`strategy_needs`,
+    and ``"reachable_probes"`` for a probe strategy whose ``fusion.probe_set`` is
+    ``reachable`` (:func:`reachable_probe_poses`, given to :func:`make_planner`)."""
+    needs = strategy_needs(config.strategy)
+    if config.strategy in ("uncertainty-probes", "probe-coverage") and config.fusion.probe_set == "reachable":
+        needs = needs | {"reachable_probes"}
+    return needs
+
+
+PROBE_STREAM = 7_100_003
+"""Second word of the seed sequence of a mission's reachable probe views."""
+
+
+def reachable_probe_poses(robot, hemisphere, count: int, seed: int, obstacles=()) -> np.ndarray:
+    """``(P, 4, 4)`` probe views (``P <= count``) for ``fusion.probe_set: reachable``:
+    hemisphere views uniform in area over the band that ``robot`` reaches from its home
+    configuration among ``obstacles``, seeded by the mission's ``seed`` (a stream of its own,
+    apart from the comparison's test views)."""
+    from .reach import sample_reachable  # Pinocchio: only for the planners that need it
+
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), PROBE_STREAM]))
+    chosen, sampled = sample_reachable(robot, hemisphere, int(count), rng, tuple(obstacles))
+    if not chosen:
+        raise ArmNbvError(f"none of {sampled} hemisphere views is reachable: no probe views for fusion.probe_set: "
+                          "reachable (use probe_set: band)")
+    if len(chosen) < count:
+        log.warning("only %d of %d reachable probe views found among %d drawn", len(chosen), count, sampled)
+    return np.stack([np.asarray(v.camera_to_world, float) for v in chosen])
+
+
+def make_planner(config: PlannerConfig, hemisphere, renderer: UtilityRenderer | None = None, occlusion=None,
+                 probe_poses: np.ndarray | None = None):
     """The strategy object of ``config``; those whose ``needs`` hold ``"renderer"`` need one
-    (``uncertainty`` also takes the arm's ``occlusion``, :class:`UncertaintyPlanner`)."""
+    (``uncertainty`` also takes the arm's ``occlusion``, :class:`UncertaintyPlanner`), and
+    those that need ``"reachable_probes"`` the ``probe_poses`` (:func:`reachable_probe_poses`)."""
     if "renderer" in strategy_needs(config.strategy) and renderer is None:
         raise ArmNbvError(f"the '{config.strategy}' planner needs the renderer (arm_nbv.nn.Renderer)")
     if config.strategy == "uncertainty-coverage":
         return UncertaintyCoveragePlanner(renderer, hemisphere, config)
     if config.strategy == "uncertainty-probes":
-        return ProbeErrorReductionPlanner(renderer, hemisphere, config)
+        return ProbeErrorReductionPlanner(renderer, hemisphere, config, probe_poses)
     if config.strategy == "probe-coverage":
-        return ProbeCoveragePlanner(hemisphere, config)
+        return ProbeCoveragePlanner(hemisphere, config, probe_poses)
     if config.strategy == "random":
         return RandomPlanner()
     if config.strategy == "max-view-distance":

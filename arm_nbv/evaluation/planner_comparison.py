@@ -184,24 +184,16 @@ def capture_test_views(robot, scene, camera, seed: int, count: int, resolution: 
         ArmNbvError: fewer than ``count`` reachable views among ``max_sampled`` (default 40 ×
             ``count``) drawn.
     """
-    from .. import reach, views
+    from .. import reach
     from ..nn.render import resize_images
     from ..sim import World
 
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), TEST_VIEW_STREAM]))
-    hemisphere = scene.hemisphere
-    obstacles = tuple(scene.obstacles)
-    max_sampled = max_sampled or 40 * count
-    chosen, sampled = [], 0
-    while len(chosen) < count and sampled < max_sampled:
-        n = min(max(2 * (count - len(chosen)), 16), max_sampled - sampled)
-        poses = views.sample_global(hemisphere, n, rng)
-        sampled += n
-        chosen += [v for v in reach.filter(robot, poses, robot.home, obstacles, None, rng) if v.reachable]
+    chosen, sampled = reach.sample_reachable(robot, scene.hemisphere, count, rng, tuple(scene.obstacles),
+                                             max_sampled=max_sampled or 40 * count)
     if len(chosen) < count:
         raise ArmNbvError(f"only {len(chosen)} of {sampled} hemisphere views of '{scene.name}' are reachable by "
                           f"{robot.config.name}; ask for fewer test views (--test-views) or widen the hemisphere")
-    chosen = chosen[:count]
     h, w = resolution
     rgb, poses, qs, arm = [], [], [], []
     with World(robot, scene, camera=camera, noise_std=0.0, seed=int(seed)) as world:

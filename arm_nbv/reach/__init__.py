@@ -11,10 +11,11 @@ The modules, from the arm's geometry to the verdict:
 * :mod:`~arm_nbv.reach.ik` — the batched damped-least-squares solver, :class:`ReachOptions`,
   :class:`Reason`, and :func:`solve_ik` for one pose.
 * :mod:`~arm_nbv.reach.filtering` — :func:`filter`: the three passes that give every
-  candidate its :class:`ReachResult`.
+  candidate its :class:`ReachResult`; :func:`sample_reachable`: views drawn over the
+  hemisphere until enough are reachable (the comparison's test views, the reachable probes).
 """
 
-from .filtering import ReachResult, filter, reachable_fraction, roll_values
+from .filtering import ReachResult, filter, reachable_fraction, roll_values, sample_reachable
 from .ik import IkResult, Reason, ReachOptions, solve_ik
 from .kinematics import BatchKinematics, UnsupportedJointError
 
@@ -28,4 +29,5 @@ __all__ = [
     "solve_ik",
     "reachable_fraction",
     "roll_values",
+    "sample_reachable",
 ]

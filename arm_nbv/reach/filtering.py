@@ -31,6 +31,7 @@ import numpy as np
 
 from ..robot import CollisionResult, Robot
 from ..validation import check_pose_array, check_q
+from ..views import sample_global
 from .ik import _CONTINUE_ERROR, Reason, ReachOptions, _Solver
 from .kinematics import _kinematics
 
@@ -309,3 +310,26 @@ def _unreachable(robot: Robot, index: int, target: np.ndarray, reason: Reason, c
 def reachable_fraction(results: list[ReachResult]) -> float:
     """Share of ``results`` that are reachable (0 for none)."""
     return sum(r.reachable for r in results) / len(results) if results else 0.0
+
+
+def sample_reachable(robot: Robot, hemisphere, count: int, rng: np.random.Generator, obstacles=(),
+                     q_start: np.ndarray | None = None, max_sampled: int | None = None) -> tuple[list[ReachResult], int]:
+    """Up to ``count`` views drawn uniformly in area over the hemisphere's band
+    (:func:`arm_nbv.views.sample_global`) that the arm reaches from ``q_start`` (default
+    its home configuration), sampled in batches until ``count`` are found or
+    ``max_sampled`` (default ``40 * count``) were drawn.
+
+    Returns:
+        The first ``count`` reachable verdicts (fewer when the cap was hit) and how many
+        views were drawn.
+    """
+    q_start = robot.home if q_start is None else q_start
+    max_sampled = max_sampled or 40 * count
+    chosen: list[ReachResult] = []
+    sampled = 0
+    while len(chosen) < count and sampled < max_sampled:
+        n = min(max(2 * (count - len(chosen)), 16), max_sampled - sampled)
+        poses = sample_global(hemisphere, n, rng)
+        sampled += n
+        chosen += [v for v in filter(robot, poses, q_start, obstacles, None, rng) if v.reachable]
+    return chosen[:count], sampled

@@ -1,0 +1,20 @@
+# Geometry alone, over the views the arm can take: a reachable candidate scores the angle
+# it takes off the nearest views of 96 probe views drawn uniformly over the hemisphere's
+# band among those the arm reaches (drawn once per mission), every probe weighted alike.
+strategy: probe-coverage
+initial_views: 2
+budget: 20
+candidates: 50
+min_angle_deg: 0.0
+max_angle_deg: 60.0
+max_references: 5         # used only to render the chosen view's uncertainty map
+resolution: [60, 60]
+rays_per_view: 144
+steps: null
+max_samples: 250
+motion_attempts: 5
+save_uncertainty: true    # render and save the uncertainty map of each chosen view
+map_resolution: [30, 30]  # (height, width) [px] of that map
+fusion:
+  probes: 96              # reachable probe views
+  probe_set: reachable
