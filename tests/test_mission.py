@@ -609,3 +609,31 @@ def test_physics_execution_that_leaves_the_tube_stops_and_replans_from_where_the
         for a in s["motion"]["attempts"]:
             if a.get("execution", {}).get("ok"):
                 assert a["execution"]["tracking_error_m"] <= 0.01  # within the widened clearance
+
+
+def test_reachable_probes_are_drawn_once_per_mission_from_its_seed_and_the_arm_reaches_them(tmp_path: Path):
+    from arm_nbv import reach
+    from arm_nbv.mission import Mission, MissionConfig
+    from arm_nbv.planners import load_planner_config, probe_gains, reachable_probe_poses
+    from arm_nbv.views import view_direction
+
+    planner = load_planner_config("reachable-probe-coverage", budget=3, candidates=8, max_samples=40,
+                                  save_uncertainty=False, fusion={"probes": 12, "probe_set": "reachable"})
+    a = Mission(MissionConfig(planner=planner, seed=5, gif=False, summary=False), tmp_path / "a")
+    b = Mission(MissionConfig(planner=planner, seed=5, gif=False, summary=False), tmp_path / "b")
+    probes = a.planner.probe_poses
+    assert probes.shape == (12, 4, 4) and np.array_equal(probes, b.planner.probe_poses)
+    other = reachable_probe_poses(a.robot, a.hemisphere, 12, 6, a.obstacles)  # another seed, other probes
+    assert other.shape == (12, 4, 4) and not np.allclose(probes, other)
+    verdicts = reach.filter(a.robot, probes, a.robot.home, a.obstacles)
+    assert all(v.reachable for v in verdicts)
+    summary = a.run()
+    assert len(summary.steps) == 3 and a.planner.probe_poses is probes
+    planned = summary.steps[-1]
+    assert planned.kind == "planned" and planned.choice.candidate == planned.ranking[planned.choice.rank]
+    # its score is the probe objective of the chosen view against the two views taken
+    taken = np.stack([np.asarray(s.camera_to_world) for s in summary.steps[:2]])
+    h = a.hemisphere
+    expected = probe_gains(view_direction(np.asarray(planned.choice.camera_to_world)[None], h),
+                           view_direction(taken, h), view_direction(probes, h), np.ones(len(probes)))
+    assert planned.choice.score == pytest.approx(float(expected[0]), rel=1e-9) and planned.choice.score > 0

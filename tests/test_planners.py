@@ -283,3 +283,34 @@ def test_probe_exponent_sharpens_the_probe_weights_towards_the_hardest_probes():
                                np.radians([80 / 2, 60 / 2]), atol=1e-12)
     with pytest.raises(ValueError, match="probe_exponent"):
         load_planner_config("uncertainty-probes", fusion={"probe_exponent": -1.0})
+
+
+def test_reachable_probe_set_scores_over_the_given_probe_views():
+    from arm_nbv.planners import planner_needs, probe_gains
+    from arm_nbv.views import view_direction
+
+    config = load_planner_config("reachable-probe-coverage")
+    assert config.fusion.probe_set == "reachable"
+    assert planner_needs(config) == frozenset({"reachable_probes"})
+    assert planner_needs(load_planner_config("probe-coverage")) == frozenset()
+    assert planner_needs(load_planner_config("uncertainty-probes", fusion={"probe_set": "reachable"})) == \
+        frozenset({"renderer", "reachable_probes"})
+    with pytest.raises(ArmNbvError, match="reachable probe views"):
+        make_planner(config, HEMI)
+    # every probe on one side (azimuth 150–210°): the candidate there wins, though the one
+    # at azimuth -60° is as far from the views taken
+    probes = np.stack([view_pose(HEMI, _direction(a, 30)) for a in (150, 170, 190, 210)])
+    planner = make_planner(config, HEMI, probe_poses=probes)
+    np.testing.assert_allclose(planner.probe_dirs, view_direction(probes, HEMI), atol=1e-12)
+    col = _collection([_direction(60, 30), _direction(60, 60)])
+    cands = _candidates([view_pose(HEMI, _direction(a, 30)) for a in (-60, 180)])
+    ranking = planner.select(cands, col, np.random.default_rng(0))
+    assert ranking.best == 1
+    expected = probe_gains(view_direction(_poses_of_list(cands), HEMI), view_direction(col.pose_array, HEMI),
+                           planner.probe_dirs, np.ones(4))
+    np.testing.assert_allclose(ranking.scores, expected, atol=1e-12)
+    assert ranking.scores[1] > 2 * ranking.scores[0] > 0
+
+
+def _poses_of_list(cands):
+    return np.stack([c.camera_to_world for c in cands])

@@ -288,3 +288,23 @@ def test_single_start_solver_follows_the_batched_one(name, ur5, panda):
             assert eb <= TOL_P and ob <= TOL_O
             agree += np.linalg.norm(qa[0] - qb) < 1e-4
     assert agree >= 18
+
+
+def test_sample_reachable_draws_until_enough_views_are_reachable(ur5, scene):
+    obstacles, hemi = scene
+    rng = np.random.default_rng(3)
+    chosen, sampled = reach.sample_reachable(ur5, hemi, 12, rng, obstacles)
+    assert len(chosen) == 12 and sampled >= 24  # at least one batch of twice the count
+    assert all(v.reachable for v in chosen)
+    # every verdict is a hemisphere view, on the sphere and within the band
+    d = views.view_direction(np.stack([v.camera_to_world for v in chosen]), hemi)
+    elevation = np.degrees(np.arcsin(d[:, 2]))
+    assert elevation.min() >= hemi.min_elevation_deg - 1e-9
+    again, sampled_again = reach.sample_reachable(ur5, hemi, 12, np.random.default_rng(3),
+                                                  obstacles)
+    assert sampled_again == sampled
+    assert all(np.array_equal(a.q, b.q) for a, b in zip(chosen, again))
+    # a cap too small to find them all returns what it found, no more than were drawn
+    few, drawn = reach.sample_reachable(ur5, hemi, 20, np.random.default_rng(3), obstacles,
+                                        max_sampled=16)
+    assert drawn == 16 and 0 < len(few) <= 16

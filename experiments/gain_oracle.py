@@ -1,0 +1,188 @@
+"""How much better than farthest-point sampling could a planner be that knew the rendering
+gain each candidate brings?
+
+For each object, a mission of ``arm-nbv eval planners`` (budget, test views, resolution and
+evaluation as given) in which, at every planned step, the reachable candidates are first
+screened (the best ``--screen`` by ``probe-coverage``'s score and the best ``--screen`` by
+``max-view-distance``'s), then each screened candidate is captured in the simulator (no
+noise) and scored by its *actual* gain: the rise in mean PSNR of ``--oracle-views``
+reachable views (a seed stream of their own, never the test views) rendered by the
+network from their 5 nearest images, with the candidate's image among them. The one with
+the largest gain is taken. Choosing by ground truth makes this a ceiling, not a planner:
+what a perfect predictor of the rendering gain would give among the screened candidates.
+
+The missions are evaluated as ``arm-nbv eval planners`` evaluates them (the same test
+views, points and metrics), and their result files go to ``OUT/results/`` in the same
+form, so that results of other planners on the same objects, seed and settings pair with
+them. Every screened candidate's features and realised gain go to
+``OUT/candidates.jsonl`` (one line per step): the data a learned gain predictor is fitted
+to.
+
+    python experiments/gain_oracle.py --objects random:950 random:951 --out runs/gain_oracle
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from arm_nbv import mission as mission_module
+from arm_nbv.evaluation.metrics import psnr_ssim_batch
+from arm_nbv.evaluation.planner_comparison import PlannerMission, mission_specs
+from arm_nbv.nn import Renderer, load_model
+from arm_nbv.nn.render import nearest_references, resize_images
+from arm_nbv.planners import MaxViewDistancePlanner, Ranking, probe_directions, probe_gains
+from arm_nbv.reach import sample_reachable
+from arm_nbv.sim import World
+from arm_nbv.views import _poses, view_direction
+
+ORACLE_STREAM = 7_100_004
+"""Second word of the seed sequence of the oracle views (apart from the test views')."""
+PRESET = Path(__file__).with_name("planner_variants") / "gain_oracle.yaml"
+
+
+class GainOracle:
+    """Ranks the screened candidates by the PSNR gain their captured image brings."""
+
+    name = "gain-oracle"
+    needs: frozenset[str] = frozenset()
+
+    def __init__(self, mission, oracle_views: int, screen: int, resolution: tuple[int, int], log: list):
+        self.m = mission
+        self.screen = screen
+        self.resolution = resolution
+        self.log = log
+        h = mission.hemisphere
+        self.center = np.asarray(h.center, float)
+        self.radius = float(h.radius)
+        self.renderer = Renderer(load_model(mission.config.model), device="cpu")
+        self.distance = MaxViewDistancePlanner(h)
+        self.band = probe_directions(h, 48)
+        self.band_poses = _poses(h, self.band)
+        rng = np.random.default_rng(np.random.SeedSequence([int(mission.config.seed), ORACLE_STREAM]))
+        chosen, _ = sample_reachable(mission.robot, h, oracle_views, rng, tuple(mission.scene.obstacles))
+        self.world = World(mission.robot, mission.scene, camera=mission.camera, noise_std=0.0,
+                           seed=int(mission.config.seed))
+        gt, poses, arm = [], [], []
+        for v in chosen:
+            cap = self._capture(v.q)
+            gt.append(resize_images(cap.rgb[None], *resolution)[0])
+            poses.append(cap.camera_to_world)
+            arm.append(resize_images(np.repeat(cap.arm_mask[None, ..., None], 3, -1).astype(np.float32),
+                                     *resolution)[0, ..., 0] > 0)
+        self.gt, self.poses, self.valid = np.stack(gt), np.stack(poses), ~np.stack(arm)
+
+    def _capture(self, q):
+        self.world.set_configuration(q)
+        return self.world.capture()
+
+    def _psnr(self, encoded, rows, indices):
+        res = self.renderer.render(encoded, self.poses[rows], self.resolution,
+                                   reference_indices=[list(r) for r in indices], seed=0)
+        return psnr_ssim_batch(res.rgb, self.gt[rows], self.valid[rows])[0]
+
+    def close(self):
+        self.world.close()
+
+    def select(self, candidates, collection, rng) -> Ranking:
+        poses = np.stack([np.asarray(c.camera_to_world, float) for c in candidates])
+        taken = collection.pose_array
+        h = self.m.hemisphere
+        cdirs, tdirs = view_direction(poses, h), view_direction(taken, h)
+        gain_mvd, sums = self.distance.view_distances(poses, taken)
+        pc = probe_gains(cdirs, tdirs, self.band, np.ones(len(self.band)))
+        screened = list(dict.fromkeys([int(i) for i in np.argsort(-pc, kind="stable")[: self.screen]]
+                                      + [int(i) for i in np.argsort(-gain_mvd, kind="stable")[: self.screen]]))
+        with torch.inference_mode():
+            encoded = collection.encoded(self.renderer, self.center, self.radius)
+            everything = np.arange(len(self.poses))
+            base_idx = nearest_references(taken, self.poses, self.center, 5)
+            base = self._psnr(encoded, everything, base_idx)
+            u_probe = np.asarray(self.renderer.utility(encoded, self.band_poses, max_references=5, rays_per_view=64,
+                                                       resolution=(60, 60)), float)
+            up = probe_gains(cdirs, tdirs, self.band, np.clip(u_probe, 0, None))
+            u_cand = np.asarray(self.renderer.utility(encoded, poses[screened], max_references=5, rays_per_view=64,
+                                                      resolution=(60, 60)), float)
+            gains = []
+            for i in screened:
+                cap = self._capture(candidates[i].q)
+                more = encoded.extended(self.renderer.encode(cap.rgb[None], cap.camera_to_world[None],
+                                                             collection.intrinsics, self.center, self.radius))
+                idx = nearest_references(np.concatenate([taken, cap.camera_to_world[None]]), self.poses, self.center, 5)
+                changed = np.array([set(a) != set(b) for a, b in zip(idx, base_idx)])
+                delta = np.zeros(len(self.poses))
+                if changed.any():
+                    delta[changed] = self._psnr(more, everything[changed], idx[changed]) - base[changed]
+                gains.append(float(np.nanmean(delta)))
+        gains = np.array(gains)
+        order = [screened[j] for j in np.argsort(-gains, kind="stable")]
+        order += [int(i) for i in np.argsort(-pc, kind="stable") if int(i) not in order]
+        scores = np.full(len(candidates), -10.0)
+        scores[screened] = gains
+        self.log.append({
+            "object": self.m.config.object, "seed": int(self.m.config.seed), "n_views": len(collection),
+            "base_psnr": float(np.nanmean(base)), "candidates": [
+                {"gain_db": float(g), "mvd_rad": float(gain_mvd[i]), "mvd_sum_rad": float(sums[i]),
+                 "probe_cov_rad": float(pc[i]), "probe_unc_rad": float(up[i]), "utility": float(u),
+                 "elevation": float(math.degrees(math.asin(np.clip(cdirs[i, 2], -1, 1)))),
+                 "rank_mvd": int(np.sum(gain_mvd > gain_mvd[i])), "rank_pc": int(np.sum(pc > pc[i]))}
+                for i, g, u in zip(screened, gains, u_cand)],
+            "chosen": order[0], "mvd_choice_in_screen": int(np.argmax(gain_mvd)) in screened,
+        })
+        return Ranking(tuple(order), scores, "oracle_gain_db")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--objects", nargs="+", required=True)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0])
+    ap.add_argument("--budget", type=int, default=20)
+    ap.add_argument("--test-views", type=int, default=20)
+    ap.add_argument("--resolution", type=int, nargs=2, default=[24, 24])
+    ap.add_argument("--eval-every", type=int, default=4)
+    ap.add_argument("--eval-from", type=int, default=4)
+    ap.add_argument("--oracle-views", type=int, default=24)
+    ap.add_argument("--oracle-resolution", type=int, nargs=2, default=[16, 16])
+    ap.add_argument("--screen", type=int, default=5, help="candidates screened by each of the two scores")
+    ap.add_argument("--out", required=True)
+    a = ap.parse_args()
+    torch.set_num_threads(1)
+    out = Path(a.out)
+    (out / "results").mkdir(parents=True, exist_ok=True)
+    log: list = []
+    oracles: list = []
+    original_init = mission_module.Mission.__init__
+
+    def init(self, config, *args, **kwargs):
+        original_init(self, config, *args, **kwargs)
+        if config.planner.name == PRESET.stem:
+            self.planner = GainOracle(self, a.oracle_views, a.screen, tuple(a.oracle_resolution), log)
+            oracles.append(self.planner)
+
+    mission_module.Mission.__init__ = init
+    specs = mission_specs(a.objects, ["ur5"], [str(PRESET)], a.seeds, a.budget, test_views=a.test_views,
+                          resolution=tuple(a.resolution), eval_every=a.eval_every, eval_from=a.eval_from)
+    for spec in specs:
+        path = out / "results" / f"{spec.id}.json"
+        if path.exists():
+            continue
+        start = len(log)
+        result = PlannerMission()(spec)
+        for o in oracles:
+            o.close()
+        oracles.clear()
+        path.write_text(json.dumps({"id": spec.id, "spec": spec.to_dict(), "result": result, "status": "ok"}))
+        with open(out / "candidates.jsonl", "a") as f:
+            for line in log[start:]:
+                f.write(json.dumps(line) + "\n")
+        final = np.mean(result["psnr"][-1])
+        print(json.dumps({"object": spec.object, "seed": spec.seed, "psnr_final": round(float(final), 3),
+                          "mission_s": result["timings_s"]["mission"]}), flush=True)
+
+
+if __name__ == "__main__":
+    main()
