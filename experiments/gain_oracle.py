@@ -10,6 +10,8 @@ reachable views (a seed stream of their own, never the test views) rendered by t
 network from their 5 nearest images, with the candidate's image among them. The one with
 the largest gain is taken. Choosing by ground truth makes this a ceiling, not a planner:
 what a perfect predictor of the rendering gain would give among the screened candidates.
+With ``--on-test-views`` the gain is scored on the evaluation's test views themselves: the
+ceiling of any greedy choice among the screened candidates on the very metric reported.
 
 The missions are evaluated as ``arm-nbv eval planners`` evaluates them (the same test
 views, points and metrics), and their result files go to ``OUT/results/`` in the same
@@ -32,7 +34,7 @@ import torch
 
 from arm_nbv import mission as mission_module
 from arm_nbv.evaluation.metrics import psnr_ssim_batch
-from arm_nbv.evaluation.planner_comparison import PlannerMission, mission_specs
+from arm_nbv.evaluation.planner_comparison import PlannerMission, capture_test_views, mission_specs
 from arm_nbv.nn import Renderer, load_model
 from arm_nbv.nn.render import nearest_references, resize_images
 from arm_nbv.planners import MaxViewDistancePlanner, Ranking, probe_directions, probe_gains
@@ -51,7 +53,8 @@ class GainOracle:
     name = "gain-oracle"
     needs: frozenset[str] = frozenset()
 
-    def __init__(self, mission, oracle_views: int, screen: int, resolution: tuple[int, int], log: list):
+    def __init__(self, mission, oracle_views: int, screen: int, resolution: tuple[int, int], log: list,
+                 on_test_views: bool = False):
         self.m = mission
         self.screen = screen
         self.resolution = resolution
@@ -63,10 +66,15 @@ class GainOracle:
         self.distance = MaxViewDistancePlanner(h)
         self.band = probe_directions(h, 48)
         self.band_poses = _poses(h, self.band)
-        rng = np.random.default_rng(np.random.SeedSequence([int(mission.config.seed), ORACLE_STREAM]))
-        chosen, _ = sample_reachable(mission.robot, h, oracle_views, rng, tuple(mission.scene.obstacles))
         self.world = World(mission.robot, mission.scene, camera=mission.camera, noise_std=0.0,
                            seed=int(mission.config.seed))
+        if on_test_views:  # the ceiling on the metric itself: the evaluation's own test views
+            test = capture_test_views(mission.robot, mission.scene, mission.camera, int(mission.config.seed),
+                                      oracle_views, resolution)
+            self.gt, self.poses, self.valid = test.rgb, test.camera_to_world, ~test.arm_mask
+            return
+        rng = np.random.default_rng(np.random.SeedSequence([int(mission.config.seed), ORACLE_STREAM]))
+        chosen, _ = sample_reachable(mission.robot, h, oracle_views, rng, tuple(mission.scene.obstacles))
         gt, poses, arm = [], [], []
         for v in chosen:
             cap = self._capture(v.q)
@@ -148,8 +156,13 @@ def main():
     ap.add_argument("--oracle-views", type=int, default=24)
     ap.add_argument("--oracle-resolution", type=int, nargs=2, default=[16, 16])
     ap.add_argument("--screen", type=int, default=5, help="candidates screened by each of the two scores")
+    ap.add_argument("--on-test-views", action="store_true",
+                    help="score the gain on the evaluation's own test views (--oracle-views and --oracle-resolution "
+                         "then must be --test-views and --resolution): the ceiling of a greedy choice on the metric")
     ap.add_argument("--out", required=True)
     a = ap.parse_args()
+    if a.on_test_views:
+        a.oracle_views, a.oracle_resolution = a.test_views, a.resolution
     torch.set_num_threads(1)
     out = Path(a.out)
     (out / "results").mkdir(parents=True, exist_ok=True)
@@ -160,7 +173,8 @@ def main():
     def init(self, config, *args, **kwargs):
         original_init(self, config, *args, **kwargs)
         if config.planner.name == PRESET.stem:
-            self.planner = GainOracle(self, a.oracle_views, a.screen, tuple(a.oracle_resolution), log)
+            self.planner = GainOracle(self, a.oracle_views, a.screen, tuple(a.oracle_resolution), log,
+                                      a.on_test_views)
             oracles.append(self.planner)
 
     mission_module.Mission.__init__ = init
