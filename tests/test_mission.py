@@ -617,7 +617,7 @@ def test_reachable_probes_are_drawn_once_per_mission_from_its_seed_and_the_arm_r
     from arm_nbv.planners import load_planner_config, probe_gains, reachable_probe_poses
     from arm_nbv.views import view_direction
 
-    planner = load_planner_config("reachable-probe-coverage", budget=3, candidates=8, max_samples=40,
+    planner = load_planner_config("probe-coverage", budget=3, candidates=8, max_samples=40,
                                   save_uncertainty=False, fusion={"probes": 12, "probe_set": "reachable"})
     a = Mission(MissionConfig(planner=planner, seed=5, gif=False, summary=False), tmp_path / "a")
     b = Mission(MissionConfig(planner=planner, seed=5, gif=False, summary=False), tmp_path / "b")

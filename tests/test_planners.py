@@ -289,8 +289,7 @@ def test_reachable_probe_set_scores_over_the_given_probe_views():
     from arm_nbv.planners import planner_needs, probe_gains
     from arm_nbv.views import view_direction
 
-    config = load_planner_config("reachable-probe-coverage")
-    assert config.fusion.probe_set == "reachable"
+    config = load_planner_config("probe-coverage", fusion={"probe_set": "reachable"})
     assert planner_needs(config) == frozenset({"reachable_probes"})
     assert planner_needs(load_planner_config("probe-coverage")) == frozenset()
     assert planner_needs(load_planner_config("uncertainty-probes", fusion={"probe_set": "reachable"})) == \

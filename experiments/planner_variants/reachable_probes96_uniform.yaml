@@ -1,6 +1,5 @@
-# Geometry alone, over the views the arm can take: a reachable candidate scores the angle
-# it takes off the nearest views of 96 probe views drawn uniformly over the hemisphere's
-# band among those the arm reaches (drawn once per mission), every probe weighted alike.
+# probe-coverage over 96 reachable probe views (drawn once per mission), every probe
+# weighted alike.
 strategy: probe-coverage
 initial_views: 2
 budget: 20

@@ -1,0 +1,83 @@
+"""experiments/gain_oracle.py and fit_gain_model.py: the fit recovers a known score, the
+rules are judged against the best candidate, and the oracle takes the view of largest gain."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+_ROOT = Path(__file__).resolve().parents[1] / "experiments"
+
+
+def _module(name):
+    spec = importlib.util.spec_from_file_location(name, _ROOT / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+fit = _module("fit_gain_model")
+
+
+def _steps(rng, n_steps=40, k=8, weights=(0.0, 0.5, 0.0, 0.0, -1.0), noise=0.0):
+    steps = []
+    for s in range(n_steps):
+        x = rng.normal(size=(k, len(fit.FEATURES)))
+        gain = x @ np.array(weights) + noise * rng.normal(size=k)
+        steps.append({"object": f"o{s % 4}", "n_views": 2 + s % 10, "candidates": [
+            {**{f: float(v) for f, v in zip(fit.FEATURES, row)}, "gain_db": float(g)} for row, g in zip(x, gain)]})
+    return steps
+
+
+def test_the_within_step_fit_recovers_a_linear_score_and_picks_the_best():
+    steps = _steps(np.random.default_rng(0))
+    w = fit.fit(steps, alpha=1e-6)
+    # features are standardised within each step, so the weights come back scaled by the
+    # spread of each feature in the step; their ratio and signs are those given
+    assert w[1] > 0 > w[4] and w[4] / w[1] == pytest.approx(-2.0, rel=0.15)
+    assert np.abs(w[[0, 2, 3]]).max() < 0.05 * abs(w[4])
+    gain, regret, hit = fit.evaluate(steps, lambda s, x: int(np.argmax(x @ w)))
+    spread = np.mean([max(g) - np.mean(g) for g in ([c["gain_db"] for c in s["candidates"]] for s in steps)])
+    # the ranking within a step is that of the true score up to each step's own feature spreads
+    assert regret < 0.05 * spread and hit >= 0.8
+    # the wrong sign takes (nearly) the smallest gain of every step
+    worst = fit.evaluate(steps, lambda s, x: int(np.argmin(x @ w)))
+    smallest = np.mean([min(c["gain_db"] for c in s["candidates"]) for s in steps])
+    assert worst[0] - smallest < 0.05 * spread
+
+
+def test_the_command_prints_the_rules_then_the_weights(tmp_path, capsys, monkeypatch):
+    path = tmp_path / "candidates.jsonl"
+    path.write_text("".join(json.dumps(s) + "\n" for s in _steps(np.random.default_rng(1), noise=0.1)))
+    monkeypatch.setattr("sys.argv", ["fit_gain_model.py", str(path)])
+    fit.main()
+    out = capsys.readouterr().out.strip().splitlines()
+    last = json.loads(out[-1])
+    assert last["features"] == list(fit.FEATURES) and last["gain_best"] >= last["gain_fitted"] > last["gain_mvd_rad"]
+    assert any(line.startswith("| elevation |") for line in out)
+
+
+@pytest.mark.slow
+def test_the_oracle_takes_the_candidate_whose_image_raises_the_test_views_most(tmp_path, monkeypatch):
+    oracle = _module("gain_oracle")
+    out = tmp_path / "oracle"
+    monkeypatch.setattr("sys.argv", ["gain_oracle.py", "--objects", "random:950", "--budget", "4", "--test-views", "6",
+                                     "--resolution", "12", "12", "--eval-every", "1", "--eval-from", "2",
+                                     "--screen", "2", "--on-test-views", "--out", str(out)])
+    oracle.main()
+    steps = [json.loads(line) for line in (out / "candidates.jsonl").read_text().splitlines()]
+    assert [s["n_views"] for s in steps] == [2, 3]
+    for s in steps:
+        gains = [c["gain_db"] for c in s["candidates"]]
+        assert 2 <= len(gains) <= 4 and s["mvd_choice_in_screen"]
+    (result,) = [json.loads(p.read_text()) for p in (out / "results").glob("*.json")]
+    psnr = [float(np.mean(v)) for v in result["result"]["psnr"]]
+    assert result["result"]["n_views"] == [2, 3, 4]
+    # on the test views themselves, the step's best gain is what the evaluation measured
+    # from 2 to 3 views (the capture noise of the mission's image aside)
+    best = max(c["gain_db"] for c in steps[0]["candidates"])
+    assert psnr[1] - psnr[0] == pytest.approx(best, abs=0.25)
