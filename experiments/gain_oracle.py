@@ -3,9 +3,9 @@ gain each candidate brings?
 
 For each object, a mission of ``arm-nbv eval planners`` (budget, test views, resolution and
 evaluation as given) in which, at every planned step, the reachable candidates are first
-screened (the best ``--screen`` by ``probe-coverage``'s score and the best ``--screen`` by
-``max-view-distance``'s), then each screened candidate is captured in the simulator (no
-noise) and scored by its *actual* gain: the rise in mean PSNR of ``--oracle-views``
+screened (the best ``--screen`` by ``probe-coverage``'s score, by ``max-view-distance``'s
+and, with ``--screen-elevation``, by elevation), then each screened candidate is captured
+in the simulator (no noise) and scored by its *actual* gain: the rise in mean PSNR of ``--oracle-views``
 reachable views (a seed stream of their own, never the test views) rendered by the
 network from their 5 nearest images, with the candidate's image among them. The one with
 the largest gain is taken. Choosing by ground truth makes this a ceiling, not a planner:
@@ -54,9 +54,10 @@ class GainOracle:
     needs: frozenset[str] = frozenset()
 
     def __init__(self, mission, oracle_views: int, screen: int, resolution: tuple[int, int], log: list,
-                 on_test_views: bool = False):
+                 on_test_views: bool = False, by_elevation: bool = False):
         self.m = mission
         self.screen = screen
+        self.by_elevation = by_elevation
         self.resolution = resolution
         self.log = log
         h = mission.hemisphere
@@ -103,8 +104,8 @@ class GainOracle:
         cdirs, tdirs = view_direction(poses, h), view_direction(taken, h)
         gain_mvd, sums = self.distance.view_distances(poses, taken)
         pc = probe_gains(cdirs, tdirs, self.band, np.ones(len(self.band)))
-        screened = list(dict.fromkeys([int(i) for i in np.argsort(-pc, kind="stable")[: self.screen]]
-                                      + [int(i) for i in np.argsort(-gain_mvd, kind="stable")[: self.screen]]))
+        by = [pc, gain_mvd] + ([cdirs[:, 2]] if self.by_elevation else [])
+        screened = list(dict.fromkeys(int(i) for score in by for i in np.argsort(-score, kind="stable")[: self.screen]))
         with torch.inference_mode():
             encoded = collection.encoded(self.renderer, self.center, self.radius)
             everything = np.arange(len(self.poses))
@@ -156,6 +157,8 @@ def main():
     ap.add_argument("--oracle-views", type=int, default=24)
     ap.add_argument("--oracle-resolution", type=int, nargs=2, default=[16, 16])
     ap.add_argument("--screen", type=int, default=5, help="candidates screened by each of the two scores")
+    ap.add_argument("--screen-elevation", action="store_true",
+                    help="screen the --screen highest candidates as well")
     ap.add_argument("--on-test-views", action="store_true",
                     help="score the gain on the evaluation's own test views (--oracle-views and --oracle-resolution "
                          "then must be --test-views and --resolution): the ceiling of a greedy choice on the metric")
@@ -174,7 +177,7 @@ def main():
         original_init(self, config, *args, **kwargs)
         if config.planner.name == PRESET.stem:
             self.planner = GainOracle(self, a.oracle_views, a.screen, tuple(a.oracle_resolution), log,
-                                      a.on_test_views)
+                                      a.on_test_views, a.screen_elevation)
             oracles.append(self.planner)
 
     mission_module.Mission.__init__ = init
