@@ -5,9 +5,10 @@ For each object, a mission of ``arm-nbv eval planners`` (budget, test views, res
 evaluation as given) in which, at every planned step, the reachable candidates are first
 screened (the best ``--screen`` by ``probe-coverage``'s score, by ``max-view-distance``'s
 and, with ``--screen-elevation``, by elevation), then each screened candidate is captured
-in the simulator (no noise) and scored by its *actual* gain: the rise in mean PSNR of ``--oracle-views``
-reachable views (a seed stream of their own, never the test views) rendered by the
-network from their 5 nearest images, with the candidate's image among them. The one with
+in the simulator (no noise) and scored by its *actual* gain: the rise in mean PSNR of
+``--oracle-views`` reachable views (a seed stream of their own, never the test views)
+rendered by the network from their 5 nearest images, with the candidate's image among
+them. The one with
 the largest gain is taken. Choosing by ground truth makes this a ceiling, not a planner:
 what a perfect predictor of the rendering gain would give among the screened candidates.
 With ``--on-test-views`` the gain is scored on the evaluation's test views themselves: the
