@@ -21,7 +21,8 @@ them. Every screened candidate's features and realised gain go to
 ``OUT/candidates.jsonl`` (one line per step): the data a learned gain predictor is fitted
 to.
 
-    python experiments/gain_oracle.py --objects random:950 random:951 --out runs/gain_oracle
+    python experiments/gain_oracle.py --objects random:950 random:951 --out runs/gain_oracle \
+        --pair-with outputs/val   # an eval planners output with max-view-distance on the same settings
 """
 from __future__ import annotations
 
@@ -35,6 +36,7 @@ import torch
 
 from arm_nbv import mission as mission_module
 from arm_nbv.evaluation.metrics import psnr_ssim_batch
+from arm_nbv.evaluation.paired import paired_difference
 from arm_nbv.evaluation.planner_comparison import PlannerMission, capture_test_views, mission_specs
 from arm_nbv.nn import Renderer, load_model
 from arm_nbv.nn.render import nearest_references, resize_images
@@ -146,6 +148,39 @@ class GainOracle:
         return Ranking(tuple(order), scores, "oracle_gain_db")
 
 
+def mission_psnr(results_dir: Path, planner_word: str) -> dict:
+    """``{(object, seed): (n_views, mean PSNR at each)}`` of the result files in
+    ``results_dir`` whose planner contains ``planner_word``."""
+    out = {}
+    for path in sorted(Path(results_dir).glob("*.json")):
+        record = json.loads(path.read_text())
+        spec = record["spec"]
+        if record.get("status") != "ok" or Path(spec["planner"]).stem != planner_word:
+            continue
+        r = record["result"]
+        out[(spec["object"], spec["seed"], r["test_views_sha"])] = (r["n_views"], [float(np.mean(v)) for v in r["psnr"]])
+    return out
+
+
+def report(out: Path, reference_dir: Path, reference: str = "max-view-distance", start: int = 4) -> dict:
+    """The oracle paired against ``reference``'s results in ``reference_dir`` (an ``eval
+    planners`` output with the same settings): the PSNR difference at every number of
+    views and over the mission (the mean over the numbers of views from ``start``)."""
+    ours, theirs = mission_psnr(out / "results", PRESET.stem), mission_psnr(reference_dir / "results", reference)
+    keys = sorted(set(ours) & set(theirs))
+    if not keys:
+        raise SystemExit(f"no pair of {out}/results and {reference_dir}/results has the same object, seed and test views")
+    n = np.array(ours[keys[0]][0])
+    a = np.array([ours[k][1] for k in keys])
+    b = np.array([theirs[k][1] for k in keys])
+    rows = {int(v): paired_difference(a[:, j], b[:, j]) for j, v in enumerate(n)}
+    rows["mission"] = paired_difference(a[:, n >= start].mean(1), b[:, n >= start].mean(1))
+    print(f"gain oracle minus {reference}, PSNR [dB], {len(keys)} pairs: mean [95 % interval] (wins/pairs)")
+    for k, d in rows.items():
+        print(f"  {k}: {d.mean:+.2f} [{d.lo:+.2f}, {d.hi:+.2f}] ({d.wins}/{d.pairs})")
+    return {str(k): d.to_dict() for k, d in rows.items()}
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--objects", nargs="+", required=True)
@@ -164,6 +199,9 @@ def main():
                     help="score the gain on the evaluation's own test views (--oracle-views and --oracle-resolution "
                          "then must be --test-views and --resolution): the ceiling of a greedy choice on the metric")
     ap.add_argument("--out", required=True)
+    ap.add_argument("--pair-with", type=Path,
+                    help="an `arm-nbv eval planners` output with the same settings: print the oracle paired against its "
+                         "max-view-distance missions")
     a = ap.parse_args()
     if a.on_test_views:
         a.oracle_views, a.oracle_resolution = a.test_views, a.resolution
@@ -200,6 +238,8 @@ def main():
         final = np.mean(result["psnr"][-1])
         print(json.dumps({"object": spec.object, "seed": spec.seed, "psnr_final": round(float(final), 3),
                           "mission_s": result["timings_s"]["mission"]}), flush=True)
+    if a.pair_with is not None:
+        print(json.dumps(report(out, a.pair_with)))
 
 
 if __name__ == "__main__":

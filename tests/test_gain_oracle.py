@@ -81,3 +81,27 @@ def test_the_oracle_takes_the_candidate_whose_image_raises_the_test_views_most(t
     # from 2 to 3 views (the capture noise of the mission's image aside)
     best = max(c["gain_db"] for c in steps[0]["candidates"])
     assert psnr[1] - psnr[0] == pytest.approx(best, abs=0.25)
+
+
+def test_the_report_pairs_the_oracle_with_the_reference_on_the_same_test_views(tmp_path, capsys):
+    oracle = _module("gain_oracle")
+
+    def write(folder, planner, obj, sha, psnr):
+        (folder / "results").mkdir(parents=True, exist_ok=True)
+        record = {"spec": {"object": obj, "seed": 0, "planner": planner}, "status": "ok",
+                  "result": {"n_views": [2, 4, 6], "test_views_sha": sha, "psnr": [[p, p] for p in psnr]}}
+        (folder / "results" / f"{obj}-{Path(planner).stem}.json").write_text(json.dumps(record))
+
+    ours, ref = tmp_path / "oracle", tmp_path / "reference"
+    for obj, up in (("a", (1.0, 2.0, 3.0)), ("b", (0.0, 1.0, 1.0))):
+        write(ours, "experiments/planner_variants/gain_oracle.yaml", obj, obj, [20 + u for u in up])
+        write(ref, "max-view-distance", obj, obj, [20.0, 20.0, 20.0])
+    write(ref, "max-view-distance-paper", "a", "a", [0.0, 0.0, 0.0])  # another planner: not the reference
+    write(ours, "experiments/planner_variants/gain_oracle.yaml", "c", "c", [30.0, 30.0, 30.0])  # no pair
+    write(ref, "max-view-distance", "c", "other test views", [20.0, 20.0, 20.0])
+    rows = oracle.report(ours, ref)
+    assert rows["2"]["mean"] == pytest.approx(0.5) and rows["2"]["pairs"] == 2
+    assert rows["6"]["mean"] == pytest.approx(2.0) and rows["6"]["wins"] == 2
+    # over the mission: the numbers of views from 4, (2.5 + 1.0) / 2
+    assert rows["mission"]["mean"] == pytest.approx(1.75)
+    assert "2 pairs" in capsys.readouterr().out
