@@ -7,7 +7,9 @@ the best one: the mean gain of the rule's choice, its regret against the best, a
 often it is the best. The rules are each feature alone (``max-view-distance``'s angle,
 ``probe-coverage``'s and ``uncertainty-probes``' scores, the candidate's utility) and a
 linear score of the standardised features fitted to the gains within each step (ridge,
-leave-one-object-out), whose weights, fitted on every object, are printed last.
+leave-one-object-out), whose weights, fitted on every object, are printed last. Before
+them, per phase of the mission (``--phases``), the Spearman correlation within a step
+between each feature and the gain, averaged over the steps.
 
     python experiments/fit_gain_model.py runs/gain_oracle/candidates.jsonl
 """
@@ -17,6 +19,7 @@ import argparse
 import json
 
 import numpy as np
+from scipy import stats
 
 FEATURES = ("mvd_rad", "probe_cov_rad", "probe_unc_rad", "utility", "elevation")
 
@@ -54,15 +57,39 @@ def evaluate(steps, choose):
     return np.mean(gains), np.mean(regrets), np.mean(hits)
 
 
+def phase_correlations(steps, phases, features=FEATURES) -> dict:
+    """``{(lo, hi): {feature: mean within-step Spearman with the gain}}`` over the steps with
+    ``lo <= n_views <= hi``."""
+    out = {}
+    for lo, hi in phases:
+        rho = {f: [] for f in features}
+        for s in steps:
+            if lo <= s["n_views"] <= hi:
+                gain = [c["gain_db"] for c in s["candidates"]]
+                for f in features:
+                    values = [c[f] for c in s["candidates"]]
+                    if np.ptp(values) > 0 and np.ptp(gain) > 0:
+                        rho[f].append(stats.spearmanr(values, gain)[0])
+        out[(lo, hi)] = {f: float(np.mean(v)) if v else float("nan") for f, v in rho.items()}
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("files", nargs="+")
     ap.add_argument("--alpha", type=float, default=1.0)
     ap.add_argument("--from-views", type=int, default=2, help="only steps with at least this many views taken")
+    ap.add_argument("--phases", type=int, nargs="+", default=[2, 6, 12, 20],
+                    help="bounds of the phases (views taken) of the correlation table: 2 6 12 20 is 2-5, 6-11, 12-19")
     a = ap.parse_args()
     steps = [s for s in load(a.files) if s["n_views"] >= a.from_views and len(s["candidates"]) > 1]
     objects = sorted({s["object"] for s in steps})
     print(f"{len(steps)} steps of {len(objects)} objects, {sum(len(s['candidates']) for s in steps)} candidates")
+    phases = [(lo, hi - 1) for lo, hi in zip(a.phases[:-1], a.phases[1:])]
+    print("| views taken | " + " | ".join(FEATURES) + " |")
+    print("| --- |" + " ---: |" * len(FEATURES))
+    for (lo, hi), rho in phase_correlations(steps, phases).items():
+        print(f"| {lo}-{hi} | " + " | ".join(f"{rho[f]:+.2f}" for f in FEATURES) + " |")
     rules = {"best (oracle)": lambda s, x: int(np.argmax([c["gain_db"] for c in s["candidates"]]))}
     for k in FEATURES:
         rules[k] = (lambda k: lambda s, x: int(np.argmax([c[k] for c in s["candidates"]])))(k)
