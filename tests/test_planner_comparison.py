@@ -90,6 +90,21 @@ def test_aggregation_statistics_match_the_numbers_written(tmp_path):
         aggregate(specs, tmp_path)
 
 
+def test_a_test_view_without_ssim_is_left_out_of_the_ssim_means_only(tmp_path):
+    # a view whose free pixels hold no whole SSIM window has a PSNR but no SSIM
+    specs = _fake_results(tmp_path)
+    spec = next(s for s in specs if (s.object, s.planner, s.seed) == ("a", "uncertainty", 0))
+    record = json.loads(result_path(tmp_path, spec).read_text())
+    record["result"]["ssim"][1] = [float("nan"), 0.9, 0.6]
+    result_path(tmp_path, spec).write_text(json.dumps(record))
+    comp = aggregate(specs, tmp_path)
+    psnr, _, ssim, _, count, _ = comp.stats["a"]["uncertainty"][4]
+    assert ssim == pytest.approx(np.mean([0.9, 0.6, 0.54, 0.54, 0.54])) and count == 6
+    assert psnr == pytest.approx(20 + 2 + 4 + 1)  # every view still has its PSNR
+    assert comp.per_mission[("a", "ur5", 0)]["uncertainty"][4][1] == pytest.approx(0.75)
+    assert math.isfinite(final_figures(comp)["ssim_uncertainty"])
+
+
 def test_outputs_are_rewritten_only_when_they_change(tmp_path):
     specs = _fake_results(tmp_path / "results")
     comp = aggregate(specs, tmp_path / "results")

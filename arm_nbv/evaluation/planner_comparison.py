@@ -450,9 +450,7 @@ def aggregate(specs: Sequence[MissionSpec], results_dir: str | os.PathLike) -> C
         for n, ps, ss, cov in zip(res["n_views"], res["psnr"], res["ssim"], coverage):
             for t, (p, s) in enumerate(zip(ps, ss)):
                 rows.append({**base, "n_views": int(n), "test_view": t, "psnr": float(p), "ssim": float(s)})
-            ps = np.asarray(ps, float)
-            curve[int(n)] = (float(ps[np.isfinite(ps)].mean()) if np.isfinite(ps).any() else float("nan"),
-                             float(np.mean(ss)), float("nan") if cov is None else float(cov))
+            curve[int(n)] = (_finite_mean(ps), _finite_mean(ss), float("nan") if cov is None else float(cov))
         per_mission[(spec.object, spec.robot, spec.seed)][spec.planner] = curve
         if res.get("plan_step_median_s") is not None:
             plan_step_s[spec.planner].append(float(res["plan_step_median_s"]))
@@ -481,11 +479,20 @@ def aggregate(specs: Sequence[MissionSpec], results_dir: str | os.PathLike) -> C
                 vals = np.array(buckets.get((group, planner, n), []), float).reshape(-1, 2)
                 if len(vals) == 0:
                     continue
-                finite = vals[np.isfinite(vals[:, 0])]
-                stats[group][planner][n] = (float(np.mean(finite[:, 0])), float(np.std(finite[:, 0])),
-                                            float(np.mean(vals[:, 1])), float(np.std(vals[:, 1])), len(vals),
-                                            len(missions[(group, planner, n)]))
+                psnr, ssim = (vals[np.isfinite(vals[:, j]), j] for j in (0, 1))
+                stats[group][planner][n] = (_finite_mean(psnr), float(np.std(psnr)) if len(psnr) else float("nan"),
+                                            _finite_mean(ssim), float(np.std(ssim)) if len(ssim) else float("nan"),
+                                            len(vals), len(missions[(group, planner, n)]))
     return Comparison(rows, groups, planners, points, stats, failures, budget, dict(per_mission), dict(plan_step_s))
+
+
+def _finite_mean(values) -> float:
+    """The mean of the finite ``values``: a test view the arm fills has no PSNR, and one whose
+    free pixels hold no whole 7×7 window no SSIM (:func:`arm_nbv.evaluation.metrics.ssim`);
+    NaN when none is finite."""
+    v = np.asarray(values, float)
+    v = v[np.isfinite(v)]
+    return float(v.mean()) if len(v) else float("nan")
 
 
 def final_figures(comp: Comparison) -> dict[str, float]:
