@@ -549,6 +549,11 @@ class ProbeErrorReductionPlanner:
     uniform = False
     """Weigh every probe alike, whatever ``fusion.probe_weights`` says."""
 
+    @classmethod
+    def needs_for(cls, config: PlannerConfig) -> frozenset[str]:
+        """:attr:`needs`, and ``"reachable_probes"`` when ``fusion.probe_set`` is ``reachable``."""
+        return cls.needs | ({"reachable_probes"} if config.fusion.probe_set == "reachable" else frozenset())
+
     def __init__(self, renderer: UtilityRenderer, hemisphere, config: PlannerConfig,
                  probe_poses: np.ndarray | None = None):
         self.renderer = renderer
@@ -617,12 +622,12 @@ def strategy_needs(strategy: str) -> frozenset[str]:
 
 def planner_needs(config: PlannerConfig) -> frozenset[str]:
     """What the planner of preset ``config`` needs: its strategy's :func:`strategy_needs`,
-    and ``"reachable_probes"`` for a probe strategy whose ``fusion.probe_set`` is
-    ``reachable`` (:func:`reachable_probe_poses`, given to :func:`make_planner`)."""
-    needs = strategy_needs(config.strategy)
-    if config.strategy in ("uncertainty-probes", "probe-coverage") and config.fusion.probe_set == "reachable":
-        needs = needs | {"reachable_probes"}
-    return needs
+    or what the strategy class says of the preset (``needs_for``: the probe strategies add
+    ``"reachable_probes"`` for ``fusion.probe_set: reachable``, :func:`reachable_probe_poses`,
+    given to :func:`make_planner`)."""
+    strategy_needs(config.strategy)  # an unknown strategy is refused, listing the known ones
+    cls = _STRATEGY_CLASSES[config.strategy]
+    return cls.needs_for(config) if hasattr(cls, "needs_for") else cls.needs
 
 
 PROBE_STREAM = 7_100_003

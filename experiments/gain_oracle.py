@@ -37,11 +37,10 @@ import torch
 from arm_nbv import mission as mission_module
 from arm_nbv.evaluation.metrics import psnr_ssim_batch
 from arm_nbv.evaluation.paired import paired_difference
-from arm_nbv.evaluation.planner_comparison import PlannerMission, capture_test_views, mission_specs
+from arm_nbv.evaluation.planner_comparison import TEST_VIEW_STREAM, PlannerMission, capture_test_views, mission_specs
 from arm_nbv.nn import Renderer, load_model
-from arm_nbv.nn.render import nearest_references, resize_images
+from arm_nbv.nn.render import nearest_references
 from arm_nbv.planners import MaxViewDistancePlanner, Ranking, probe_directions, probe_gains
-from arm_nbv.reach import sample_reachable
 from arm_nbv.sim import World
 from arm_nbv.views import _poses, view_direction
 
@@ -72,21 +71,10 @@ class GainOracle:
         self.band_poses = _poses(h, self.band)
         self.world = World(mission.robot, mission.scene, camera=mission.camera, noise_std=0.0,
                            seed=int(mission.config.seed))
-        if on_test_views:  # the ceiling on the metric itself: the evaluation's own test views
-            test = capture_test_views(mission.robot, mission.scene, mission.camera, int(mission.config.seed),
-                                      oracle_views, resolution)
-            self.gt, self.poses, self.valid = test.rgb, test.camera_to_world, ~test.arm_mask
-            return
-        rng = np.random.default_rng(np.random.SeedSequence([int(mission.config.seed), ORACLE_STREAM]))
-        chosen, _ = sample_reachable(mission.robot, h, oracle_views, rng, tuple(mission.scene.obstacles))
-        gt, poses, arm = [], [], []
-        for v in chosen:
-            cap = self._capture(v.q)
-            gt.append(resize_images(cap.rgb[None], *resolution)[0])
-            poses.append(cap.camera_to_world)
-            arm.append(resize_images(np.repeat(cap.arm_mask[None, ..., None], 3, -1).astype(np.float32),
-                                     *resolution)[0, ..., 0] > 0)
-        self.gt, self.poses, self.valid = np.stack(gt), np.stack(poses), ~np.stack(arm)
+        # the test views themselves (the ceiling on the metric), or views of a stream of their own
+        views = capture_test_views(mission.robot, mission.scene, mission.camera, int(mission.config.seed),
+                                   oracle_views, resolution, stream=TEST_VIEW_STREAM if on_test_views else ORACLE_STREAM)
+        self.gt, self.poses, self.valid = views.rgb, views.camera_to_world, ~views.arm_mask
 
     def _capture(self, q):
         self.world.set_configuration(q)
@@ -149,8 +137,8 @@ class GainOracle:
 
 
 def mission_psnr(results_dir: Path, planner_word: str) -> dict:
-    """``{(object, seed): (n_views, mean PSNR at each)}`` of the result files in
-    ``results_dir`` whose planner contains ``planner_word``."""
+    """``{(object, seed, test views' digest): (n_views, mean PSNR at each)}`` of the result
+    files in ``results_dir`` whose planner (its file stem) is ``planner_word``."""
     out = {}
     for path in sorted(Path(results_dir).glob("*.json")):
         record = json.loads(path.read_text())

@@ -49,3 +49,26 @@ def test_test_sets_are_distinct_views():
     np.testing.assert_array_equal(sets, draw_test_sets(10, 100, 3, np.random.default_rng(0)))
     with pytest.raises(ValueError, match="at least 4 views"):
         draw_test_sets(3, 1, 3, np.random.default_rng(0))
+
+
+def test_both_calibration_writers_write_their_rows_table_and_figures(tmp_path):
+    import csv
+    import json
+
+    from arm_nbv.evaluation.calibration import write_calibration
+    from arm_nbv.evaluation.calibration_methods import write_methods
+
+    rows = [{"object": "a", "srcc": 0.5, "ause": 0.1, "psnr": 20.0, "ssim": 0.7, "srcc_distance": 0.3,
+             "psnr_nearest": 19.0, "views": 10}]
+    write_calibration(tmp_path / "c", rows, {"srcc_mean": 0.5})
+    with open(tmp_path / "c" / "calibration.csv") as f:
+        assert list(csv.DictReader(f)) == [{k: str(v) for k, v in rows[0].items()}]
+    assert json.loads((tmp_path / "c" / "calibration.json").read_text()) == {"srcc_mean": 0.5}
+    assert "| a |" in (tmp_path / "c" / "calibration.md").read_text()
+    methods = [{"object": "a", "srcc_ours": 0.8, "ause_ours": 0.2, "psnr_ours": 21.0}]
+    write_methods(tmp_path / "m", methods, {"srcc_ours": 0.8}, {"ours": None})
+    with open(tmp_path / "m" / "calibration_methods.csv") as f:
+        assert next(csv.reader(f)) == ["object", "srcc_ours", "ause_ours", "psnr_ours"]
+    assert json.loads((tmp_path / "m" / "calibration_methods.json").read_text()) == {"srcc_ours": 0.8,
+                                                                                      "models": {"ours": None}}
+    assert "| a | 0.80 | 0.20 | 21.00 |" in (tmp_path / "m" / "calibration_methods.md").read_text()

@@ -213,13 +213,19 @@ def calibration_table(results: Sequence[ObjectCalibration], sets: int, resolutio
     return rows + [mean], figures
 
 
-def write_calibration(out: str | Path, table_rows: list[dict], figures: dict) -> None:
-    """``calibration.csv``, ``.md`` and ``.json`` under ``out``."""
+def write_table_files(out: str | Path, stem: str, rows: list[dict], markdown: str, figures: dict) -> None:
+    """``stem.csv`` (``rows``, one column per key), ``stem.md`` (``markdown``) and
+    ``stem.json`` (``figures``) under ``out`` (created)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    with open(out / "calibration.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(table_rows[0].keys()))
+    with open(out / f"{stem}.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0].keys()))
         w.writeheader()
-        w.writerows(table_rows)
-    (out / "calibration.md").write_text(_markdown(table_rows))
-    (out / "calibration.json").write_text(json.dumps(figures, indent=1))
+        w.writerows(rows)
+    (out / f"{stem}.md").write_text(markdown)
+    (out / f"{stem}.json").write_text(json.dumps(figures, indent=1))
+
+
+def write_calibration(out: str | Path, table_rows: list[dict], figures: dict) -> None:
+    """``calibration.csv``, ``.md`` and ``.json`` under ``out``."""
+    write_table_files(out, "calibration", table_rows, _markdown(table_rows), figures)

@@ -10,8 +10,6 @@ PSNR beside them, per object and as the mean over objects, like the paper's Tabl
 
 from __future__ import annotations
 
-import csv
-import json
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -21,7 +19,7 @@ from tqdm import tqdm
 
 from ..data import load_object
 from ..errors import ArmNbvError
-from .calibration import calibrate_object
+from .calibration import calibrate_object, write_table_files
 
 __all__ = ["parse_method_models", "compare_methods", "methods_table", "methods_markdown", "write_methods"]
 
@@ -108,11 +106,5 @@ def methods_markdown(rows: list[dict], methods: Sequence[str]) -> str:
 
 def write_methods(out: str | Path, rows: list[dict], figures: dict, models: dict[str, str | None]) -> None:
     """``calibration_methods.csv``, ``.md`` and ``.json`` (the figures and the checkpoints) under ``out``."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    with open(out / "calibration_methods.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0].keys()))
-        w.writeheader()
-        w.writerows(rows)
-    (out / "calibration_methods.md").write_text(methods_markdown(rows, list(models)))
-    (out / "calibration_methods.json").write_text(json.dumps({**figures, "models": models}, indent=1))
+    write_table_files(out, "calibration_methods", rows, methods_markdown(rows, list(models)),
+                      {**figures, "models": models})

@@ -177,8 +177,9 @@ class TestViews:
 
 
 def capture_test_views(robot, scene, camera, seed: int, count: int, resolution: tuple[int, int],
-                       max_sampled: int | None = None) -> TestViews:
-    """Draw ``count`` reachable hemisphere views (seeded by ``seed``) and capture them.
+                       max_sampled: int | None = None, stream: int = TEST_VIEW_STREAM) -> TestViews:
+    """Draw ``count`` reachable hemisphere views (seeded by ``seed`` on the seed stream
+    ``stream``; another stream gives other views of the same distribution) and capture them.
 
     Raises:
         ArmNbvError: fewer than ``count`` reachable views among ``max_sampled`` (default 40 ×
@@ -188,9 +189,9 @@ def capture_test_views(robot, scene, camera, seed: int, count: int, resolution: 
     from ..nn.render import resize_images
     from ..sim import World
 
-    rng = np.random.default_rng(np.random.SeedSequence([int(seed), TEST_VIEW_STREAM]))
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(stream)]))
     chosen, sampled = reach.sample_reachable(robot, scene.hemisphere, count, rng, tuple(scene.obstacles),
-                                             max_sampled=max_sampled or 40 * count)
+                                             max_sampled=max_sampled)
     if len(chosen) < count:
         raise ArmNbvError(f"only {len(chosen)} of {sampled} hemisphere views of '{scene.name}' are reachable by "
                           f"{robot.config.name}; ask for fewer test views (--test-views) or widen the hemisphere")
