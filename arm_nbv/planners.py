@@ -122,7 +122,21 @@ class FusionConfig:
     finds hardest (its utilities span a narrow range late in a mission while their order
     still follows the error), 0 weighs every probe alike."""
 
+    probe_neighbours: int = 1
+    """The probe strategies: how many of a probe's nearest views taken its error is taken to
+    depend on (the renderer conditions on ``max_references`` of them). A candidate scores
+    the angle it takes off the weighted mean of the ``probe_neighbours`` smallest angles
+    from each probe to the views taken (a missing view counts as π); 1 is the nearest view
+    alone (:func:`probe_gains`)."""
+    neighbour_decay: float = 1.0
+    """Weight of a probe's ``i``-th nearest view in that mean, ``neighbour_decay ** (i - 1)``:
+    1 weighs the ``probe_neighbours`` nearest alike, smaller values favour the nearest."""
+
     def __post_init__(self):
+        if self.probe_neighbours < 1:
+            raise ValueError(f"fusion.probe_neighbours must be at least 1, got {self.probe_neighbours}")
+        if not 0.0 < self.neighbour_decay <= 1.0:
+            raise ValueError(f"fusion.neighbour_decay must be within (0, 1], got {self.neighbour_decay}")
         if self.probes < 1:
             raise ValueError(f"fusion.probes must be at least 1, got {self.probes}")
         if not self.probe_exponent >= 0:
@@ -498,18 +512,33 @@ def probe_directions(hemisphere, count: int) -> np.ndarray:
 
 
 def probe_gains(candidate_dirs: np.ndarray, taken_dirs: np.ndarray, probe_dirs: np.ndarray,
-                probe_utility: np.ndarray) -> np.ndarray:
-    """``(M,)`` expected error reduction [rad] of each candidate direction ``(M, 3)``:
-    ``Σ_j u_j · max(0, θ_j − ∠(c, p_j)) / Σ_j u_j`` over the probes ``p_j (P, 3)`` with
-    utility ``u_j (P,)``, ``θ_j`` the angle from probe ``j`` to its nearest taken direction
-    ``(N, 3)``."""
+                probe_utility: np.ndarray, neighbours: int = 1, decay: float = 1.0) -> np.ndarray:
+    """``(M,)`` expected error reduction [rad] of each candidate direction ``(M, 3)`` over the
+    probes ``p_j (P, 3)`` with utility ``u_j (P,)``: ``Σ_j u_j · (S_j − S_j(c)) / Σ_j u_j``.
+
+    ``S_j`` is the weighted mean ``Σ_i w_i θ_ji / Σ_i w_i``, ``w_i = decay ** (i - 1)``, of the
+    ``neighbours`` smallest angles ``θ_j1 <= θ_j2 <= ...`` from probe ``j`` to the taken
+    directions ``(N, 3)`` (π for each missing one when ``N < neighbours``); ``S_j(c)`` is the
+    same with ``c`` taken as well. With ``neighbours = 1`` the gain is
+    ``max(0, θ_j1 − ∠(c, p_j))``, the angle taken off the probe's nearest view."""
     c = np.asarray(candidate_dirs, float)
     p = np.asarray(probe_dirs, float)
+    t = np.asarray(taken_dirs, float).reshape(-1, 3)
     u = np.clip(np.asarray(probe_utility, float), 0.0, None)
-    theta = np.asarray(angular_distance(p[:, None, :], np.asarray(taken_dirs, float)[None, :, :])).reshape(
-        len(p), -1).min(axis=1)  # (P,)
+    k = int(neighbours)
+    if k < 1:
+        raise ValueError(f"neighbours must be at least 1, got {neighbours}")
+    angles = np.asarray(angular_distance(p[:, None, :], t[None, :, :])).reshape(len(p), len(t))  # (P, N)
+    angles = np.sort(np.concatenate([angles, np.full((len(p), max(k - len(t), 0)), math.pi)], axis=1), axis=1)[:, :k]
     to_probe = np.asarray(angular_distance(c[:, None, :], p[None, :, :])).reshape(len(c), len(p))  # (M, P)
-    gain = np.clip(theta[None, :] - to_probe, 0.0, None)
+    if k == 1:
+        gain = np.clip(angles[None, :, 0] - to_probe, 0.0, None)
+    else:
+        w = float(decay) ** np.arange(k)
+        w = w / w.sum()
+        with_c = np.concatenate([np.broadcast_to(angles, (len(c),) + angles.shape), to_probe[..., None]], axis=2)
+        after = np.sort(with_c, axis=2)[..., :k] @ w  # (M, P)
+        gain = np.clip(angles @ w - after, 0.0, None)
     total = u.sum()
     weights = u / total if total > 0 else np.full(len(u), 1.0 / max(len(u), 1))
     return gain @ weights
@@ -586,7 +615,8 @@ class ProbeErrorReductionPlanner:
                                                        resolution=tuple(cfg.resolution), steps=cfg.steps), float)
             utility = probe_weights(utility, cfg.fusion.probe_exponent)
         scores = probe_gains(view_direction(poses, self.hemisphere),
-                             view_direction(collection.pose_array, self.hemisphere), self.probe_dirs, utility)
+                             view_direction(collection.pose_array, self.hemisphere), self.probe_dirs, utility,
+                             cfg.fusion.probe_neighbours, cfg.fusion.neighbour_decay)
         gain, sums = self.distance.view_distances(poses, collection.pose_array)
         fallback = np.argsort(_order_max_then_sum(gain, sums))  # position of each candidate in that order
         order = tuple(int(i) for i in np.lexsort((fallback, -scores)))

@@ -242,6 +242,41 @@ def test_probe_error_reduction_weighs_the_angle_taken_off_each_probe_by_its_util
     assert np.mean(elevations < mid) == pytest.approx(0.5, abs=0.01)
 
 
+def test_probe_gains_over_the_nearest_views_take_the_angle_off_their_weighted_mean():
+    from arm_nbv.planners import probe_gains
+
+    def flat(deg):
+        return _direction(deg, 0)
+
+    taken = np.stack([flat(10), flat(30), flat(50)])  # 10°, 30° and 50° from the probe at 0°
+    probe, one = np.stack([flat(0)]), np.ones(1)
+    cand = np.stack([flat(20), flat(60)])
+
+    def gains(k, decay=1.0):
+        return np.degrees(probe_gains(cand, taken, probe, one, k, decay))
+
+    # the nearest alone: nothing nearer than 10°
+    np.testing.assert_allclose(gains(1), [0.0, 0.0], atol=1e-9)
+    # mean of 2: (10 + 30) / 2 -> (10 + 20) / 2; the candidate at 60° changes neither
+    np.testing.assert_allclose(gains(2), [5.0, 0.0], atol=1e-9)
+    # weights 1, 0.5, 0.25: (10 + 15 + 12.5) / 1.75 -> (10 + 10 + 7.5) / 1.75
+    np.testing.assert_allclose(gains(3, 0.5), [10.0 / 1.75, 0.0], atol=1e-9)
+    # five of three taken: the two missing count as 180°; 20° replaces one of them, 60° too
+    np.testing.assert_allclose(gains(5), [(180 - 20) / 5, (180 - 60) / 5], atol=1e-9)
+    with pytest.raises(ValueError, match="probe_neighbours"):
+        load_planner_config("probe-coverage", fusion={"probe_neighbours": 0})
+    with pytest.raises(ValueError, match="neighbour_decay"):
+        load_planner_config("probe-coverage", fusion={"neighbour_decay": 0.0})
+    # the planner passes them through: with 5 neighbours the nearer candidate of two wins
+    col = _collection([flat(10), flat(30), flat(50)])
+    planner = make_planner(load_planner_config("probe-coverage", fusion={"probe_neighbours": 5}), HEMI)
+    planner.probe_dirs, planner.probe_poses = probe, None
+    ranking = planner.select(_candidates([view_pose(HEMI, flat(60)), view_pose(HEMI, flat(20))]), col,
+                             np.random.default_rng(0))
+    assert ranking.best == 1
+    np.testing.assert_allclose(np.degrees(ranking.scores), [24.0, 32.0], atol=1e-9)
+
+
 def test_probe_coverage_is_uncertainty_probes_with_every_probe_alike_and_no_network():
     from arm_nbv.planners import strategy_needs
 
