@@ -132,7 +132,15 @@ class FusionConfig:
     """Weight of a probe's ``i``-th nearest view in that mean, ``neighbour_decay ** (i - 1)``:
     1 weighs the ``probe_neighbours`` nearest alike, smaller values favour the nearest."""
 
+    elevation_screen: int | None = None
+    """The probe strategies: take the highest candidate (largest elevation about the
+    hemisphere centre) among the ``elevation_screen`` best by the probe score and the
+    ``elevation_screen`` best by ``max-view-distance``'s angle; the rest follow by the probe
+    score. null ranks by the probe score alone."""
+
     def __post_init__(self):
+        if self.elevation_screen is not None and self.elevation_screen < 1:
+            raise ValueError(f"fusion.elevation_screen must be at least 1 (or null), got {self.elevation_screen}")
         if self.probe_neighbours < 1:
             raise ValueError(f"fusion.probe_neighbours must be at least 1, got {self.probe_neighbours}")
         if not 0.0 < self.neighbour_decay <= 1.0:
@@ -618,8 +626,15 @@ class ProbeErrorReductionPlanner:
                              view_direction(collection.pose_array, self.hemisphere), self.probe_dirs, utility,
                              cfg.fusion.probe_neighbours, cfg.fusion.neighbour_decay)
         gain, sums = self.distance.view_distances(poses, collection.pose_array)
-        fallback = np.argsort(_order_max_then_sum(gain, sums))  # position of each candidate in that order
+        by_distance = _order_max_then_sum(gain, sums)
+        fallback = np.argsort(by_distance)  # position of each candidate in that order
         order = tuple(int(i) for i in np.lexsort((fallback, -scores)))
+        screen = cfg.fusion.elevation_screen
+        if screen is not None:
+            screened = list(dict.fromkeys(order[:screen] + by_distance[:screen]))
+            height = view_direction(poses[screened], self.hemisphere)[:, 2]
+            first = [screened[j] for j in np.argsort(-height, kind="stable")]
+            order = tuple(first + [i for i in order if i not in set(first)])
         return Ranking(order, scores, "expected_error_reduction_rad", None, time.perf_counter() - t0)
 
 

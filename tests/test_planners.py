@@ -277,6 +277,32 @@ def test_probe_gains_over_the_nearest_views_take_the_angle_off_their_weighted_me
     np.testing.assert_allclose(np.degrees(ranking.scores), [24.0, 32.0], atol=1e-9)
 
 
+def test_elevation_screen_takes_the_highest_of_the_best_by_probe_score_and_by_view_distance():
+    col = _collection([_direction(0, 30)])
+    # candidates: two low ones 60° and 170° of azimuth away, one high near the view taken, one high far
+    dirs = [(60, 25), (170, 20), (10, 75), (120, 60)]
+    cands = _candidates([view_pose(HEMI, _direction(a, e)) for a, e in dirs])
+    plain = make_planner(load_planner_config("probe-coverage"), HEMI).select(cands, col, np.random.default_rng(0))
+    screened = {}
+    for k in (1, 2, 4):
+        planner = make_planner(load_planner_config("probe-coverage", fusion={"elevation_screen": k}), HEMI)
+        screened[k] = planner.select(cands, col, np.random.default_rng(0))
+        np.testing.assert_array_equal(screened[k].scores, plain.scores)  # the scores stay the probe scores
+    by_probe = list(plain.order)
+    by_distance = list(MaxViewDistancePlanner(HEMI).select(cands, col, np.random.default_rng(0)).order)
+    for k, ranking in screened.items():
+        pool = set(by_probe[:k]) | set(by_distance[:k])
+        height = {i: dirs[i][1] for i in pool}
+        assert ranking.best == max(pool, key=height.get)
+        assert sorted(ranking.order) == [0, 1, 2, 3]
+        # after the screened ones, by the probe score
+        assert [i for i in ranking.order if i not in pool] == [i for i in by_probe if i not in pool]
+    assert screened[4].best == 2  # every candidate screened: the highest of all
+    assert by_distance[0] == 1 and screened[1].best in (by_probe[0], 1)
+    with pytest.raises(ValueError, match="elevation_screen"):
+        load_planner_config("probe-coverage", fusion={"elevation_screen": 0})
+
+
 def test_probe_coverage_is_uncertainty_probes_with_every_probe_alike_and_no_network():
     from arm_nbv.planners import strategy_needs
 
