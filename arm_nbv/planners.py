@@ -634,7 +634,7 @@ class ProbeErrorReductionPlanner:
             screened = list(dict.fromkeys(order[:screen] + by_distance[:screen]))
             height = view_direction(poses[screened], self.hemisphere)[:, 2]
             first = [screened[j] for j in np.argsort(-height, kind="stable")]
-            order = tuple(first + [i for i in order if i not in set(first)])
+            order = tuple(first + [i for i in order if i not in screened])
         return Ranking(order, scores, "expected_error_reduction_rad", None, time.perf_counter() - t0)
 
 
