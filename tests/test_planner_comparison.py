@@ -168,6 +168,32 @@ def test_the_offline_fields_seeds_are_not_the_missions_seeds():
     assert one.settings_dict["offline_field"]["seeds"] == [0, 1]
 
 
+def test_an_edited_planner_preset_gets_new_mission_ids_and_a_comment_does_not(tmp_path):
+    from pathlib import Path
+
+    import arm_nbv
+
+    shipped = (Path(arm_nbv.__file__).resolve().parents[1] / "planners" / "probe-coverage.yaml").read_text()
+    same, edited = tmp_path / "same.yaml", tmp_path / "edited.yaml"
+    same.write_text("# another comment\n" + shipped)
+    edited.write_text(shipped.replace("candidates: 50", "candidates: 40"))
+    assert "candidates: 40" in edited.read_text()
+
+    def spec_of(planner):
+        (spec,) = mission_specs(["car"], ["ur5"], [planner], [0], 4)
+        return spec
+
+    base, renamed, changed = spec_of("probe-coverage"), spec_of(str(same)), spec_of(str(edited))
+    assert base.settings_dict["planner_sha"] == renamed.settings_dict["planner_sha"]
+    assert changed.settings_dict["planner_sha"] != base.settings_dict["planner_sha"]
+    # the same file, edited between two sweeps: the missions of the second are new ones
+    preset = tmp_path / "mine.yaml"
+    preset.write_text(shipped)
+    before = spec_of(str(preset)).id
+    preset.write_text(shipped.replace("candidates: 50", "candidates: 40"))
+    assert spec_of(str(preset)).id != before
+
+
 def test_mission_specs_refuse_a_missing_model(tmp_path):
     from arm_nbv.errors import ArmNbvError
 

@@ -33,7 +33,8 @@ objects 900–949 plus ``car`` and ``indoor``, 40 pairs, budget 20) and ``paper`
 paper's scale, for a Ray cluster). Options given on the command line override them.
 
 Missions run through :mod:`arm_nbv.sweep` (a local process pool, or Ray with ``--ray``);
-each writes ``OUT/results/<id>.json`` as it finishes, and a rerun skips finished missions.
+each writes ``OUT/results/<id>.json`` as it finishes, and a rerun skips finished missions
+(the id holds the planner preset's settings: an edited preset runs again).
 Then ``OUT/measurements.csv`` (one row per mission, number of views and test view),
 ``OUT/table.md`` and ``OUT/plots/*.png`` (PSNR and SSIM against the number of views with
 ±1 standard-deviation bands, one figure per object and one over all objects) are written;
@@ -77,7 +78,7 @@ from ..sweep import MissionSpec, load_results
 log = logging.getLogger(__name__)
 
 __all__ = ["DEFAULT_PLANNERS", "DEFAULT_EXTRA_OBJECTS", "TestViews", "capture_test_views", "PlannerMission",
-           "evaluate_collection", "mission_specs", "aggregate", "write_outputs", "held_out_objects",
+           "evaluate_collection", "mission_specs", "planner_digest", "aggregate", "write_outputs", "held_out_objects",
            "Protocol", "PROTOCOLS", "DEFAULT_PROTOCOL", "DEFAULT_REFERENCE", "paired_against", "MISSION_FROM",
            "expand_objects", "reference_planner", "validate_names", "final_rows"]
 
@@ -366,8 +367,9 @@ def mission_specs(objects: Sequence[str], robots: Sequence[str], planners: Seque
                   max_references: int = 5, model: str | None = None, candidates: int | None = None,
                   offline_field: bool = False, eval_from: int | None = None,
                   field_iterations: int | None = None, field_seeds: int | None = None) -> list[MissionSpec]:
-    """Every (object, robot, planner, seed) of a comparison; the evaluation settings and
-    the model (by content) are part of each mission's id."""
+    """Every (object, robot, planner, seed) of a comparison; the evaluation settings, the
+    model (by content) and the planner preset (by its resolved settings,
+    :func:`planner_digest`) are part of each mission's id, so an edited preset is run again."""
     from ..nn import DEFAULT_CHECKPOINT
 
     model_path = Path(model) if model else DEFAULT_CHECKPOINT
@@ -392,8 +394,22 @@ def mission_specs(objects: Sequence[str], robots: Sequence[str], planners: Seque
             settings["offline_field"]["iterations"] = int(field_iterations)
     if eval_from is not None and int(eval_from) != 2:
         settings["eval_from"] = int(eval_from)
-    return [MissionSpec(o, r, p, int(seed), int(budget), settings)
+    presets = {p: planner_digest(p) for p in planners}
+    return [MissionSpec(o, r, p, int(seed), int(budget), {**settings, "planner_sha": presets[p]})
             for o in objects for r in robots for p in planners for seed in seeds]
+
+
+def planner_digest(planner: str) -> str:
+    """Digest of what planner preset ``planner`` (a name or a YAML path) resolves to: every
+    setting, not its name, file or comments."""
+    import dataclasses
+
+    from ..planners import load_planner_config
+
+    config = dataclasses.asdict(load_planner_config(planner))
+    config.pop("name", None)
+    config.pop("source", None)
+    return hashlib.sha1(json.dumps(config, sort_keys=True, default=list).encode()).hexdigest()[:12]
 
 
 # ------------------------------------------------------------------------------ aggregation
