@@ -12,6 +12,9 @@ resolution: [60, 60]
 rays_per_view: 144
 steps: null
 max_samples: 250
+max_arm_image_fraction: 0.25  # leave out the candidates where the arm would cover more than
+                              # a quarter of the image: such an image, a reference of its
+                              # neighbours, lowers their renders (docs/planner-evaluation.md)
 motion_attempts: 5
 save_uncertainty: true    # render and save the uncertainty map of each chosen view
 map_resolution: [30, 30]  # (height, width) [px] of that map
