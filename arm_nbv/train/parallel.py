@@ -61,6 +61,10 @@ def _spawned(rank: int, world: int, run: Callable[[int, int, dict], dict], job: 
         summary = run(rank, world, job)
         if rank == 0:
             results.put(("summary", summary))
+        # leave together: a process that tears its gloo pairs down while the other still
+        # uses them can abort ("terminate called without an active exception"); after a
+        # failure there is no barrier, the spawner ends the others
+        dist.barrier()
     except ArmNbvError as exc:
         results.put(("error", str(exc)))
         raise
