@@ -539,14 +539,11 @@ def probe_gains(candidate_dirs: np.ndarray, taken_dirs: np.ndarray, probe_dirs: 
     angles = np.asarray(angular_distance(p[:, None, :], t[None, :, :])).reshape(len(p), len(t))  # (P, N)
     angles = np.sort(np.concatenate([angles, np.full((len(p), max(k - len(t), 0)), math.pi)], axis=1), axis=1)[:, :k]
     to_probe = np.asarray(angular_distance(c[:, None, :], p[None, :, :])).reshape(len(c), len(p))  # (M, P)
-    if k == 1:
-        gain = np.clip(angles[None, :, 0] - to_probe, 0.0, None)
-    else:
-        w = float(decay) ** np.arange(k)
-        w = w / w.sum()
-        with_c = np.concatenate([np.broadcast_to(angles, (len(c),) + angles.shape), to_probe[..., None]], axis=2)
-        after = np.sort(with_c, axis=2)[..., :k] @ w  # (M, P)
-        gain = np.clip(angles @ w - after, 0.0, None)
+    w = float(decay) ** np.arange(k)
+    w = w / w.sum()
+    with_c = np.concatenate([np.broadcast_to(angles, (len(c),) + angles.shape), to_probe[..., None]], axis=2)
+    after = np.sort(with_c, axis=2)[..., :k] @ w  # (M, P): the same with the candidate taken
+    gain = np.clip(angles @ w - after, 0.0, None)  # >= 0 but for rounding: a view taken brings none farther
     total = u.sum()
     weights = u / total if total > 0 else np.full(len(u), 1.0 / max(len(u), 1))
     return gain @ weights
@@ -622,9 +619,9 @@ class ProbeErrorReductionPlanner:
                                                        rays_per_view=cfg.rays_per_view,
                                                        resolution=tuple(cfg.resolution), steps=cfg.steps), float)
             utility = probe_weights(utility, cfg.fusion.probe_exponent)
-        scores = probe_gains(view_direction(poses, self.hemisphere),
-                             view_direction(collection.pose_array, self.hemisphere), self.probe_dirs, utility,
-                             cfg.fusion.probe_neighbours, cfg.fusion.neighbour_decay)
+        directions = view_direction(poses, self.hemisphere)
+        scores = probe_gains(directions, view_direction(collection.pose_array, self.hemisphere), self.probe_dirs,
+                             utility, cfg.fusion.probe_neighbours, cfg.fusion.neighbour_decay)
         gain, sums = self.distance.view_distances(poses, collection.pose_array)
         by_distance = _order_max_then_sum(gain, sums)
         fallback = np.argsort(by_distance)  # position of each candidate in that order
@@ -632,7 +629,7 @@ class ProbeErrorReductionPlanner:
         screen = cfg.fusion.elevation_screen
         if screen is not None:
             screened = list(dict.fromkeys(order[:screen] + by_distance[:screen]))
-            height = view_direction(poses[screened], self.hemisphere)[:, 2]
+            height = directions[screened, 2]
             first = [screened[j] for j in np.argsort(-height, kind="stable")]
             order = tuple(first + [i for i in order if i not in screened])
         return Ranking(order, scores, "expected_error_reduction_rad", None, time.perf_counter() - t0)

@@ -2,10 +2,10 @@
 
 Reads a comparison's result files (``arm-nbv eval planners --out OUT``) and, for every
 mission of ``--planner``, compares each test view's PSNR at two numbers of views
-(``--views 16 20``). A test view is rendered from its 5 nearest collected images, so its
-PSNR can change only where that set changes; the script redraws the test views' poses
-(the comparison's own seed stream, no image is captured) to tell which sets changed and
-which views entered them. It prints how the changed test views moved, and the new views
+(``--views 16 20``). A test view is rendered from its nearest collected images (the
+comparison's ``max_references``, 5), so its PSNR can change only where that set changes;
+the script redraws the test views' poses (the comparison's own seed stream, no image is
+captured) to tell which sets changed and which views entered them. It prints how the changed test views moved, and the new views
 whose entry cost the most summed over the test views they entered.
 
     python experiments/reference_harm.py outputs/standard --planner max-view-distance
@@ -19,25 +19,25 @@ from collections import defaultdict
 
 import numpy as np
 
-from arm_nbv import reach
-from arm_nbv.evaluation.planner_comparison import TEST_VIEW_STREAM
+from arm_nbv.evaluation.planner_comparison import draw_test_views
 from arm_nbv.nn.render import nearest_references
 from arm_nbv.robot import Robot
 from arm_nbv.scene import load_scene
 from arm_nbv.views import view_direction
 
 
-def changes(result_file: str, views: tuple[int, int], max_references: int = 5) -> list[dict]:
+def changes(result_file: str, views: tuple[int, int]) -> list[dict]:
     """One row per test view of the mission in ``result_file``: its PSNR change from
-    ``views[0]`` to ``views[1]`` collected images, whether its reference set changed, the
+    ``views[0]`` to ``views[1]`` collected images, whether its reference set (the
+    comparison's ``max_references`` nearest images) changed, the
     views that entered it and their elevation above the ones they displaced [deg] (NaN where
     none was displaced)."""
     record = json.load(open(result_file))
     spec, res = record["spec"], record["result"]
     scene = load_scene(spec["object"])
     h = scene.hemisphere
-    rng = np.random.default_rng(np.random.SeedSequence([int(spec["seed"]), TEST_VIEW_STREAM]))
-    chosen, _ = reach.sample_reachable(Robot(spec["robot"]), h, int(res["test_views"]), rng, tuple(scene.obstacles))
+    max_references = int(spec["settings"]["max_references"])
+    chosen, _ = draw_test_views(Robot(spec["robot"]), scene, int(spec["seed"]), int(res["test_views"]))
     test = np.stack([np.asarray(v.camera_to_world, float) for v in chosen])
     taken = np.asarray(res["collected_camera_to_world"], float)
     a, b = (res["n_views"].index(v) for v in views)

@@ -77,7 +77,8 @@ from ..sweep import MissionSpec, load_results
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DEFAULT_PLANNERS", "DEFAULT_EXTRA_OBJECTS", "TestViews", "capture_test_views", "PlannerMission",
+__all__ = ["DEFAULT_PLANNERS", "DEFAULT_EXTRA_OBJECTS", "TestViews", "draw_test_views", "capture_test_views",
+           "PlannerMission", "finite_mean",
            "evaluate_collection", "mission_specs", "planner_digest", "aggregate", "write_outputs", "held_out_objects",
            "Protocol", "PROTOCOLS", "DEFAULT_PROTOCOL", "DEFAULT_REFERENCE", "paired_against", "MISSION_FROM",
            "expand_objects", "reference_planner", "validate_names", "final_rows"]
@@ -177,22 +178,31 @@ class TestViews:
         return hashlib.sha1(np.round(self.camera_to_world, 5).tobytes()).hexdigest()[:16]
 
 
+def draw_test_views(robot, scene, seed: int, count: int, max_sampled: int | None = None,
+                    stream: int = TEST_VIEW_STREAM) -> tuple[list, int]:
+    """The reachable hemisphere views (:class:`arm_nbv.reach.ReachResult`, at most ``count``)
+    that :func:`capture_test_views` captures for ``seed`` on the seed stream ``stream``, and
+    how many views were drawn to find them; nothing is rendered."""
+    from .. import reach
+
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(stream)]))
+    return reach.sample_reachable(robot, scene.hemisphere, count, rng, tuple(scene.obstacles), max_sampled=max_sampled)
+
+
 def capture_test_views(robot, scene, camera, seed: int, count: int, resolution: tuple[int, int],
                        max_sampled: int | None = None, stream: int = TEST_VIEW_STREAM) -> TestViews:
     """Draw ``count`` reachable hemisphere views (seeded by ``seed`` on the seed stream
-    ``stream``; another stream gives other views of the same distribution) and capture them.
+    ``stream``; another stream gives other views of the same distribution; :func:`draw_test_views`)
+    and capture them.
 
     Raises:
         ArmNbvError: fewer than ``count`` reachable views among ``max_sampled`` (default 40 ×
             ``count``) drawn.
     """
-    from .. import reach
     from ..nn.render import resize_images
     from ..sim import World
 
-    rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(stream)]))
-    chosen, sampled = reach.sample_reachable(robot, scene.hemisphere, count, rng, tuple(scene.obstacles),
-                                             max_sampled=max_sampled)
+    chosen, sampled = draw_test_views(robot, scene, seed, count, max_sampled, stream)
     if len(chosen) < count:
         raise ArmNbvError(f"only {len(chosen)} of {sampled} hemisphere views of '{scene.name}' are reachable by "
                           f"{robot.config.name}; ask for fewer test views (--test-views) or widen the hemisphere")
@@ -467,7 +477,7 @@ def aggregate(specs: Sequence[MissionSpec], results_dir: str | os.PathLike) -> C
         for n, ps, ss, cov in zip(res["n_views"], res["psnr"], res["ssim"], coverage):
             for t, (p, s) in enumerate(zip(ps, ss)):
                 rows.append({**base, "n_views": int(n), "test_view": t, "psnr": float(p), "ssim": float(s)})
-            curve[int(n)] = (_finite_mean(ps), _finite_mean(ss), float("nan") if cov is None else float(cov))
+            curve[int(n)] = (finite_mean(ps), finite_mean(ss), float("nan") if cov is None else float(cov))
         per_mission[(spec.object, spec.robot, spec.seed)][spec.planner] = curve
         if res.get("plan_step_median_s") is not None:
             plan_step_s[spec.planner].append(float(res["plan_step_median_s"]))
@@ -497,13 +507,13 @@ def aggregate(specs: Sequence[MissionSpec], results_dir: str | os.PathLike) -> C
                 if len(vals) == 0:
                     continue
                 psnr, ssim = (vals[np.isfinite(vals[:, j]), j] for j in (0, 1))
-                stats[group][planner][n] = (_finite_mean(psnr), float(np.std(psnr)) if len(psnr) else float("nan"),
-                                            _finite_mean(ssim), float(np.std(ssim)) if len(ssim) else float("nan"),
+                stats[group][planner][n] = (finite_mean(psnr), float(np.std(psnr)) if len(psnr) else float("nan"),
+                                            finite_mean(ssim), float(np.std(ssim)) if len(ssim) else float("nan"),
                                             len(vals), len(missions[(group, planner, n)]))
     return Comparison(rows, groups, planners, points, stats, failures, budget, dict(per_mission), dict(plan_step_s))
 
 
-def _finite_mean(values) -> float:
+def finite_mean(values) -> float:
     """The mean of the finite ``values``: a test view the arm fills has no PSNR, and one whose
     free pixels hold no whole 7×7 window no SSIM (:func:`arm_nbv.evaluation.metrics.ssim`);
     NaN when none is finite."""
