@@ -37,7 +37,8 @@ import torch
 from arm_nbv import mission as mission_module
 from arm_nbv.evaluation.metrics import psnr_ssim_batch
 from arm_nbv.evaluation.paired import paired_difference
-from arm_nbv.evaluation.planner_comparison import TEST_VIEW_STREAM, PlannerMission, capture_test_views, mission_specs
+from arm_nbv.evaluation.planner_comparison import (TEST_VIEW_STREAM, PlannerMission, capture_test_views, finite_mean,
+                                                   mission_specs)
 from arm_nbv.nn import Renderer, load_model
 from arm_nbv.nn.render import nearest_references
 from arm_nbv.planners import MaxViewDistancePlanner, Ranking, probe_directions, probe_gains
@@ -138,7 +139,8 @@ class GainOracle:
 
 def mission_psnr(results_dir: Path, planner_word: str) -> dict:
     """``{(object, seed, test views' digest): (n_views, mean PSNR at each)}`` of the result
-    files in ``results_dir`` whose planner (its file stem) is ``planner_word``."""
+    files in ``results_dir`` whose planner (its file stem) is ``planner_word``; the mean is
+    over the test views that have a PSNR (:func:`finite_mean`), as ``eval planners`` takes it."""
     out = {}
     for path in sorted(Path(results_dir).glob("*.json")):
         record = json.loads(path.read_text())
@@ -146,7 +148,7 @@ def mission_psnr(results_dir: Path, planner_word: str) -> dict:
         if record.get("status") != "ok" or Path(spec["planner"]).stem != planner_word:
             continue
         r = record["result"]
-        out[(spec["object"], spec["seed"], r["test_views_sha"])] = (r["n_views"], [float(np.mean(v)) for v in r["psnr"]])
+        out[(spec["object"], spec["seed"], r["test_views_sha"])] = (r["n_views"], [finite_mean(v) for v in r["psnr"]])
     return out
 
 
@@ -223,7 +225,7 @@ def main():
         with open(out / "candidates.jsonl", "a") as f:
             for line in log[start:]:
                 f.write(json.dumps(line) + "\n")
-        final = np.mean(result["psnr"][-1])
+        final = finite_mean(result["psnr"][-1])
         print(json.dumps({"object": spec.object, "seed": spec.seed, "psnr_final": round(float(final), 3),
                           "mission_s": result["timings_s"]["mission"]}), flush=True)
     if a.pair_with is not None:

@@ -99,6 +99,10 @@ def test_the_report_pairs_the_oracle_with_the_reference_on_the_same_test_views(t
     write(ref, "max-view-distance-paper", "a", "a", [0.0, 0.0, 0.0])  # another planner: not the reference
     write(ours, "experiments/planner_variants/gain_oracle.yaml", "c", "c", [30.0, 30.0, 30.0])  # no pair
     write(ref, "max-view-distance", "c", "other test views", [20.0, 20.0, 20.0])
+    # a test view the arm fills has no PSNR: it is left out of its mission's mean, as eval planners does
+    record = json.loads((ref / "results" / "b-max-view-distance.json").read_text())
+    record["result"]["psnr"][2] = [20.0, float("nan")]
+    (ref / "results" / "b-max-view-distance.json").write_text(json.dumps(record))
     rows = oracle.report(ours, ref)
     assert rows["2"]["mean"] == pytest.approx(0.5) and rows["2"]["pairs"] == 2
     assert rows["6"]["mean"] == pytest.approx(2.0) and rows["6"]["wins"] == 2
