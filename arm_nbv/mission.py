@@ -337,7 +337,7 @@ class Mission:
             self._world()  # a missing display fails here, before anything is written
         self.recorder = RunRecorder(run_dir, create=not resume)
         self.run_dir = self.recorder.root
-        self.collection = Collection(self.intrinsics)
+        self.collection = Collection(self.intrinsics, use_hidden=config.planner.references_without_arm)
         self.steps: list[StepRecord] = []
         if resume:
             self.recorder.discard_partial_files()
@@ -399,7 +399,12 @@ class Mission:
             if len(s.q_final) != self.robot.nq:
                 raise RunDirectoryError(self.run_dir / "steps.jsonl", f"step {s.step}: q_final has "
                                         f"{len(s.q_final)} joints, {self.robot.config.name} has {self.robot.nq}")
-            self.collection.add(image, np.asarray(s.camera_to_world, float))
+            hidden = None
+            if self.collection.use_hidden and s.mask:
+                from .field.runs import read_arm_pixels
+
+                hidden = read_arm_pixels(self.run_dir / s.mask)
+            self.collection.add(image, np.asarray(s.camera_to_world, float), hidden)
         if steps:
             self.q_now = np.asarray(steps[-1].q_final, float)
         self.steps = steps
@@ -614,7 +619,7 @@ class Mission:
         self.recorder.append_step(record)  # the commit point of the step
         self._write_transforms(extra=record)
         self.steps.append(record)
-        self.collection.add(quantize(cap.rgb), cap.camera_to_world)
+        self.collection.add(quantize(cap.rgb), cap.camera_to_world, cap.arm_mask)
         self.q_now = q_final
         utility = record.choice.utility
         return StepOutcome(k, kind, utility if utility is not None else float("nan"), len(reachable), record.reached,

@@ -206,6 +206,11 @@ class PlannerConfig:
     utility_without_arm: bool = True
     """``uncertainty``: leave the rays the arm would cover (by FK and projection) out of
     each candidate's utility; false averages over every ray, the arm's too."""
+    references_without_arm: bool = False
+    """The network reads no pixel of the arm in the images taken (the simulator's
+    segmentation of each capture): a point seen there counts as unseen by that image, as a
+    point outside it does (:meth:`arm_nbv.nn.Renderer.encode`'s ``hidden``). false reads
+    every pixel as the scene, the arm's too."""
     save_uncertainty: bool = True
     """Render and save the uncertainty map of each chosen view (the ``uncertainty`` strategy
     has it anyway; the others pay one extra rendering per step)."""
@@ -265,20 +270,31 @@ class Collection:
         intrinsics: Camera of every image.
         images: ``(H, W, 3)`` float32 in [0, 1], one per view.
         camera_to_world: ``(4, 4)`` OpenCV poses, one per view.
+        hidden: ``(H, W)`` bool per view, its pixels that do not show the scene (the arm),
+            or None where that is not known.
+        use_hidden: the renderer leaves each image's hidden pixels out
+            (:meth:`arm_nbv.nn.Renderer.encode`); False reads every pixel.
     """
 
     intrinsics: Intrinsics
     images: list[np.ndarray] = field(default_factory=list)
     camera_to_world: list[np.ndarray] = field(default_factory=list)
+    hidden: list[np.ndarray | None] = field(default_factory=list)
+    use_hidden: bool = False
     _references: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
-    def add(self, image: np.ndarray, camera_to_world: np.ndarray) -> None:
+    def add(self, image: np.ndarray, camera_to_world: np.ndarray, hidden: np.ndarray | None = None) -> None:
         image = np.asarray(image, np.float32)
         if image.shape != (self.intrinsics.height, self.intrinsics.width, 3):
             raise ValueError(f"image of shape {image.shape} does not match the camera "
                              f"({self.intrinsics.height}, {self.intrinsics.width}, 3)")
+        if hidden is not None:
+            hidden = np.asarray(hidden, bool)
+            if hidden.shape != image.shape[:2]:
+                raise ValueError(f"hidden pixels of shape {hidden.shape} do not match the image {image.shape[:2]}")
         self.images.append(image)
         self.camera_to_world.append(np.asarray(camera_to_world, float).copy())
+        self.hidden.append(None if hidden is None else hidden.copy())
 
     def __len__(self) -> int:
         return len(self.images)
@@ -302,8 +318,12 @@ class Collection:
         cache = self._references.get(id(renderer))
         if cache is None or cache.renderer is not renderer:
             cache = self._references[id(renderer)] = ReferenceCache(renderer)
+        hidden = None
+        if self.use_hidden:
+            shape = (self.intrinsics.height, self.intrinsics.width)
+            hidden = [np.zeros(shape, bool) if m is None else m for m in self.hidden]
         return cache.encoded(self.images, self.pose_array, self.intrinsics, np.asarray(scene_center, float),
-                             float(scene_radius))
+                             float(scene_radius), hidden)
 
 
 def _poses_of(candidates: Sequence) -> np.ndarray:

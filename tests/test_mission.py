@@ -637,3 +637,55 @@ def test_reachable_probes_are_drawn_once_per_mission_from_its_seed_and_the_arm_r
     expected = probe_gains(view_direction(np.asarray(planned.choice.camera_to_world)[None], h),
                            view_direction(taken, h), view_direction(probes, h), np.ones(len(probes)))
     assert planned.choice.score == pytest.approx(float(expected[0]), rel=1e-9) and planned.choice.score > 0
+
+
+def test_references_without_arm_give_the_renderer_each_images_arm_pixels_and_resume_alike(tmp_path: Path,
+                                                                                             monkeypatch, capsys):
+    """The masks the renderer is given are the run's own segmentation, when a view is taken
+    and again when a run is resumed; the resumed run chooses and scores as the whole one."""
+    from arm_nbv import mission
+    from arm_nbv.field.runs import read_arm_pixels
+    from arm_nbv.nn import Renderer
+
+    planner = tmp_path / "hidden.yaml"
+    planner.write_text(SMALL + "references_without_arm: true\n")
+    given: list[np.ndarray] = []
+    real_encode = Renderer.encode
+
+    def spy(self, images, poses, intrinsics, center=None, radius=None, hidden=None):
+        given.extend([None] * len(images) if hidden is None else list(hidden))
+        return real_encode(self, images, poses, intrinsics, center, radius, hidden=hidden)
+
+    monkeypatch.setattr(Renderer, "encode", spy)
+    def run(out):
+        return cli.main(["run", "--robot", "ur5", "--object", "random:951", "--planner", str(planner), "--seed", "2",
+                         "--out", str(out), "--no-progress", "--no-gif", "--no-summary"]
+                        + ([] if MODEL is None else ["--model", MODEL]))
+
+    whole = tmp_path / "whole"
+    assert run(whole) == 0
+    steps = _steps(whole)
+    assert len(given) >= BUDGET - 1 and all(m is not None for m in given)
+    assert given[2].mean() > 0.3  # the arm fills much of the third image (50 % at full size)
+    for m, s in zip(given, steps):  # encoded in the order taken
+        assert np.array_equal(m, read_arm_pixels(whole / s["mask"]))
+
+    real_step = mission.Mission.step
+    calls = {"n": 0}
+
+    def interrupted_step(self):
+        calls["n"] += 1
+        if calls["n"] == 4:  # after the third view, whose image is half arm
+            raise KeyboardInterrupt
+        return real_step(self)
+
+    cut = tmp_path / "cut"
+    monkeypatch.setattr(mission.Mission, "step", interrupted_step)
+    assert run(cut) == 130
+    monkeypatch.setattr(mission.Mission, "step", real_step)
+    given.clear()
+    assert cli.main(["run", "--resume", str(cut), "--no-progress"]) == 0
+    assert all(np.array_equal(m, read_arm_pixels(cut / s["mask"])) for m, s in zip(given, _steps(cut)))
+    assert len(given) >= 3 and given[2].mean() > 0.3  # re-read from the run's masks
+    assert [s["choice"]["candidate"] for s in _steps(cut)] == [s["choice"]["candidate"] for s in steps]
+    assert [s["choice"]["utility"] for s in _steps(cut)] == [s["choice"]["utility"] for s in steps]

@@ -73,6 +73,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ArmNbvError
+from ..field.runs import read_arm_pixels
 from ..sweep import MissionSpec, load_results
 
 log = logging.getLogger(__name__)
@@ -318,7 +319,7 @@ class PlannerMission:
                 poses = mission.collection.pose_array
                 intrinsics = mission.intrinsics
                 depths = [read_depth(mission.run_dir / st.depth) for st in mission.steps]
-                arm = [_arm_pixels(mission.run_dir / st.mask) if st.mask else None for st in mission.steps]
+                arm = [read_arm_pixels(mission.run_dir / st.mask) if st.mask else None for st in mission.steps]
             t_mission = time.perf_counter() - t1
         finally:
             if tmp is not None:
@@ -361,15 +362,6 @@ class PlannerMission:
             "timings_s": {"test_views": round(t_test, 2), "mission": round(t_mission, 2), "coverage": round(t_cov, 2),
                           "render": round(t_eval, 2), "total": round(time.perf_counter() - t0, 2)},
         }
-
-
-def _arm_pixels(mask_path: Path) -> np.ndarray:
-    """``(H, W)`` bool: the arm's pixels of a run's ``masks/NNN.png``."""
-    import cv2
-
-    from ..field.runs import arm_pixels
-
-    return arm_pixels(cv2.imread(str(mask_path), cv2.IMREAD_UNCHANGED))
 
 
 def mission_specs(objects: Sequence[str], robots: Sequence[str], planners: Sequence[str], seeds: Sequence[int],

@@ -118,6 +118,9 @@ class Backend:
 
     def march(self, inputs: MarchInputs, table: FeatureTable, steps: int) -> tuple[torch.Tensor, ...]:
         """``mu (V, R, 3)``, ``logvar (V, R, 3)``, ``t (V, R)`` of the chunk's rays."""
+        if table.hidden is not None and self.name not in ("torch", "torch-compile"):
+            raise ArmNbvError(f"backend '{self.name}' cannot leave out the references' hidden pixels (the arm); "
+                              f"use backend 'torch' or 'eager', or encode the references without masks")
         run = self._runs.get(steps)
         if run is None:
             run = self._runs[steps] = self._build(steps, table)
@@ -126,11 +129,13 @@ class Backend:
     def _build(self, steps: int, table: FeatureTable):
         if self.name == "torch":
             marcher = Marcher(self.model, steps)
-            return lambda i, tb: marcher(*i.as_tuple(), tb.features, tb.rgb, tb.image_size, tb.feature_size)
+            return lambda i, tb: marcher(*i.as_tuple(), tb.features, tb.rgb, tb.image_size, tb.feature_size,
+                                         tb.hidden)
         if self.name == "torch-compile":
             marcher = Marcher(self.model, steps)
             compiled = torch.compile(marcher, dynamic=True)
-            return lambda i, tb: compiled(*i.as_tuple(), tb.features, tb.rgb, tb.image_size, tb.feature_size)
+            return lambda i, tb: compiled(*i.as_tuple(), tb.features, tb.rgb, tb.image_size, tb.feature_size,
+                                          tb.hidden)
         return _exported(self.name, Marcher(self.model, steps, bag=False), table)
 
 

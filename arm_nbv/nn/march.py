@@ -36,7 +36,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .network import UncertaintyNetwork, positional_encoding, view_angle_features
+from .network import UncertaintyNetwork, hidden_at, positional_encoding, view_angle_features
 
 __all__ = ["FeatureTable", "MarchInputs", "Marcher", "feature_table"]
 
@@ -50,12 +50,15 @@ class FeatureTable:
         rgb: ``(N·(H+2)·(W+2), 3)`` rows of the images (None when the model reads no colour).
         feature_size: ``(Hf, Wf)`` of a sampling map [px].
         image_size: ``(H, W)`` of an image [px]; the intrinsics refer to it.
+        hidden: ``(N, H, W)`` bool, the pixels that do not show the scene (the arm), never
+            sampled (:class:`~arm_nbv.nn.network.References`); None when every pixel shows it.
     """
 
     features: torch.Tensor
     rgb: torch.Tensor | None
     feature_size: tuple[int, int]
     image_size: tuple[int, int]
+    hidden: torch.Tensor | None = None
 
     def __len__(self) -> int:
         hf, wf = self.feature_size
@@ -67,7 +70,13 @@ class FeatureTable:
             raise ValueError(f"cannot join tables of {self.feature_size}/{self.image_size} and "
                              f"{other.feature_size}/{other.image_size} px")
         rgb = None if self.rgb is None else torch.cat([self.rgb, other.rgb])
-        return FeatureTable(torch.cat([self.features, other.features]), rgb, self.feature_size, self.image_size)
+        hidden = None
+        if self.hidden is not None or other.hidden is not None:
+            hidden = torch.cat([t.hidden if t.hidden is not None
+                                else torch.zeros((len(t), *self.image_size), dtype=torch.bool, device=t.features.device)
+                                for t in (self, other)])
+        return FeatureTable(torch.cat([self.features, other.features]), rgb, self.feature_size, self.image_size,
+                            hidden)
 
 
 def _padded_rows(maps: torch.Tensor) -> torch.Tensor:
@@ -75,11 +84,15 @@ def _padded_rows(maps: torch.Tensor) -> torch.Tensor:
     return F.pad(maps, (1, 1, 1, 1)).permute(0, 2, 3, 1).reshape(-1, maps.shape[1]).contiguous()
 
 
-def feature_table(maps: torch.Tensor, rgb: torch.Tensor | None) -> FeatureTable:
-    """The :class:`FeatureTable` of sampling maps ``(N, C, Hf, Wf)`` and images ``(N, 3, H, W)``."""
+def feature_table(maps: torch.Tensor, rgb: torch.Tensor | None, hidden: torch.Tensor | None = None) -> FeatureTable:
+    """The :class:`FeatureTable` of sampling maps ``(N, C, Hf, Wf)``, images ``(N, 3, H, W)``
+    and their hidden pixels ``(N, H, W)`` (None: none)."""
+    size = ((int(rgb.shape[-2]), int(rgb.shape[-1])) if rgb is not None
+            else (2 * int(maps.shape[-2]), 2 * int(maps.shape[-1])))
+    if hidden is not None and tuple(hidden.shape) != (int(maps.shape[0]), *size):
+        raise ValueError(f"hidden pixels must be (N, H, W) = {(int(maps.shape[0]), *size)}, got {tuple(hidden.shape)}")
     return FeatureTable(_padded_rows(maps), None if rgb is None else _padded_rows(rgb),
-                        (int(maps.shape[-2]), int(maps.shape[-1])), (int(rgb.shape[-2]), int(rgb.shape[-1]))
-                        if rgb is not None else (2 * int(maps.shape[-2]), 2 * int(maps.shape[-1])))
+                        (int(maps.shape[-2]), int(maps.shape[-1])), size, hidden)
 
 
 @dataclass(frozen=True)
@@ -176,7 +189,7 @@ class Marcher(nn.Module):
 
     # ------------------------------------------------------------------- march
     def _evaluate(self, W, t, frames, intr, mask, index, ray_ids, features, rgb_table, image_size, feature_size,
-                  colours: bool = False):
+                  hidden=None, colours: bool = False):
         """Pooled feature ``(V, R, pooled)`` at ``t (V, R)``; with ``colours`` also the
         references' colour mean ‖ std ``(V, R, 6)``, and always the points' validity and
         reference-frame positions (for :meth:`UncertaintyNetwork.view_angles`)."""
@@ -192,6 +205,8 @@ class Marcher(nn.Module):
         gx, gy = u / w_img * 2.0 - 1.0, v / h_img * 2.0 - 1.0
         valid = (z > 1e-4) & (gx.abs() <= 1.0) & (gy.abs() <= 1.0) & mask[:, :, None]  # (V, K, R)
         block = index[:, :, None].expand(V, K, R)
+        if hidden is not None:
+            valid = valid & ~hidden_at(hidden, block, u, v)
         if self.dense:
             sel = None
             xq, dq, uq, vq, bq = x_ref, d_ref, u, v, block
@@ -301,8 +316,9 @@ class Marcher(nn.Module):
     def forward(self, origins: torch.Tensor, directions: torch.Tensor, rotation: torch.Tensor,
                 translation: torch.Tensor, intrinsics: torch.Tensor, mask: torch.Tensor, index: torch.Tensor,
                 features: torch.Tensor, rgb: torch.Tensor | None, image_size: tuple[int, int],
-                feature_size: tuple[int, int]):
-        """March the rays of :class:`MarchInputs` against a :class:`FeatureTable`'s rows.
+                feature_size: tuple[int, int], hidden: torch.Tensor | None = None):
+        """March the rays of :class:`MarchInputs` against a :class:`FeatureTable`'s rows
+        (``hidden``: its hidden pixels, or None).
 
         Returns:
             mu ``(V, R, 3)``, logvar ``(V, R, 3)`` (logit space) and the final distance
@@ -317,7 +333,7 @@ class Marcher(nn.Module):
         intr = intrinsics[:, :, None, :]
         ray_ids = (torch.arange(V, device=origins.device)[:, None, None] * R
                    + torch.arange(R, device=origins.device)[None, None, :]).expand(V, mask.shape[1], R)
-        args = (frames, intr, mask, index, ray_ids, features, rgb, image_size, feature_size)
+        args = (frames, intr, mask, index, ray_ids, features, rgb, image_size, feature_size, hidden)
         W = self._weights()
         t = torch.full((V, R), cfg.near, dtype=origins.dtype, device=origins.device)
         h = torch.zeros(V * R, cfg.lstm_hidden, dtype=origins.dtype, device=origins.device)
@@ -357,5 +373,7 @@ def march_references(model: UncertaintyNetwork, origins: torch.Tensor, direction
     image_size = refs.size()
     if table.image_size != image_size:
         table = FeatureTable(table.features, table.rgb, table.feature_size, image_size)
+    if refs.hidden is not None and tuple(refs.hidden.shape[-2:]) != image_size:
+        raise ValueError(f"hidden pixels are {tuple(refs.hidden.shape[-2:])}, the references' images {image_size}")
     return Marcher(model, steps)(origins, directions, refs.rotation, refs.translation, refs.intrinsics, refs.mask,
-                                 index, table.features, table.rgb, image_size, table.feature_size)
+                                 index, table.features, table.rgb, image_size, table.feature_size, refs.hidden)

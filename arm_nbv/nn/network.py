@@ -84,6 +84,9 @@ class References:
         mask: ``(V, K)`` bool, False for padding.
         index: ``(V, K)`` long, the map of each (view, reference) pair; None means pair
             ``v·K + k`` uses map ``v·K + k`` (training: every pair has its own image).
+        hidden: ``(N, H, W)`` bool per distinct reference image, True at the pixels that do
+            not show the scene (the arm); a point that projects onto one counts as unseen
+            by that reference, as a point outside its image does. None: every pixel shows it.
     """
 
     maps: torch.Tensor
@@ -93,6 +96,7 @@ class References:
     intrinsics: torch.Tensor
     mask: torch.Tensor
     index: torch.Tensor | None = None
+    hidden: torch.Tensor | None = None
     image_size: tuple[int, int] | None = None
     """``(H, W)`` of the images the intrinsics refer to (default: ``rgb``'s size)."""
     gather_limit: int = 4_000_000
@@ -170,6 +174,29 @@ def project_points(points_camera: torch.Tensor, intrinsics: torch.Tensor, image_
     grid = torch.stack([u / w * 2.0 - 1.0, v / h * 2.0 - 1.0], -1)
     valid = (z > 1e-4) & (grid.abs() <= 1.0).all(-1)
     return uv, grid, valid
+
+
+def hidden_at(hidden: torch.Tensor, block: torch.Tensor, u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """Whether pixel coordinates ``u, v`` (any shape; pixel ``i`` spans ``[i, i + 1)``) of
+    the images ``block`` (same shape, long) fall on a hidden pixel of ``hidden (N, H, W)``
+    bool. Coordinates outside the image are clamped to its border (such points are invalid
+    already)."""
+    _, H, W = hidden.shape
+    px = u.floor().clamp(0, W - 1).long()
+    py = v.floor().clamp(0, H - 1).long()
+    return hidden.reshape(-1)[(block * H + py) * W + px]
+
+
+def _visible(valid: torch.Tensor, grid: torch.Tensor, refs: "References") -> torch.Tensor:
+    """``valid (V, K, R)`` and not on a hidden pixel of its reference (``refs.hidden``)."""
+    if refs.hidden is None:
+        return valid
+    V, K, R = valid.shape
+    H, W = refs.hidden.shape[-2:]
+    index = refs.index if refs.index is not None else torch.arange(V * K, device=valid.device).reshape(V, K)
+    u = (grid[..., 0] + 1.0) * (0.5 * W)
+    v = (grid[..., 1] + 1.0) * (0.5 * H)
+    return valid & ~hidden_at(refs.hidden, index[:, :, None].expand(V, K, R), u, v)
 
 
 def _mlp(sizes: list[int]) -> nn.Sequential:
@@ -335,7 +362,7 @@ class UncertaintyNetwork(nn.Module):
         V, K, R, _ = o_ref.shape
         x_ref = o_ref + t[:, None] * d_ref  # (V, K, R, 3)
         _, grid, valid = project_points(x_ref, refs.intrinsics[:, :, None, :], refs.size())
-        valid = valid & refs.mask[:, :, None]
+        valid = _visible(valid & refs.mask[:, :, None], grid, refs)
         sampled = refs.sample(grid.clamp(-2.0, 2.0).reshape(V * K, R, 2))
         C = cfg.feat_hidden
         pe_dim = 3 * (1 + 2 * cfg.pe_frequencies)
@@ -369,8 +396,8 @@ class UncertaintyNetwork(nn.Module):
         the point (0 when it projects into none), and the fraction it projects into."""
         o_ref, d_ref, _ = frames
         x_ref = o_ref + t[:, None] * d_ref  # (V, K, R, 3); the reference camera is at the origin
-        _, _, valid = project_points(x_ref, refs.intrinsics[:, :, None, :], refs.size())
-        valid = valid & refs.mask[:, :, None]
+        _, grid, valid = project_points(x_ref, refs.intrinsics[:, :, None, :], refs.size())
+        valid = _visible(valid & refs.mask[:, :, None], grid, refs)
         return view_angle_features(x_ref, d_ref, valid, refs.mask)
 
     @staticmethod

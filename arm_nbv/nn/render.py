@@ -66,6 +66,8 @@ class EncodedReferences:
         scene_center: ``(3,)`` [m]; scene_radius [m].
         table: the sampling maps and images as the fast backends read them
             (:func:`arm_nbv.nn.march.feature_table`); built from ``features`` when None.
+        hidden: ``(N, H, W)`` bool at the resized images' size, the pixels that do not show
+            the scene (the arm), which no render samples; None when every pixel shows it.
     """
 
     features: torch.Tensor
@@ -77,6 +79,7 @@ class EncodedReferences:
     scene_center: np.ndarray
     scene_radius: float
     table: FeatureTable | None = None
+    hidden: torch.Tensor | None = None
 
     def __len__(self) -> int:
         return int(self.features.shape[0])
@@ -84,7 +87,7 @@ class EncodedReferences:
     def feature_table(self) -> FeatureTable:
         """:attr:`table`, built (once) from the maps when it was not given."""
         if self.table is None:
-            object.__setattr__(self, "table", feature_table(self.features, self.rgb))
+            object.__setattr__(self, "table", feature_table(self.features, self.rgb, self.hidden))
         return self.table
 
     def extended(self, other: "EncodedReferences") -> "EncodedReferences":
@@ -94,13 +97,19 @@ class EncodedReferences:
                              "same scene_center and scene_radius")
         if other.source_intrinsics != self.source_intrinsics:
             raise ValueError("references taken with different intrinsics cannot be joined")
+        hidden = None
+        if self.hidden is not None or other.hidden is not None:
+            size = tuple(self.rgb.shape[-2:])
+            hidden = torch.cat([e.hidden if e.hidden is not None
+                                else torch.zeros((len(e), *size), dtype=torch.bool, device=e.rgb.device)
+                                for e in (self, other)])
         return EncodedReferences(
             features=torch.cat([self.features, other.features]), rgb=torch.cat([self.rgb, other.rgb]),
             world_to_camera=torch.cat([self.world_to_camera, other.world_to_camera]),
             intrinsics=torch.cat([self.intrinsics, other.intrinsics]),
             camera_to_world=np.concatenate([self.camera_to_world, other.camera_to_world]),
             source_intrinsics=self.source_intrinsics, scene_center=self.scene_center,
-            scene_radius=self.scene_radius, table=self.feature_table().extended(other.feature_table()))
+            scene_radius=self.scene_radius, table=self.feature_table().extended(other.feature_table()), hidden=hidden)
 
 
 def estimate_scene(camera_to_world: np.ndarray) -> tuple[np.ndarray, float]:
@@ -190,9 +199,17 @@ class Renderer:
 
     @torch.inference_mode()
     def encode(self, images: np.ndarray, camera_to_world: np.ndarray, intrinsics: Intrinsics,
-               scene_center: Sequence[float] | None = None, scene_radius: float | None = None) -> EncodedReferences:
+               scene_center: Sequence[float] | None = None, scene_radius: float | None = None,
+               hidden: np.ndarray | None = None) -> EncodedReferences:
         """Encode reference ``images (N, H, W, 3)`` (float [0, 1] or uint8) taken at
-        ``camera_to_world (N, 4, 4)`` [m] with ``intrinsics`` (of the given images)."""
+        ``camera_to_world (N, 4, 4)`` [m] with ``intrinsics`` (of the given images).
+
+        ``hidden (N, H, W)`` bool marks the pixels that do not show the scene, such as the
+        arm in a wrist camera's image (the simulator's segmentation): no render samples
+        them, so a point seen there counts as unseen by that image, as a point outside it
+        does. An image's pixel at the network's input size is hidden where any of its
+        source pixels is. None (the default): every pixel shows the scene.
+        """
         intrinsics = as_intrinsics(intrinsics)
         poses = np.asarray(camera_to_world, dtype=float)
         images = np.asarray(images)
@@ -220,6 +237,15 @@ class Renderer:
         # image's features must not depend on which images were encoded with it (a collection
         # grown one image at a time, or encoded at once on resume, must render the same)
         feats = torch.cat([self.model.sampling_map(rgb[i : i + 1]) for i in range(len(rgb))])
+        hidden_t = None
+        if hidden is not None:
+            hidden = np.asarray(hidden)
+            if hidden.shape != (len(poses), intrinsics.height, intrinsics.width):
+                raise ValueError(f"hidden pixels must be (N, H, W) = {(len(poses), intrinsics.height, intrinsics.width)} "
+                                 f"bool, one mask per reference image, got shape {hidden.shape}")
+            small_hidden = np.stack([cv2.resize(m.astype(np.float32), (cfg.input_width, cfg.input_height),
+                                                interpolation=cv2.INTER_AREA) > 0 for m in hidden])
+            hidden_t = torch.from_numpy(small_hidden).to(self.device)
         k = intrinsics.scaled(cfg.input_width, cfg.input_height)
         w2c = invert_pose(normalise_poses(poses, center, radius))
         return EncodedReferences(
@@ -227,15 +253,17 @@ class Renderer:
             world_to_camera=torch.as_tensor(w2c, dtype=torch.float32, device=self.device),
             intrinsics=torch.tensor([[k.fx, k.fy, k.cx, k.cy]] * len(poses), dtype=torch.float32, device=self.device),
             camera_to_world=poses, source_intrinsics=intrinsics, scene_center=center, scene_radius=radius,
-            table=feature_table(feats, rgb) if not self.backend.uses_references else None,
+            table=feature_table(feats, rgb, hidden_t) if not self.backend.uses_references else None,
+            hidden=hidden_t,
         )
 
     def encode_more(self, encoded: EncodedReferences, images: np.ndarray,
-                    camera_to_world: np.ndarray) -> EncodedReferences:
-        """``encoded`` with ``images (n, H, W, 3)`` at ``camera_to_world (n, 4, 4)`` [m] added
-        (same camera and scene frame); only the new images are encoded."""
+                    camera_to_world: np.ndarray, hidden: np.ndarray | None = None) -> EncodedReferences:
+        """``encoded`` with ``images (n, H, W, 3)`` at ``camera_to_world (n, 4, 4)`` [m] (and
+        their ``hidden`` pixels, :meth:`encode`) added (same camera and scene frame); only
+        the new images are encoded."""
         more = self.encode(images, camera_to_world, encoded.source_intrinsics, encoded.scene_center,
-                           encoded.scene_radius)
+                           encoded.scene_radius, hidden)
         return encoded.extended(more)
 
     def _prepare_targets(self, encoded: "EncodedReferences", target_poses, resolution, intrinsics,
@@ -290,7 +318,7 @@ class Renderer:
             maps=encoded.features, rgb=encoded.rgb if self.config.use_reference_rgb else None,
             image_size=tuple(encoded.rgb.shape[-2:]), rotation=w2c[..., :3, :3].contiguous(), translation=w2c[..., :3, 3].contiguous(),
             intrinsics=encoded.intrinsics[t].reshape(V, K, 4), mask=torch.as_tensor(mask, device=self.device),
-            index=t.reshape(V, K),
+            index=t.reshape(V, K), hidden=encoded.hidden,
         )
 
     @torch.inference_mode()
@@ -408,6 +436,7 @@ class ReferenceCache:
         self.renderer = renderer
         self._encoded: EncodedReferences | None = None
         self._images: list[np.ndarray] = []
+        self._hidden: list[np.ndarray | None] = []
         self.encoded_images = 0
         """Images encoded so far (a new one or a re-encoded one counts each time)."""
 
@@ -415,29 +444,35 @@ class ReferenceCache:
         return 0 if self._encoded is None else len(self._encoded)
 
     def encoded(self, images, camera_to_world: np.ndarray, intrinsics: Intrinsics, scene_center,
-                scene_radius: float) -> EncodedReferences:
+                scene_radius: float, hidden=None) -> EncodedReferences:
         """The references ``images (N, H, W, 3)`` (an array or a list of ``(H, W, 3)``) at
-        ``camera_to_world (N, 4, 4)`` [m], encoded in the given scene frame."""
+        ``camera_to_world (N, 4, 4)`` [m], encoded in the given scene frame, with their
+        ``hidden`` pixels (``(N, H, W)`` bool or a list of ``(H, W)``; :meth:`Renderer.encode`)."""
         poses = np.asarray(camera_to_world, dtype=float)
         if scene_center is None or scene_radius is None:  # the frame of Renderer.encode, made explicit here
             c, r = estimate_scene(poses)
             scene_center = c if scene_center is None else scene_center
             scene_radius = r if scene_radius is None else scene_radius
-        n = self._known(images, poses, intrinsics, scene_center, scene_radius)
+        if hidden is not None and len(hidden) != len(poses):
+            raise ValueError(f"need one hidden mask per reference image, got {len(hidden)} for {len(poses)} images")
+        n = self._known(images, poses, intrinsics, scene_center, scene_radius, hidden)
         if n == len(poses):
             return self._encoded
         new = np.stack([np.asarray(im) for im in images[n:]])
+        new_hidden = None if hidden is None else np.stack([np.asarray(m, bool) for m in hidden[n:]])
+        masks = {} if new_hidden is None else {"hidden": new_hidden}  # a renderer without masks takes none
         if n == 0:
-            enc = self.renderer.encode(new, poses, intrinsics, scene_center, scene_radius)
-            self._images = []
+            enc = self.renderer.encode(new, poses, intrinsics, scene_center, scene_radius, **masks)
+            self._images, self._hidden = [], []
         else:
-            enc = self.renderer.encode_more(self._encoded, new, poses[n:])
+            enc = self.renderer.encode_more(self._encoded, new, poses[n:], **masks)
         self._images += [np.array(im, copy=True) for im in new]
+        self._hidden += [None] * len(new) if new_hidden is None else [m.copy() for m in new_hidden]
         self.encoded_images += len(new)
         self._encoded = enc
         return enc
 
-    def _known(self, images, poses, intrinsics, scene_center, scene_radius) -> int:
+    def _known(self, images, poses, intrinsics, scene_center, scene_radius, hidden=None) -> int:
         """How many leading images are encoded already (0 when the cache does not apply)."""
         enc = self._encoded
         if enc is None or len(enc) > len(poses) or enc.source_intrinsics != as_intrinsics(intrinsics):
@@ -449,6 +484,10 @@ class ReferenceCache:
         if not np.array_equal(enc.camera_to_world, poses[:n]):
             return 0
         if not all(np.array_equal(a, np.asarray(b)) for a, b in zip(self._images, images[:n])):
+            return 0
+        given = [None] * n if hidden is None else [np.asarray(m, bool) for m in hidden[:n]]
+        if not all((a is None and b is None) or (a is not None and b is not None and np.array_equal(a, b))
+                   for a, b in zip(self._hidden, given)):
             return 0
         return n
 
