@@ -278,3 +278,38 @@ def test_the_standard_protocol_holds_forty_held_out_pairs_at_budget_twenty():
     assert all(900 <= int(o.split(":")[1]) <= 949 for o in held_out)
     assert "max-view-distance" in p.planners and "max-view-distance-paper" in p.planners
     assert evaluation_points(p.budget, p.eval_every, start=p.eval_from)[-1] == 20
+
+
+def test_the_judge_can_leave_the_arm_out_of_the_references_and_the_missions_say_so():
+    from arm_nbv.evaluation.planner_comparison import draw_test_views, evaluate_collection
+    from arm_nbv.nn import Renderer, load_model
+    from arm_nbv.robot import Robot
+    from arm_nbv.scene import load_camera_config, load_scene
+    from arm_nbv.sim import World
+
+    robot, scene, camera = Robot("ur5"), load_scene("random:900"), load_camera_config()
+    test = capture_test_views(robot, scene, camera, seed=3, count=4, resolution=(16, 16))
+    chosen, _ = draw_test_views(robot, scene, seed=5, count=4)
+    with World(robot, scene, camera=camera, noise_std=0.0, seed=0) as world:
+        caps = []
+        for v in chosen:
+            world.set_configuration(v.q)
+            caps.append(world.capture())
+    images = np.stack([c.rgb for c in caps]).astype(np.float32)
+    poses = np.stack([c.camera_to_world for c in caps])
+    renderer = Renderer(load_model())
+
+    def judge(hidden=None):
+        return evaluate_collection(renderer, images, poses, camera.intrinsics, scene.hemisphere, test, [4], 3,
+                                   hidden=hidden)
+
+    plain = judge()
+    assert judge(np.zeros(images.shape[:3], bool)) == plain  # nothing hidden: the same judge
+    half = np.zeros(images.shape[:3], bool)
+    half[:, : images.shape[1] // 2] = True
+    assert not np.allclose(judge(half)["psnr"], plain["psnr"], atol=1e-3)  # the masks reach the renders
+
+    (a,) = mission_specs(["car"], ["ur5"], ["random"], [0], 4)
+    (b,) = mission_specs(["car"], ["ur5"], ["random"], [0], 4, references_without_arm=True)
+    assert "references_without_arm" not in a.settings_dict and b.settings_dict["references_without_arm"] is True
+    assert a.id != b.id  # results judged otherwise are never reused

@@ -142,6 +142,9 @@ def add_planner_arguments(parser: argparse.ArgumentParser) -> None:
                         "initial views)")
     parser.add_argument("--max-references", type=int, default=5, help="nearest collected images per test view "
                         "(default: 5)")
+    parser.add_argument("--references-without-arm", action="store_true",
+                        help="render the test views without the arm's pixels of the images they are rendered from "
+                             "(the simulator's segmentation); default: every pixel, the arm's too")
     parser.add_argument("--candidates", type=int, default=None, help="reachable candidates per planning step "
                         "(default: the planner presets', 50)")
     parser.add_argument("--model", default=None, help="renderer checkpoint for planning and evaluation "
@@ -202,7 +205,7 @@ def planners(args: argparse.Namespace) -> int:
                              protocol.test_views, tuple(protocol.resolution), protocol.eval_every, args.max_references,
                              args.model, args.candidates, offline_field=args.offline_field,
                              field_iterations=args.field_iterations, field_seeds=args.field_seeds,
-                             eval_from=protocol.eval_from)
+                             eval_from=protocol.eval_from, references_without_arm=args.references_without_arm)
     out = Path(args.out)
     task = pc.PlannerMission(str(out / "runs") if args.keep_runs and args.ray is None else None)
     executor = make_executor(args.ray, args.processes)
@@ -224,7 +227,8 @@ def planners(args: argparse.Namespace) -> int:
     settings = {"protocol": args.protocol or "none", "objects": len(objects), "robots": ",".join(robots),
                 "seeds": protocol.seeds, "budget": protocol.budget, "test views": protocol.test_views,
                 "render resolution": f"{protocol.resolution[0]}x{protocol.resolution[1]} px",
-                "references": f"<= {args.max_references} nearest",
+                "references": f"<= {args.max_references} nearest"
+                              + (", the arm's pixels left out" if args.references_without_arm else ""),
                 "evaluated": f"every {protocol.eval_every} views from {protocol.eval_from}",
                 "reference planner": reference, "model": args.model or "shipped default"}
     paths = pc.write_outputs(comp, out, settings, reference)

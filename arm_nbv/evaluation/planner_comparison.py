@@ -232,9 +232,11 @@ def evaluation_points(budget: int, every: int, initial: int = 2, start: int | No
 
 def evaluate_collection(renderer, images: np.ndarray, camera_to_world: np.ndarray, intrinsics, hemisphere,
                         test: TestViews, points: Sequence[int], max_references: int = 5,
-                        seed: int = 0) -> dict[str, list]:
+                        seed: int = 0, hidden: np.ndarray | None = None) -> dict[str, list]:
     """PSNR and SSIM of every test view rendered from the first ``n`` collected images,
-    for each ``n`` in ``points`` (the ``max_references`` nearest of them by direction).
+    for each ``n`` in ``points`` (the ``max_references`` nearest of them by direction);
+    ``hidden (N, H, W)`` bool: the collected images' pixels the renderer leaves out (the
+    arm; :meth:`arm_nbv.nn.Renderer.encode`).
 
     Returns ``{"n_views": [...], "psnr": [[T values] per n], "ssim": [...]}``.
     """
@@ -243,7 +245,7 @@ def evaluate_collection(renderer, images: np.ndarray, camera_to_world: np.ndarra
 
     h, w = test.rgb.shape[1:3]
     encoded = renderer.encode(images, camera_to_world, intrinsics, scene_center=hemisphere.center,
-                              scene_radius=hemisphere.radius)
+                              scene_radius=hemisphere.radius, hidden=hidden)
     center = np.asarray(hemisphere.center, float)
     out = {"n_views": [], "psnr": [], "ssim": []}
     for n in points:
@@ -334,8 +336,11 @@ class PlannerMission:
         t2 = time.perf_counter()
         renderer = Renderer(load_model(s.get("model")), device="cpu")
         with torch.inference_mode():
+            hidden = None
+            if s.get("references_without_arm"):
+                hidden = np.stack([np.zeros(images.shape[1:3], bool) if a is None else a for a in arm])
             metrics = evaluate_collection(renderer, images, poses, intrinsics, scene.hemisphere, test, points,
-                                          int(s["max_references"]), seed=spec.seed)
+                                          int(s["max_references"]), seed=spec.seed, hidden=hidden)
         t_eval = time.perf_counter() - t2
         extra, t3 = {}, time.perf_counter()
         if s.get("offline_field"):
@@ -368,7 +373,8 @@ def mission_specs(objects: Sequence[str], robots: Sequence[str], planners: Seque
                   budget: int, test_views: int = 100, resolution: tuple[int, int] = (32, 32), eval_every: int = 2,
                   max_references: int = 5, model: str | None = None, candidates: int | None = None,
                   offline_field: bool = False, eval_from: int | None = None,
-                  field_iterations: int | None = None, field_seeds: int | None = None) -> list[MissionSpec]:
+                  field_iterations: int | None = None, field_seeds: int | None = None,
+                  references_without_arm: bool = False) -> list[MissionSpec]:
     """Every (object, robot, planner, seed) of a comparison; the evaluation settings, the
     model (by content) and the planner preset (by its resolved settings,
     :func:`planner_digest`) are part of each mission's id, so an edited preset is run again."""
@@ -396,6 +402,8 @@ def mission_specs(objects: Sequence[str], robots: Sequence[str], planners: Seque
             settings["offline_field"]["iterations"] = int(field_iterations)
     if eval_from is not None and int(eval_from) != 2:
         settings["eval_from"] = int(eval_from)
+    if references_without_arm:
+        settings["references_without_arm"] = True
     presets = {p: planner_digest(p) for p in planners}
     return [MissionSpec(o, r, p, int(seed), int(budget), {**settings, "planner_sha": presets[p]})
             for o in objects for r in robots for p in planners for seed in seeds]
