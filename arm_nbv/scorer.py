@@ -40,7 +40,7 @@ import numpy as np
 
 from .camera import Intrinsics
 from .errors import ArmNbvError, InputError
-from .validation import check_obstacles, check_scene, check_score_inputs
+from .validation import check_hidden, check_obstacles, check_scene, check_score_inputs
 
 if TYPE_CHECKING:
     from .nn.config import ModelConfig
@@ -366,6 +366,7 @@ class ReachableViewScorer:
         self._references = ReferenceCache(renderer)
         self._added_images: list[np.ndarray] = []
         self._added_poses: list[np.ndarray] = []
+        self._added_hidden: list[np.ndarray] = []
         self._added_intrinsics: Intrinsics | None = None
 
     @classmethod
@@ -376,7 +377,7 @@ class ReachableViewScorer:
 
     def score(self, images: np.ndarray, camera_to_world_poses: np.ndarray, candidate_poses: np.ndarray,
               q_now: np.ndarray, intrinsics: Intrinsics | np.ndarray | None = None, return_uncertainty: bool = False,
-              rng: np.random.Generator | None = None) -> ScoreResult:
+              rng: np.random.Generator | None = None, hidden: np.ndarray | None = None) -> ScoreResult:
         """Score ``candidate_poses (M, 4, 4)`` given the images taken so far.
 
         Args:
@@ -389,6 +390,9 @@ class ReachableViewScorer:
                 constructor's when None.
             return_uncertainty: Also render each reachable candidate's ``(h, w)`` map.
             rng: Seeds the IK's random restarts (default: seed 0, so a call repeats).
+            hidden: ``(N, H, W)`` bool, the pixels of ``images`` that do not show the scene
+                (your arm, from a segmentation or your own projection of it): the network
+                reads none of them (:meth:`arm_nbv.nn.Renderer.encode`). None reads every pixel.
 
         Images seen by an earlier call (the same leading images and poses) keep their
         features: a caller that passes its growing collection each time pays only for the
@@ -396,14 +400,16 @@ class ReachableViewScorer:
         """
         images, poses, cands, q_now, intrinsics = self._check_inputs(images, camera_to_world_poses, candidate_poses,
                                                                      q_now, intrinsics)
-        return self._score(images, poses, intrinsics, cands, q_now, return_uncertainty, rng)
+        return self._score(images, poses, intrinsics, cands, q_now, return_uncertainty, rng,
+                           check_hidden(hidden, images))
 
     def add_image(self, image: np.ndarray, camera_to_world: np.ndarray,
-                  intrinsics: Intrinsics | np.ndarray | None = None) -> None:
+                  intrinsics: Intrinsics | np.ndarray | None = None, hidden: np.ndarray | None = None) -> None:
         """Add one image ``(H, W, 3)`` (float in [0, 1] or uint8) taken at ``camera_to_world
         (4, 4)`` [m] to the scorer's own collection, which :meth:`score_next` scores against.
         Its features are computed once, at the next :meth:`score_next`; every image must have
-        the same camera (``intrinsics``, or the constructor's)."""
+        the same camera (``intrinsics``, or the constructor's). ``hidden (H, W)`` bool marks
+        its pixels that do not show the scene (the arm), which the network never reads."""
         image = np.asarray(image)
         if image.ndim != 3:
             raise ScorerInputError("image", f"expected one (H, W, 3) RGB image, got shape {image.shape}")
@@ -419,13 +425,15 @@ class ReachableViewScorer:
                                    or images.dtype != self._added_images[0].dtype):
             raise ScorerInputError("intrinsics", "every added image needs the camera and dtype of the first one "
                                    f"({self._added_intrinsics}); call clear_images() to start a new collection")
+        mask = check_hidden(None if hidden is None else np.asarray(hidden)[None], images)
         self._added_images.append(images[0])
         self._added_poses.append(poses[0])
+        self._added_hidden.append(np.zeros(images.shape[1:3], bool) if mask is None else mask[0])
         self._added_intrinsics = intrinsics
 
     def clear_images(self) -> None:
         """Forget the images of :meth:`add_image` (and their features)."""
-        self._added_images, self._added_poses, self._added_intrinsics = [], [], None
+        self._added_images, self._added_poses, self._added_hidden, self._added_intrinsics = [], [], [], None
 
     @property
     def n_images(self) -> int:
@@ -441,13 +449,14 @@ class ReachableViewScorer:
         images, poses = np.stack(self._added_images), np.stack(self._added_poses)
         _, _, cands, q_now, intrinsics = self._check_inputs(images[:1], poses[:1], candidate_poses, q_now,
                                                             self._added_intrinsics)
-        return self._score(images, poses, intrinsics, cands, q_now, return_uncertainty, rng)
+        return self._score(images, poses, intrinsics, cands, q_now, return_uncertainty, rng,
+                           np.stack(self._added_hidden))
 
     def _check_inputs(self, images, poses, cands, q_now, intrinsics):
         return check_score_inputs(self.robot, self.scene_center, images, poses, cands, q_now,
                                   self.intrinsics if intrinsics is None else intrinsics)
 
-    def _score(self, images, poses, intrinsics, cands, q_now, return_uncertainty, rng) -> ScoreResult:
+    def _score(self, images, poses, intrinsics, cands, q_now, return_uncertainty, rng, hidden=None) -> ScoreResult:
         from . import reach  # pinocchio, as Robot above
 
         rng = np.random.default_rng(0) if rng is None else rng
@@ -456,7 +465,7 @@ class ReachableViewScorer:
         reach_s = time.perf_counter() - t0
         reachable = [r for r in verdicts if r.reachable]
         t0 = time.perf_counter()
-        encoded = self._references.encoded(images, poses, intrinsics, self.scene_center, self.scene_radius) \
+        encoded = self._references.encoded(images, poses, intrinsics, self.scene_center, self.scene_radius, hidden) \
             if reachable else None
         encode_s = time.perf_counter() - t0
         ranking = rank_by_utility(

@@ -354,6 +354,23 @@ def check_score_inputs(robot, scene_center, images, camera_to_world_poses, candi
     return images, poses, cands, q_now, intrinsics
 
 
+def check_hidden(hidden, images: np.ndarray) -> np.ndarray | None:
+    """``hidden``, the pixels of ``images (N, H, W, 3)`` that do not show the scene (the
+    arm), as ``(N, H, W)`` bool; None stays None."""
+    if hidden is None:
+        return None
+    m = np.asarray(hidden)
+    if m.shape != images.shape[:3]:
+        raise InputError("hidden", f"one (H, W) mask per image, {images.shape[:3]} for these images, got shape "
+                         f"{m.shape}")
+    if m.dtype != bool:
+        if not np.issubdtype(m.dtype, np.number) or not np.isin(m, (0, 1)).all():
+            raise InputError("hidden", f"a bool mask (True where a pixel shows the arm), got {m.dtype} values "
+                             "other than 0 and 1")
+        m = m.astype(bool)
+    return m
+
+
 def check_scene(robot, scene_center, scene_radius) -> None:
     """``scene_center`` [m] within a plausible distance of ``robot``'s base and
     ``scene_radius`` [m] within its reach (millimetres are caught here)."""

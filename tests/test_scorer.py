@@ -402,3 +402,40 @@ def test_add_image_rejects_a_wrong_shape(setup):
     with pytest.raises(ScorerInputError, match="no image added"):
         ReachableViewScorer(setup["robot"], renderer=setup["renderer"]).score_next(setup["candidates"],
                                                                                    setup["q_now"])
+
+
+def test_hidden_pixels_change_the_utilities_and_add_image_scores_as_score_does(setup):
+    """The arm's pixels of your images (``hidden``) are left out; masks that hide nothing
+    change nothing, and the one-image-at-a-time form scores as the batch form."""
+    s = setup
+    kw = dict(obstacles=s["scene"].obstacles, scene_center=s["hemi"].center, scene_radius=s["hemi"].radius,
+              max_references=2, resolution=RES, rays_per_view=RAYS, intrinsics=s["intr"])
+    hidden = np.zeros(s["images"].shape[:3], bool)
+    hidden[:, 16:48, 8:40] = True  # an arm-sized patch in every image
+
+    def utilities(result):
+        return np.array([v.utility for v in result.views if v.reachable])
+
+    plain = ReachableViewScorer(s["robot"], renderer=s["renderer"], **kw).score(s["images"], s["poses"],
+                                                                               s["candidates"], s["q_now"])
+    empty = ReachableViewScorer(s["robot"], renderer=s["renderer"], **kw).score(
+        s["images"], s["poses"], s["candidates"], s["q_now"], hidden=np.zeros_like(hidden))
+    masked = ReachableViewScorer(s["robot"], renderer=s["renderer"], **kw).score(
+        s["images"], s["poses"], s["candidates"], s["q_now"], hidden=hidden)
+    np.testing.assert_array_equal(utilities(empty), utilities(plain))
+    assert np.abs(utilities(masked) - utilities(plain)).max() > 1e-3
+    one_by_one = ReachableViewScorer(s["robot"], renderer=s["renderer"], **kw)
+    for img, pose, m in zip(s["images"], s["poses"], hidden):
+        one_by_one.add_image(img, pose, hidden=m)
+    np.testing.assert_allclose(utilities(one_by_one.score_next(s["candidates"], s["q_now"])), utilities(masked),
+                               rtol=1e-5, atol=1e-7)
+
+
+def test_a_hidden_mask_of_the_wrong_shape_or_kind_says_what_to_pass(setup):
+    s = setup
+    with pytest.raises(ScorerInputError, match=r"one \(H, W\) mask per image"):
+        s["scorer"].score(s["images"], s["poses"], s["candidates"], s["q_now"], s["intr"],
+                          hidden=np.zeros((3, 32, 32), bool))
+    with pytest.raises(ScorerInputError, match="a bool mask"):
+        s["scorer"].score(s["images"], s["poses"], s["candidates"], s["q_now"], s["intr"],
+                          hidden=np.full(s["images"].shape[:3], 0.5))

@@ -245,7 +245,8 @@ class Renderer:
                                  f"bool, one mask per reference image, got shape {hidden.shape}")
             small_hidden = np.stack([cv2.resize(m.astype(np.float32), (cfg.input_width, cfg.input_height),
                                                 interpolation=cv2.INTER_AREA) > 0 for m in hidden])
-            hidden_t = torch.from_numpy(small_hidden).to(self.device)
+            if small_hidden.any():  # else as without masks (every backend takes that)
+                hidden_t = torch.from_numpy(small_hidden).to(self.device)
         k = intrinsics.scaled(cfg.input_width, cfg.input_height)
         w2c = invert_pose(normalise_poses(poses, center, radius))
         return EncodedReferences(
