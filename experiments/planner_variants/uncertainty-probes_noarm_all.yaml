@@ -1,0 +1,20 @@
+# uncertainty-probes whose network reads no pixel of the arm in the images taken
+# (references_without_arm), with every candidate (no arm bound).
+strategy: uncertainty-probes
+references_without_arm: true
+initial_views: 2
+budget: 20
+candidates: 50
+min_angle_deg: 0.0
+max_angle_deg: 60.0
+max_references: 5         # nearest collected images per probe view (N)
+resolution: [60, 60]      # (height, width) [px] of the probes' uncertainty rendering
+rays_per_view: 64         # rays averaged per probe view
+steps: null
+max_samples: 250
+max_arm_image_fraction: null
+motion_attempts: 5
+save_uncertainty: true
+map_resolution: [30, 30]
+fusion:
+  probes: 48              # probe views over the hemisphere's band
