@@ -13,6 +13,8 @@ the largest gain is taken. Choosing by ground truth makes this a ceiling, not a 
 what a perfect predictor of the rendering gain would give among the screened candidates.
 With ``--on-test-views`` the gain is scored on the evaluation's test views themselves: the
 ceiling of any greedy choice among the screened candidates on the very metric reported.
+With ``--references-without-arm`` the arm's pixels of the references are left out of the
+oracle's renders and of the evaluation alike (``eval planners --references-without-arm``).
 
 The missions are evaluated as ``arm-nbv eval planners`` evaluates them (the same test
 views, points and metrics), and their result files go to ``OUT/results/`` in the same
@@ -57,8 +59,11 @@ class GainOracle:
     needs: frozenset[str] = frozenset()
 
     def __init__(self, mission, oracle_views: int, screen: int, resolution: tuple[int, int], log: list,
-                 on_test_views: bool = False, by_elevation: bool = False):
+                 on_test_views: bool = False, by_elevation: bool = False, without_arm: bool = False):
         self.m = mission
+        self.without_arm = without_arm
+        if without_arm:  # the network reads no arm pixel of the images taken, nor of a candidate's
+            mission.collection.use_hidden = True
         self.screen = screen
         self.by_elevation = by_elevation
         self.resolution = resolution
@@ -112,7 +117,8 @@ class GainOracle:
             for i in screened:
                 cap = self._capture(candidates[i].q)
                 more = encoded.extended(self.renderer.encode(cap.rgb[None], cap.camera_to_world[None],
-                                                             collection.intrinsics, self.center, self.radius))
+                                                             collection.intrinsics, self.center, self.radius,
+                                                             cap.arm_mask[None] if self.without_arm else None))
                 idx = nearest_references(np.concatenate([taken, cap.camera_to_world[None]]), self.poses, self.center, 5)
                 changed = np.array([set(a) != set(b) for a, b in zip(idx, base_idx)])
                 delta = np.zeros(len(self.poses))
@@ -188,6 +194,9 @@ def main():
     ap.add_argument("--on-test-views", action="store_true",
                     help="score the gain on the evaluation's own test views (--oracle-views and --oracle-resolution "
                          "then must be --test-views and --resolution): the ceiling of a greedy choice on the metric")
+    ap.add_argument("--references-without-arm", action="store_true",
+                    help="leave the arm's pixels of the references out, in the oracle's renders and in the evaluation "
+                         "(as `eval planners --references-without-arm`)")
     ap.add_argument("--out", required=True)
     ap.add_argument("--pair-with", type=Path,
                     help="an `arm-nbv eval planners` output with the same settings: print the oracle paired against its "
@@ -206,12 +215,13 @@ def main():
         original_init(self, config, *args, **kwargs)
         if config.planner.name == PRESET.stem:
             self.planner = GainOracle(self, a.oracle_views, a.screen, tuple(a.oracle_resolution), log,
-                                      a.on_test_views, a.screen_elevation)
+                                      a.on_test_views, a.screen_elevation, a.references_without_arm)
             oracles.append(self.planner)
 
     mission_module.Mission.__init__ = init
     specs = mission_specs(a.objects, ["ur5"], [str(PRESET)], a.seeds, a.budget, test_views=a.test_views,
-                          resolution=tuple(a.resolution), eval_every=a.eval_every, eval_from=a.eval_from)
+                          resolution=tuple(a.resolution), eval_every=a.eval_every, eval_from=a.eval_from,
+                          references_without_arm=a.references_without_arm)
     for spec in specs:
         path = out / "results" / f"{spec.id}.json"
         if path.exists():

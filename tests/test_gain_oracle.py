@@ -62,12 +62,16 @@ def test_the_command_prints_the_rules_then_the_weights(tmp_path, capsys, monkeyp
 
 
 @pytest.mark.slow
-def test_the_oracle_takes_the_candidate_whose_image_raises_the_test_views_most(tmp_path, monkeypatch):
+@pytest.mark.parametrize("without_arm", [False, True])
+def test_the_oracle_takes_the_candidate_whose_image_raises_the_test_views_most(tmp_path, monkeypatch, without_arm):
+    """Also when the arm is left out of the references: the oracle's renders and the
+    evaluation's must leave it out alike for its gain to be the measured one."""
     oracle = _module("gain_oracle")
     out = tmp_path / "oracle"
     monkeypatch.setattr("sys.argv", ["gain_oracle.py", "--objects", "random:950", "--budget", "4", "--test-views", "6",
                                      "--resolution", "12", "12", "--eval-every", "1", "--eval-from", "2",
-                                     "--screen", "2", "--on-test-views", "--out", str(out)])
+                                     "--screen", "2", "--on-test-views", "--out", str(out)]
+                        + (["--references-without-arm"] if without_arm else []))
     oracle.main()
     steps = [json.loads(line) for line in (out / "candidates.jsonl").read_text().splitlines()]
     assert [s["n_views"] for s in steps] == [2, 3]
@@ -75,6 +79,7 @@ def test_the_oracle_takes_the_candidate_whose_image_raises_the_test_views_most(t
         gains = [c["gain_db"] for c in s["candidates"]]
         assert 2 <= len(gains) <= 4 and s["mvd_choice_in_screen"]
     (result,) = [json.loads(p.read_text()) for p in (out / "results").glob("*.json")]
+    assert result["spec"]["settings"].get("references_without_arm", False) is without_arm
     psnr = [float(np.mean(v)) for v in result["result"]["psnr"]]
     assert result["result"]["n_views"] == [2, 3, 4]
     # on the test views themselves, the step's best gain is what the evaluation measured
