@@ -47,7 +47,7 @@ from .motion import load_motion_settings
 from .planners import (Collection, PlannerConfig, RandomPlanner, Ranking, load_planner_config, make_planner,
                        planner_needs, reachable_probe_poses, strategy_needs)
 from .plots import write_gif, write_summary
-from .recorder import RunRecorder, quantize, read_image
+from .recorder import RunRecorder, quantize, read_arm_pixels, read_image
 from .records import (Candidate, Choice, Execution, Motion, MotionAttempt, StepRecord, Timings, TrajectoryCheck,
                       finite_or_none, matrix, vector)
 from .robot import Robot
@@ -319,6 +319,8 @@ class Mission:
             _check_device(device)
 
             self.renderer = Renderer(load_model(config.model, device=device), device=device, backend=backend)
+            if config.planner.references_without_arm:
+                self.renderer.backend.check_masks()  # before anything is written
         self._occlusion = None  # ArmOcclusion: the arm's share of a candidate view, built when a key asks for it
         p = config.planner
         if (p.strategy == "uncertainty" and p.utility_without_arm) or p.max_arm_fraction is not None \
@@ -401,8 +403,6 @@ class Mission:
                                         f"{len(s.q_final)} joints, {self.robot.config.name} has {self.robot.nq}")
             hidden = None
             if self.collection.use_hidden and s.mask:
-                from .field.runs import read_arm_pixels
-
                 hidden = read_arm_pixels(self.run_dir / s.mask)
             self.collection.add(image, np.asarray(s.camera_to_world, float), hidden)
         if steps:

@@ -207,10 +207,11 @@ class PlannerConfig:
     """``uncertainty``: leave the rays the arm would cover (by FK and projection) out of
     each candidate's utility; false averages over every ray, the arm's too."""
     references_without_arm: bool = False
-    """The network reads no pixel of the arm in the images taken (the simulator's
-    segmentation of each capture): a point seen there counts as unseen by that image, as a
-    point outside it does (:meth:`arm_nbv.nn.Renderer.encode`'s ``hidden``). false reads
-    every pixel as the scene, the arm's too."""
+    """The network pools no point that projects onto the arm in an image taken (the
+    simulator's segmentation of each capture): such a point counts as unseen by that image,
+    as a point outside it does (:meth:`arm_nbv.nn.Renderer.encode`'s ``hidden``; the
+    encoder's features beside the arm still see it). false takes every pixel for the
+    scene, the arm's too."""
     save_uncertainty: bool = True
     """Render and save the uncertainty map of each chosen view (the ``uncertainty`` strategy
     has it anyway; the others pay one extra rendering per step)."""

@@ -43,7 +43,7 @@ from .records import StepRecord, read_step
 log = logging.getLogger(__name__)
 
 __all__ = ["RunRecorder", "atomic_write_bytes", "atomic_write_text", "image_to_uint8", "quantize", "read_image", "read_depth",
-           "read_mask", "step_line", "MASK_ARM", "MASK_REST", "MASK_OBJECT"]
+           "read_mask", "read_arm_pixels", "step_line", "MASK_ARM", "MASK_REST", "MASK_OBJECT"]
 
 STEPS = "steps.jsonl"
 MASK_ARM, MASK_REST, MASK_OBJECT = 0, 128, 255
@@ -135,6 +135,12 @@ def read_mask(path: str | os.PathLike) -> np.ndarray:
     if a is None:
         raise ArmNbvError(f"{path}: not a readable mask image")
     return a
+
+
+def read_arm_pixels(path: str | os.PathLike) -> np.ndarray:
+    """``(H, W)`` bool: the arm's pixels (:data:`MASK_ARM`) of a mask PNG written here."""
+    a = read_mask(path)
+    return (a[..., 0] if a.ndim == 3 else a) == MASK_ARM
 
 
 def side_by_side(*images: np.ndarray) -> np.ndarray:

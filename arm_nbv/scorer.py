@@ -74,12 +74,15 @@ class UtilityRenderer(Protocol):
         ...
 
     def encode(self, images: np.ndarray, camera_to_world: np.ndarray, intrinsics: Intrinsics,
-               scene_center: Sequence[float] | None = None, scene_radius: float | None = None) -> EncodedReferences:
-        """Reference ``images (N, H, W, 3)`` at ``camera_to_world (N, 4, 4)`` [m], encoded."""
+               scene_center: Sequence[float] | None = None, scene_radius: float | None = None,
+               hidden: np.ndarray | None = None) -> EncodedReferences:
+        """Reference ``images (N, H, W, 3)`` at ``camera_to_world (N, 4, 4)`` [m], encoded;
+        ``hidden (N, H, W)`` bool, their arm pixels (asked for only when the caller has
+        masks: a renderer that takes none may leave the parameter out)."""
         ...
 
     def encode_more(self, encoded: EncodedReferences, images: np.ndarray,
-                    camera_to_world: np.ndarray) -> EncodedReferences:
+                    camera_to_world: np.ndarray, hidden: np.ndarray | None = None) -> EncodedReferences:
         """``encoded`` with more images of the same camera and scene frame; only those are encoded."""
         ...
 
@@ -392,7 +395,8 @@ class ReachableViewScorer:
             rng: Seeds the IK's random restarts (default: seed 0, so a call repeats).
             hidden: ``(N, H, W)`` bool, the pixels of ``images`` that do not show the scene
                 (your arm, from a segmentation or your own projection of it): the network
-                reads none of them (:meth:`arm_nbv.nn.Renderer.encode`). None reads every pixel.
+                pools no point that projects onto them (:meth:`arm_nbv.nn.Renderer.encode`).
+                None takes every pixel for the scene.
 
         Images seen by an earlier call (the same leading images and poses) keep their
         features: a caller that passes its growing collection each time pays only for the
@@ -409,7 +413,7 @@ class ReachableViewScorer:
         (4, 4)`` [m] to the scorer's own collection, which :meth:`score_next` scores against.
         Its features are computed once, at the next :meth:`score_next`; every image must have
         the same camera (``intrinsics``, or the constructor's). ``hidden (H, W)`` bool marks
-        its pixels that do not show the scene (the arm), which the network never reads."""
+        its pixels that do not show the scene (the arm), onto which no pooled point projects."""
         image = np.asarray(image)
         if image.ndim != 3:
             raise ScorerInputError("image", f"expected one (H, W, 3) RGB image, got shape {image.shape}")
@@ -428,7 +432,7 @@ class ReachableViewScorer:
         mask = check_hidden(None if hidden is None else np.asarray(hidden)[None], images)
         self._added_images.append(images[0])
         self._added_poses.append(poses[0])
-        self._added_hidden.append(np.zeros(images.shape[1:3], bool) if mask is None else mask[0])
+        self._added_hidden.append(None if mask is None else mask[0])
         self._added_intrinsics = intrinsics
 
     def clear_images(self) -> None:
@@ -449,8 +453,10 @@ class ReachableViewScorer:
         images, poses = np.stack(self._added_images), np.stack(self._added_poses)
         _, _, cands, q_now, intrinsics = self._check_inputs(images[:1], poses[:1], candidate_poses, q_now,
                                                             self._added_intrinsics)
-        return self._score(images, poses, intrinsics, cands, q_now, return_uncertainty, rng,
-                           np.stack(self._added_hidden))
+        hidden = None  # no masks given: a renderer without masks serves (UtilityRenderer)
+        if any(m is not None for m in self._added_hidden):
+            hidden = np.stack([np.zeros(images.shape[1:3], bool) if m is None else m for m in self._added_hidden])
+        return self._score(images, poses, intrinsics, cands, q_now, return_uncertainty, rng, hidden)
 
     def _check_inputs(self, images, poses, cands, q_now, intrinsics):
         return check_score_inputs(self.robot, self.scene_center, images, poses, cands, q_now,

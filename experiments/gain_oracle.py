@@ -62,7 +62,7 @@ class GainOracle:
                  on_test_views: bool = False, by_elevation: bool = False, without_arm: bool = False):
         self.m = mission
         self.without_arm = without_arm
-        if without_arm:  # the network reads no arm pixel of the images taken, nor of a candidate's
+        if without_arm:  # the arm left out of the images taken and of each candidate's
             mission.collection.use_hidden = True
         self.screen = screen
         self.by_elevation = by_elevation

@@ -84,6 +84,8 @@ def test_the_oracle_takes_the_candidate_whose_image_raises_the_test_views_most(t
     assert result["result"]["n_views"] == [2, 3, 4]
     # on the test views themselves, the step's best gain is what the evaluation measured
     # from 2 to 3 views (the capture noise of the mission's image aside)
+    # the oracle renders the test views as the evaluation does (with the arm left out alike)
+    assert steps[0]["base_psnr"] == pytest.approx(float(np.nanmean(result["result"]["psnr"][0])), abs=1e-3)
     best = max(c["gain_db"] for c in steps[0]["candidates"])
     assert psnr[1] - psnr[0] == pytest.approx(best, abs=0.25)
 

@@ -98,3 +98,70 @@ def test_a_backend_that_cannot_take_masks_says_which_can(name):
     enc = r.encode(_images(2, 32, 0), _poses(2, 0), INTR, CENTER, 0.4, hidden=np.ones((2, 32, 32), bool))
     with pytest.raises(ArmNbvError, match="use backend 'torch' or 'eager'"):
         r.render(enc, _poses(2, 1), (4, 4))
+
+
+def test_a_pixel_is_hidden_exactly_where_its_square_is():
+    """Pixel ``i`` spans ``[i, i + 1)`` (grid_sample's align_corners=False); the border clamps."""
+    from arm_nbv.nn.network import hidden_at
+
+    hidden = torch.zeros(2, 4, 5, dtype=torch.bool)
+    hidden[1, 2, 3] = True
+    u = torch.tensor([3.0, 3.999, 2.999, 4.0, 3.5, 3.5, 9.0])
+    v = torch.tensor([2.0, 2.999, 2.5, 2.5, 1.999, 3.0, 2.5])
+    got = hidden_at(hidden, torch.ones(7, dtype=torch.long), u, v)
+    assert got.tolist() == [True, True, False, False, False, False, False]
+    assert not hidden_at(hidden, torch.zeros(1, dtype=torch.long), torch.tensor([3.5]), torch.tensor([2.5])).any()
+
+
+@pytest.mark.parametrize("backend", ["eager", "torch"])
+def test_a_mask_on_a_reference_no_target_uses_runs_the_masked_march_and_changes_nothing(backend):
+    """Not the all-clear short-cut: a real mask, on the one reference the targets do not read."""
+    model, images, poses, targets = _model(), _images(4, 32, 8), _poses(4, 8), _poses(5, 9)
+    hidden = np.zeros((4, 32, 32), bool)
+    hidden[3, 4:28, 4:28] = True
+    plain = _render(model, backend, images, poses, targets, refs=[[0, 1, 2]])
+    masked = _render(model, backend, images, poses, targets, hidden=hidden, refs=[[0, 1, 2]])
+    assert np.array_equal(plain.rgb, masked.rgb) and np.array_equal(plain.uncertainty, masked.uncertainty)
+
+
+def test_the_input_size_pixel_is_hidden_where_any_of_its_source_pixels_is():
+    r = Renderer(_model(), backend="torch")  # input 16 × 16 from 32 × 32 images: 2 × 2 blocks
+    hidden = np.zeros((2, 32, 32), bool)
+    hidden[0, 7, 11] = True
+    enc = r.encode(_images(2, 32, 0), _poses(2, 0), INTR, CENTER, 0.4, hidden=hidden)
+    assert enc.hidden.shape == (2, 16, 16)
+    assert torch.nonzero(enc.hidden).tolist() == [[0, 3, 5]]
+
+
+def test_the_cache_joins_unmasked_then_masked_images_as_one_encoding(tmp_path):
+    model, images, poses = _model(), _images(4, 32, 10), _poses(4, 10)
+    hidden = np.zeros((4, 32, 32), bool)
+    hidden[3, 10:30] = True
+    for backend in ("eager", "torch"):
+        r = Renderer(model, backend=backend)
+        cache = ReferenceCache(r)
+        cache.encoded(images[:2], poses[:2], INTR, CENTER, 0.4, hidden[:2])  # nothing hidden yet
+        grown = cache.encoded(images, poses, INTR, CENTER, 0.4, hidden)
+        assert cache.encoded_images == 4
+        once = r.encode(images, poses, INTR, CENTER, 0.4, hidden=hidden)
+        a, b = r.render(grown, _poses(4, 11), (5, 5)), r.render(once, _poses(4, 11), (5, 5))
+        assert np.allclose(a.rgb, b.rgb, atol=1e-5) and np.allclose(a.uncertainty, b.uncertainty, atol=1e-5)
+
+
+def test_commands_with_masks_refuse_a_backend_that_cannot_take_them_before_they_start(tmp_path, capsys, monkeypatch):
+    from arm_nbv import cli
+
+    monkeypatch.setenv("ARM_NBV_BACKEND", "eager")  # a known, installed backend ...
+    from arm_nbv.nn import backends
+
+    monkeypatch.setattr(backends, "MASKED", ("torch",))  # ... treated as one that cannot take masks
+    out = tmp_path / "eval"
+    assert cli.main(["eval", "planners", "--protocol", "quick", "--references-without-arm", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "--references-without-arm" in err and "'eager'" in err and not out.exists()
+    planner = tmp_path / "p.yaml"
+    planner.write_text("strategy: uncertainty\nbudget: 3\nreferences_without_arm: true\n")
+    run = tmp_path / "run"
+    assert cli.main(["run", "--robot", "ur5", "--object", "car", "--planner", str(planner), "--out", str(run),
+                     "--no-progress"]) == 2
+    assert "cannot leave out" in capsys.readouterr().err and not run.exists()

@@ -644,7 +644,7 @@ def test_references_without_arm_give_the_renderer_each_images_arm_pixels_and_res
     """The masks the renderer is given are the run's own segmentation, when a view is taken
     and again when a run is resumed; the resumed run chooses and scores as the whole one."""
     from arm_nbv import mission
-    from arm_nbv.field.runs import read_arm_pixels
+    from arm_nbv.recorder import read_arm_pixels
     from arm_nbv.nn import Renderer
 
     planner = tmp_path / "hidden.yaml"

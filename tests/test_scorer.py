@@ -439,3 +439,31 @@ def test_a_hidden_mask_of_the_wrong_shape_or_kind_says_what_to_pass(setup):
     with pytest.raises(ScorerInputError, match="a bool mask"):
         s["scorer"].score(s["images"], s["poses"], s["candidates"], s["q_now"], s["intr"],
                           hidden=np.full(s["images"].shape[:3], 0.5))
+
+
+def test_a_renderer_that_takes_no_masks_still_serves_add_image_without_them(setup):
+    """The UtilityRenderer protocol's ``hidden`` is asked for only when masks are given."""
+    s = setup
+
+    class NoMasks:
+        def __init__(self, inner):
+            self.inner = inner
+
+        def __getattr__(self, name):
+            return getattr(self.inner, name)
+
+        def encode(self, images, poses, intrinsics, scene_center=None, scene_radius=None):
+            return self.inner.encode(images, poses, intrinsics, scene_center, scene_radius)
+
+        def encode_more(self, encoded, images, poses):
+            return self.inner.encode_more(encoded, images, poses)
+
+    kw = dict(obstacles=s["scene"].obstacles, scene_center=s["hemi"].center, scene_radius=s["hemi"].radius,
+              max_references=2, resolution=RES, rays_per_view=RAYS, intrinsics=s["intr"])
+    scorer = ReachableViewScorer(s["robot"], renderer=NoMasks(s["renderer"]), **kw)
+    for img, pose in zip(s["images"], s["poses"]):
+        scorer.add_image(img, pose)
+    got = scorer.score_next(s["candidates"], s["q_now"])
+    want = ReachableViewScorer(s["robot"], renderer=s["renderer"], **kw).score(s["images"], s["poses"],
+                                                                              s["candidates"], s["q_now"])
+    assert got.ranking == want.ranking

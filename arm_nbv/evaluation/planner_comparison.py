@@ -73,7 +73,6 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ArmNbvError
-from ..field.runs import read_arm_pixels
 from ..sweep import MissionSpec, load_results
 
 log = logging.getLogger(__name__)
@@ -285,7 +284,7 @@ class PlannerMission:
         from ..mission import Mission, MissionConfig
         from ..nn import Renderer, load_model
         from ..planners import load_planner_config
-        from ..recorder import read_depth
+        from ..recorder import read_arm_pixels, read_depth
         from .coverage import coverage_curve, sample_scene_surface
         from ..robot import Robot
         from ..scene import load_camera_config, load_scene

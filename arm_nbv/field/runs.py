@@ -29,7 +29,7 @@ from .config import FieldConfig
 
 log = logging.getLogger(__name__)
 
-__all__ = ["RunImages", "load_run", "arm_pixels", "read_arm_pixels", "turntable_poses", "FitReport", "fit_run"]
+__all__ = ["RunImages", "load_run", "arm_pixels", "turntable_poses", "FitReport", "fit_run"]
 
 ARM_LABEL = 0
 """Value of the arm's pixels in ``masks/NNN.png`` (8-bit grey: 0 the arm, 128 the rest of
@@ -41,16 +41,6 @@ def arm_pixels(mask: np.ndarray) -> np.ndarray:
     OpenCV (``(H, W)`` or ``(H, W, C)``; labels in the first channel)."""
     mask = np.asarray(mask)
     return (mask[..., 0] if mask.ndim == 3 else mask) == ARM_LABEL
-
-
-def read_arm_pixels(path: str | Path) -> np.ndarray:
-    """:func:`arm_pixels` of the label image at ``path`` (a run's ``masks/NNN.png``)."""
-    import cv2
-
-    mask = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if mask is None:
-        raise AssetError(f"{path}: not a readable mask image")
-    return arm_pixels(mask)
 
 
 @dataclass(frozen=True, eq=False)

@@ -37,11 +37,14 @@ from .network import UncertaintyNetwork
 
 log = logging.getLogger(__name__)
 
-__all__ = ["BACKENDS", "PREFERENCE", "Backend", "UnknownBackendError", "installed_backends", "make_backend",
+__all__ = ["BACKENDS", "MASKED", "PREFERENCE", "Backend", "UnknownBackendError", "installed_backends", "make_backend",
            "resolve_backend"]
 
 BACKENDS = ("eager", "torch", "torch-compile", "onnxruntime", "openvino", "openvino-bf16")
 """Every backend arm-nbv knows, installed or not."""
+
+MASKED = ("eager", "torch", "torch-compile")
+"""The backends that leave the references' hidden pixels out (:meth:`Renderer.encode`'s ``hidden``)."""
 
 PREFERENCE = ("torch",)
 """``auto``'s order, fastest first among those that agree with ``eager`` (see the module docstring)."""
@@ -116,11 +119,16 @@ class Backend:
         """True for ``eager``: it reads :class:`References` (maps gathered per pair), not a table."""
         return self.name == "eager"
 
-    def march(self, inputs: MarchInputs, table: FeatureTable, steps: int) -> tuple[torch.Tensor, ...]:
-        """``mu (V, R, 3)``, ``logvar (V, R, 3)``, ``t (V, R)`` of the chunk's rays."""
-        if table.hidden is not None and self.name not in ("torch", "torch-compile"):
+    def check_masks(self) -> None:
+        """Raise :class:`ArmNbvError` unless this backend takes hidden pixels (:data:`MASKED`)."""
+        if self.name not in MASKED:
             raise ArmNbvError(f"backend '{self.name}' cannot leave out the references' hidden pixels (the arm); "
                               f"use backend 'torch' or 'eager', or encode the references without masks")
+
+    def march(self, inputs: MarchInputs, table: FeatureTable, steps: int) -> tuple[torch.Tensor, ...]:
+        """``mu (V, R, 3)``, ``logvar (V, R, 3)``, ``t (V, R)`` of the chunk's rays."""
+        if table.hidden is not None:
+            self.check_masks()
         run = self._runs.get(steps)
         if run is None:
             run = self._runs[steps] = self._build(steps, table)

@@ -187,16 +187,15 @@ def hidden_at(hidden: torch.Tensor, block: torch.Tensor, u: torch.Tensor, v: tor
     return hidden.reshape(-1)[(block * H + py) * W + px]
 
 
-def _visible(valid: torch.Tensor, grid: torch.Tensor, refs: "References") -> torch.Tensor:
-    """``valid (V, K, R)`` and not on a hidden pixel of its reference (``refs.hidden``)."""
+def _visible(valid: torch.Tensor, uv: torch.Tensor, refs: "References") -> torch.Tensor:
+    """``valid (V, K, R)`` and not on a hidden pixel of its reference (``refs.hidden``; pixel
+    coordinates ``uv (V, K, R, 2)`` of the images the intrinsics describe, which the masks
+    have the size of)."""
     if refs.hidden is None:
         return valid
     V, K, R = valid.shape
-    H, W = refs.hidden.shape[-2:]
     index = refs.index if refs.index is not None else torch.arange(V * K, device=valid.device).reshape(V, K)
-    u = (grid[..., 0] + 1.0) * (0.5 * W)
-    v = (grid[..., 1] + 1.0) * (0.5 * H)
-    return valid & ~hidden_at(refs.hidden, index[:, :, None].expand(V, K, R), u, v)
+    return valid & ~hidden_at(refs.hidden, index[:, :, None].expand(V, K, R), uv[..., 0], uv[..., 1])
 
 
 def _mlp(sizes: list[int]) -> nn.Sequential:
@@ -361,8 +360,8 @@ class UncertaintyNetwork(nn.Module):
         o_ref, d_ref, d_term = frames
         V, K, R, _ = o_ref.shape
         x_ref = o_ref + t[:, None] * d_ref  # (V, K, R, 3)
-        _, grid, valid = project_points(x_ref, refs.intrinsics[:, :, None, :], refs.size())
-        valid = _visible(valid & refs.mask[:, :, None], grid, refs)
+        uv, grid, valid = project_points(x_ref, refs.intrinsics[:, :, None, :], refs.size())
+        valid = _visible(valid & refs.mask[:, :, None], uv, refs)
         sampled = refs.sample(grid.clamp(-2.0, 2.0).reshape(V * K, R, 2))
         C = cfg.feat_hidden
         pe_dim = 3 * (1 + 2 * cfg.pe_frequencies)
@@ -396,8 +395,8 @@ class UncertaintyNetwork(nn.Module):
         the point (0 when it projects into none), and the fraction it projects into."""
         o_ref, d_ref, _ = frames
         x_ref = o_ref + t[:, None] * d_ref  # (V, K, R, 3); the reference camera is at the origin
-        _, grid, valid = project_points(x_ref, refs.intrinsics[:, :, None, :], refs.size())
-        valid = _visible(valid & refs.mask[:, :, None], grid, refs)
+        uv, _, valid = project_points(x_ref, refs.intrinsics[:, :, None, :], refs.size())
+        valid = _visible(valid & refs.mask[:, :, None], uv, refs)
         return view_angle_features(x_ref, d_ref, valid, refs.mask)
 
     @staticmethod

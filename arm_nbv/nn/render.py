@@ -67,7 +67,8 @@ class EncodedReferences:
         table: the sampling maps and images as the fast backends read them
             (:func:`arm_nbv.nn.march.feature_table`); built from ``features`` when None.
         hidden: ``(N, H, W)`` bool at the resized images' size, the pixels that do not show
-            the scene (the arm), which no render samples; None when every pixel shows it.
+            the scene (the arm): no point that projects onto one is pooled; None when every
+            pixel shows it.
     """
 
     features: torch.Tensor
@@ -205,9 +206,10 @@ class Renderer:
         ``camera_to_world (N, 4, 4)`` [m] with ``intrinsics`` (of the given images).
 
         ``hidden (N, H, W)`` bool marks the pixels that do not show the scene, such as the
-        arm in a wrist camera's image (the simulator's segmentation): no render samples
-        them, so a point seen there counts as unseen by that image, as a point outside it
-        does. An image's pixel at the network's input size is hidden where any of its
+        arm in a wrist camera's image (the simulator's segmentation): a point that projects
+        onto one counts as unseen by that image, as a point outside it does, and is not
+        pooled (the encoder's features beside the arm, and a bilinear sample within a pixel
+        of it, still carry some of it). An image's pixel at the network's input size is hidden where any of its
         source pixels is. None (the default): every pixel shows the scene.
         """
         intrinsics = as_intrinsics(intrinsics)
@@ -497,11 +499,11 @@ def render(reference_images: np.ndarray, reference_poses: np.ndarray, intrinsics
            resolution: tuple[int, int] | None = None, model: UncertaintyNetwork | None = None, *,
            scene_center: Sequence[float] | None = None, scene_radius: float | None = None,
            reference_indices=None, max_references: int | None = None, steps: int | None = None,
-           samples: int = 100, seed: int = 0, device: str = "cpu") -> RenderResult:
+           samples: int = 100, seed: int = 0, device: str = "cpu", hidden: np.ndarray | None = None) -> RenderResult:
     """One call: encode ``reference_images (N, H, W, 3)`` at ``reference_poses (N, 4, 4)``
     and render ``target_poses (M, 4, 4)`` at ``resolution (h, w)`` (see :class:`Renderer`).
     By default every reference is used for every target."""
     renderer = Renderer(model, device=device)
-    encoded = renderer.encode(reference_images, reference_poses, intrinsics, scene_center, scene_radius)
+    encoded = renderer.encode(reference_images, reference_poses, intrinsics, scene_center, scene_radius, hidden)
     return renderer.render(encoded, target_poses, resolution, reference_indices=reference_indices,
                            max_references=max_references, steps=steps, samples=samples, seed=seed)

@@ -1,4 +1,4 @@
-# uncertainty-probes (the shipped preset) whose network reads no pixel of the arm in the
+# uncertainty-probes (the shipped preset) whose network pools no point on the arm in the
 # images taken (references_without_arm).
 strategy: uncertainty-probes
 references_without_arm: true

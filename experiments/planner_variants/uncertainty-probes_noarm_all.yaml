@@ -1,4 +1,4 @@
-# uncertainty-probes whose network reads no pixel of the arm in the images taken
+# uncertainty-probes whose network pools no point on the arm in the images taken
 # (references_without_arm), with every candidate (no arm bound).
 strategy: uncertainty-probes
 references_without_arm: true
