@@ -92,8 +92,10 @@ def test_a_mask_of_the_wrong_shape_says_which_shape_is_right():
         r.encode(_images(2, 32, 0), _poses(2, 0), INTR, CENTER, 0.4, hidden=np.zeros((2, 16, 16), bool))
 
 
-@pytest.mark.parametrize("name", [b for b in installed_backends() if b in ("onnxruntime", "openvino")])
-def test_a_backend_that_cannot_take_masks_says_which_can(name):
+@pytest.mark.parametrize("name", [pytest.param(b, marks=pytest.mark.skipif(
+    b not in installed_backends(), reason=f"{b} is not installed (pip install '.[runtimes]')"))
+    for b in ("onnxruntime", "openvino")])
+def test_an_exported_backend_refuses_masks_and_says_which_backends_take_them(name):
     r = Renderer(_model(), backend=name)
     enc = r.encode(_images(2, 32, 0), _poses(2, 0), INTR, CENTER, 0.4, hidden=np.ones((2, 32, 32), bool))
     with pytest.raises(ArmNbvError, match="use backend 'torch' or 'eager'"):
