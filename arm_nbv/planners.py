@@ -319,12 +319,8 @@ class Collection:
         cache = self._references.get(id(renderer))
         if cache is None or cache.renderer is not renderer:
             cache = self._references[id(renderer)] = ReferenceCache(renderer)
-        hidden = None
-        if self.use_hidden:
-            shape = (self.intrinsics.height, self.intrinsics.width)
-            hidden = [np.zeros(shape, bool) if m is None else m for m in self.hidden]
         return cache.encoded(self.images, self.pose_array, self.intrinsics, np.asarray(scene_center, float),
-                             float(scene_radius), hidden)
+                             float(scene_radius), self.hidden if self.use_hidden else None)
 
 
 def _poses_of(candidates: Sequence) -> np.ndarray:

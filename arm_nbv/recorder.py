@@ -43,7 +43,7 @@ from .records import StepRecord, read_step
 log = logging.getLogger(__name__)
 
 __all__ = ["RunRecorder", "atomic_write_bytes", "atomic_write_text", "image_to_uint8", "quantize", "read_image", "read_depth",
-           "read_mask", "read_arm_pixels", "step_line", "MASK_ARM", "MASK_REST", "MASK_OBJECT"]
+           "read_mask", "arm_pixels", "read_arm_pixels", "step_line", "MASK_ARM", "MASK_REST", "MASK_OBJECT"]
 
 STEPS = "steps.jsonl"
 MASK_ARM, MASK_REST, MASK_OBJECT = 0, 128, 255
@@ -137,10 +137,16 @@ def read_mask(path: str | os.PathLike) -> np.ndarray:
     return a
 
 
+def arm_pixels(mask: np.ndarray) -> np.ndarray:
+    """``(H, W)`` bool: the arm's pixels (:data:`MASK_ARM`) of a label image ``masks/NNN.png``
+    as read by OpenCV (``(H, W)`` or ``(H, W, C)``; labels in the first channel)."""
+    mask = np.asarray(mask)
+    return (mask[..., 0] if mask.ndim == 3 else mask) == MASK_ARM
+
+
 def read_arm_pixels(path: str | os.PathLike) -> np.ndarray:
-    """``(H, W)`` bool: the arm's pixels (:data:`MASK_ARM`) of a mask PNG written here."""
-    a = read_mask(path)
-    return (a[..., 0] if a.ndim == 3 else a) == MASK_ARM
+    """:func:`arm_pixels` of the mask PNG at ``path``."""
+    return arm_pixels(read_mask(path))
 
 
 def side_by_side(*images: np.ndarray) -> np.ndarray:

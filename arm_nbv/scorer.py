@@ -77,8 +77,9 @@ class UtilityRenderer(Protocol):
                scene_center: Sequence[float] | None = None, scene_radius: float | None = None,
                hidden: np.ndarray | None = None) -> EncodedReferences:
         """Reference ``images (N, H, W, 3)`` at ``camera_to_world (N, 4, 4)`` [m], encoded;
-        ``hidden (N, H, W)`` bool, their arm pixels (asked for only when the caller has
-        masks: a renderer that takes none may leave the parameter out)."""
+        ``hidden``, their arm pixels (``(N, H, W)`` bool, or one ``(H, W)`` mask or None per
+        image; asked for only when some image has any: a renderer that takes none may leave
+        the parameter out)."""
         ...
 
     def encode_more(self, encoded: EncodedReferences, images: np.ndarray,
@@ -369,7 +370,7 @@ class ReachableViewScorer:
         self._references = ReferenceCache(renderer)
         self._added_images: list[np.ndarray] = []
         self._added_poses: list[np.ndarray] = []
-        self._added_hidden: list[np.ndarray] = []
+        self._added_hidden: list[np.ndarray | None] = []
         self._added_intrinsics: Intrinsics | None = None
 
     @classmethod
@@ -453,10 +454,7 @@ class ReachableViewScorer:
         images, poses = np.stack(self._added_images), np.stack(self._added_poses)
         _, _, cands, q_now, intrinsics = self._check_inputs(images[:1], poses[:1], candidate_poses, q_now,
                                                             self._added_intrinsics)
-        hidden = None  # no masks given: a renderer without masks serves (UtilityRenderer)
-        if any(m is not None for m in self._added_hidden):
-            hidden = np.stack([np.zeros(images.shape[1:3], bool) if m is None else m for m in self._added_hidden])
-        return self._score(images, poses, intrinsics, cands, q_now, return_uncertainty, rng, hidden)
+        return self._score(images, poses, intrinsics, cands, q_now, return_uncertainty, rng, self._added_hidden)
 
     def _check_inputs(self, images, poses, cands, q_now, intrinsics):
         return check_score_inputs(self.robot, self.scene_center, images, poses, cands, q_now,

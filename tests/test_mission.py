@@ -665,10 +665,13 @@ def test_references_without_arm_give_the_renderer_each_images_arm_pixels_and_res
     whole = tmp_path / "whole"
     assert run(whole) == 0
     steps = _steps(whole)
-    assert len(given) >= BUDGET - 1 and all(m is not None for m in given)
+    def same(mask, path):  # None: the renderer was told of no arm pixel in that image
+        want = read_arm_pixels(path)
+        return not want.any() if mask is None else np.array_equal(mask, want)
+
+    assert len(given) >= BUDGET - 1
     assert given[2].mean() > 0.3  # the arm fills much of the third image (50 % at full size)
-    for m, s in zip(given, steps):  # encoded in the order taken
-        assert np.array_equal(m, read_arm_pixels(whole / s["mask"]))
+    assert all(same(m, whole / s["mask"]) for m, s in zip(given, steps))  # encoded in the order taken
 
     real_step = mission.Mission.step
     calls = {"n": 0}
@@ -685,7 +688,7 @@ def test_references_without_arm_give_the_renderer_each_images_arm_pixels_and_res
     monkeypatch.setattr(mission.Mission, "step", real_step)
     given.clear()
     assert cli.main(["run", "--resume", str(cut), "--no-progress"]) == 0
-    assert all(np.array_equal(m, read_arm_pixels(cut / s["mask"])) for m, s in zip(given, _steps(cut)))
+    assert all(same(m, cut / s["mask"]) for m, s in zip(given, _steps(cut)))
     assert len(given) >= 3 and given[2].mean() > 0.3  # re-read from the run's masks
     assert [s["choice"]["candidate"] for s in _steps(cut)] == [s["choice"]["candidate"] for s in steps]
     assert [s["choice"]["utility"] for s in _steps(cut)] == [s["choice"]["utility"] for s in steps]

@@ -198,11 +198,9 @@ def planners(args: argparse.Namespace) -> int:
 
         os.environ["ARM_NBV_BACKEND"] = resolve_backend(args.backend)  # the missions' processes inherit it
     if args.references_without_arm:
-        from ..nn.backends import MASKED, resolve_backend
+        from ..nn.backends import require_masks, resolve_backend
 
-        if (name := resolve_backend(args.backend)) not in MASKED:
-            raise ArmNbvError(f"--references-without-arm needs a backend that leaves pixels out ({', '.join(MASKED)}); "
-                              f"the renderer's is '{name}': pass --backend torch")
+        require_masks(resolve_backend(args.backend), "--references-without-arm")
     objects = list(args.object) if args.object else pc.expand_objects(protocol.objects)
     robots, planner_names = _words(args.robots), list(protocol.planners)
     pc.validate_names(objects, robots, planner_names)

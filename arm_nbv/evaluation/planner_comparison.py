@@ -234,8 +234,8 @@ def evaluate_collection(renderer, images: np.ndarray, camera_to_world: np.ndarra
                         seed: int = 0, hidden: np.ndarray | None = None) -> dict[str, list]:
     """PSNR and SSIM of every test view rendered from the first ``n`` collected images,
     for each ``n`` in ``points`` (the ``max_references`` nearest of them by direction);
-    ``hidden (N, H, W)`` bool: the collected images' pixels the renderer leaves out (the
-    arm; :meth:`arm_nbv.nn.Renderer.encode`).
+    ``hidden``: per collected image its ``(H, W)`` bool pixels the renderer leaves out (the
+    arm) or None (:meth:`arm_nbv.nn.Renderer.encode`).
 
     Returns ``{"n_views": [...], "psnr": [[T values] per n], "ssim": [...]}``.
     """
@@ -335,11 +335,9 @@ class PlannerMission:
         t2 = time.perf_counter()
         renderer = Renderer(load_model(s.get("model")), device="cpu")
         with torch.inference_mode():
-            hidden = None
-            if s.get("references_without_arm"):
-                hidden = np.stack([np.zeros(images.shape[1:3], bool) if a is None else a for a in arm])
             metrics = evaluate_collection(renderer, images, poses, intrinsics, scene.hemisphere, test, points,
-                                          int(s["max_references"]), seed=spec.seed, hidden=hidden)
+                                          int(s["max_references"]), seed=spec.seed,
+                                          hidden=arm if s.get("references_without_arm") else None)
         t_eval = time.perf_counter() - t2
         extra, t3 = {}, time.perf_counter()
         if s.get("offline_field"):

@@ -25,23 +25,12 @@ import numpy as np
 
 from ..camera import Intrinsics
 from ..errors import AssetError
+from ..recorder import arm_pixels  # the label rule of masks/NNN.png (0 the arm), kept in one place
 from .config import FieldConfig
 
 log = logging.getLogger(__name__)
 
 __all__ = ["RunImages", "load_run", "arm_pixels", "turntable_poses", "FitReport", "fit_run"]
-
-ARM_LABEL = 0
-"""Value of the arm's pixels in ``masks/NNN.png`` (8-bit grey: 0 the arm, 128 the rest of
-the scene, 255 the object; nerfstudio's ``mask_path`` convention, where 0 is left out)."""
-
-
-def arm_pixels(mask: np.ndarray) -> np.ndarray:
-    """``(H, W)`` bool: the arm's pixels of a label image ``masks/NNN.png`` as read by
-    OpenCV (``(H, W)`` or ``(H, W, C)``; labels in the first channel)."""
-    mask = np.asarray(mask)
-    return (mask[..., 0] if mask.ndim == 3 else mask) == ARM_LABEL
-
 
 @dataclass(frozen=True, eq=False)
 class RunImages:

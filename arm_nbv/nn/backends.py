@@ -38,7 +38,7 @@ from .network import UncertaintyNetwork
 log = logging.getLogger(__name__)
 
 __all__ = ["BACKENDS", "MASKED", "PREFERENCE", "Backend", "UnknownBackendError", "installed_backends", "make_backend",
-           "resolve_backend"]
+           "require_masks", "resolve_backend"]
 
 BACKENDS = ("eager", "torch", "torch-compile", "onnxruntime", "openvino", "openvino-bf16")
 """Every backend arm-nbv knows, installed or not."""
@@ -81,6 +81,14 @@ def installed_backends() -> list[str]:
     return [b for b in BACKENDS if _missing(b) is None]
 
 
+def require_masks(name: str, asked_by: str = "masked references") -> None:
+    """Raise :class:`ArmNbvError` unless backend ``name`` leaves the references' hidden
+    pixels out (:data:`MASKED`); ``asked_by`` names what wants them in the message."""
+    if name not in MASKED:
+        raise ArmNbvError(f"{asked_by}: backend '{name}' cannot leave out the references' hidden pixels (the arm); "
+                          f"use backend 'torch' or 'eager', or no masks")
+
+
 def resolve_backend(name: str | None) -> str:
     """The backend ``name`` stands for (``None`` / ``auto``: ``$ARM_NBV_BACKEND`` when set, else
     the first installed of :data:`PREFERENCE`).
@@ -120,10 +128,8 @@ class Backend:
         return self.name == "eager"
 
     def check_masks(self) -> None:
-        """Raise :class:`ArmNbvError` unless this backend takes hidden pixels (:data:`MASKED`)."""
-        if self.name not in MASKED:
-            raise ArmNbvError(f"backend '{self.name}' cannot leave out the references' hidden pixels (the arm); "
-                              f"use backend 'torch' or 'eager', or encode the references without masks")
+        """Raise :class:`ArmNbvError` unless this backend takes hidden pixels (:func:`require_masks`)."""
+        require_masks(self.name)
 
     def march(self, inputs: MarchInputs, table: FeatureTable, steps: int) -> tuple[torch.Tensor, ...]:
         """``mu (V, R, 3)``, ``logvar (V, R, 3)``, ``t (V, R)`` of the chunk's rays."""

@@ -38,7 +38,7 @@ from torch import nn
 
 from .network import UncertaintyNetwork, hidden_at, positional_encoding, view_angle_features
 
-__all__ = ["FeatureTable", "MarchInputs", "Marcher", "feature_table"]
+__all__ = ["FeatureTable", "MarchInputs", "Marcher", "feature_table", "joined_hidden"]
 
 
 @dataclass(frozen=True)
@@ -50,8 +50,9 @@ class FeatureTable:
         rgb: ``(N·(H+2)·(W+2), 3)`` rows of the images (None when the model reads no colour).
         feature_size: ``(Hf, Wf)`` of a sampling map [px].
         image_size: ``(H, W)`` of an image [px]; the intrinsics refer to it.
-        hidden: ``(N, H, W)`` bool, the pixels that do not show the scene (the arm), never
-            sampled (:class:`~arm_nbv.nn.network.References`); None when every pixel shows it.
+        hidden: ``(N, H, W)`` bool, the pixels that do not show the scene (the arm): no point
+            that projects onto one is pooled (:class:`~arm_nbv.nn.network.References`); None
+            when every pixel shows it.
     """
 
     features: torch.Tensor
@@ -70,13 +71,19 @@ class FeatureTable:
             raise ValueError(f"cannot join tables of {self.feature_size}/{self.image_size} and "
                              f"{other.feature_size}/{other.image_size} px")
         rgb = None if self.rgb is None else torch.cat([self.rgb, other.rgb])
-        hidden = None
-        if self.hidden is not None or other.hidden is not None:
-            hidden = torch.cat([t.hidden if t.hidden is not None
-                                else torch.zeros((len(t), *self.image_size), dtype=torch.bool, device=t.features.device)
-                                for t in (self, other)])
+        hidden = joined_hidden([(self.hidden, len(self)), (other.hidden, len(other))], self.image_size,
+                               self.features.device)
         return FeatureTable(torch.cat([self.features, other.features]), rgb, self.feature_size, self.image_size,
                             hidden)
+
+
+def joined_hidden(parts, size: tuple[int, int], device) -> torch.Tensor | None:
+    """The hidden pixels of references joined in order: ``parts`` are ``(hidden or None,
+    count)``, each None standing for ``count`` images with none hidden; None when no part
+    has any."""
+    if all(h is None for h, _ in parts):
+        return None
+    return torch.cat([torch.zeros((n, *size), dtype=torch.bool, device=device) if h is None else h for h, n in parts])
 
 
 def _padded_rows(maps: torch.Tensor) -> torch.Tensor:

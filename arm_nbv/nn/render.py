@@ -28,7 +28,7 @@ from ..errors import ArmNbvError
 from .backends import Backend, resolve_backend
 from .checkpoint import load_model
 from .loss import sample_colour
-from .march import FeatureTable, MarchInputs, feature_table
+from .march import FeatureTable, MarchInputs, feature_table, joined_hidden
 from .network import References, UncertaintyNetwork
 
 log = logging.getLogger(__name__)
@@ -98,12 +98,8 @@ class EncodedReferences:
                              "same scene_center and scene_radius")
         if other.source_intrinsics != self.source_intrinsics:
             raise ValueError("references taken with different intrinsics cannot be joined")
-        hidden = None
-        if self.hidden is not None or other.hidden is not None:
-            size = tuple(self.rgb.shape[-2:])
-            hidden = torch.cat([e.hidden if e.hidden is not None
-                                else torch.zeros((len(e), *size), dtype=torch.bool, device=e.rgb.device)
-                                for e in (self, other)])
+        hidden = joined_hidden([(self.hidden, len(self)), (other.hidden, len(other))], tuple(self.rgb.shape[-2:]),
+                               self.rgb.device)
         return EncodedReferences(
             features=torch.cat([self.features, other.features]), rgb=torch.cat([self.rgb, other.rgb]),
             world_to_camera=torch.cat([self.world_to_camera, other.world_to_camera]),
@@ -205,7 +201,8 @@ class Renderer:
         """Encode reference ``images (N, H, W, 3)`` (float [0, 1] or uint8) taken at
         ``camera_to_world (N, 4, 4)`` [m] with ``intrinsics`` (of the given images).
 
-        ``hidden (N, H, W)`` bool marks the pixels that do not show the scene, such as the
+        ``hidden`` (``(N, H, W)`` bool, or one ``(H, W)`` mask or None per image) marks the
+        pixels that do not show the scene, such as the
         arm in a wrist camera's image (the simulator's segmentation): a point that projects
         onto one counts as unseen by that image, as a point outside it does, and is not
         pooled (the encoder's features beside the arm, and a bilinear sample within a pixel
@@ -241,12 +238,13 @@ class Renderer:
         feats = torch.cat([self.model.sampling_map(rgb[i : i + 1]) for i in range(len(rgb))])
         hidden_t = None
         if hidden is not None:
-            hidden = np.asarray(hidden)
-            if hidden.shape != (len(poses), intrinsics.height, intrinsics.width):
-                raise ValueError(f"hidden pixels must be (N, H, W) = {(len(poses), intrinsics.height, intrinsics.width)} "
-                                 f"bool, one mask per reference image, got shape {hidden.shape}")
+            size = (intrinsics.height, intrinsics.width)
+            masks = [np.zeros(size, bool) if m is None else np.asarray(m) for m in hidden]
+            if len(masks) != len(poses) or any(m.shape != size for m in masks):
+                raise ValueError(f"hidden pixels must be (N, H, W) = {(len(poses), *size)} bool, one mask per "
+                                 f"reference image, got shapes {sorted({m.shape for m in masks})} for {len(masks)}")
             small_hidden = np.stack([cv2.resize(m.astype(np.float32), (cfg.input_width, cfg.input_height),
-                                                interpolation=cv2.INTER_AREA) > 0 for m in hidden])
+                                                interpolation=cv2.INTER_AREA) > 0 for m in masks])
             if small_hidden.any():  # else as without masks (every backend takes that)
                 hidden_t = torch.from_numpy(small_hidden).to(self.device)
         k = intrinsics.scaled(cfg.input_width, cfg.input_height)
@@ -458,24 +456,28 @@ class ReferenceCache:
             scene_radius = r if scene_radius is None else scene_radius
         if hidden is not None and len(hidden) != len(poses):
             raise ValueError(f"need one hidden mask per reference image, got {len(hidden)} for {len(poses)} images")
+        # None stands for a mask that hides nothing, given or not
+        hidden = [None] * len(poses) if hidden is None else [
+            None if m is None or not np.any(m) else np.array(m, bool) for m in hidden]
         n = self._known(images, poses, intrinsics, scene_center, scene_radius, hidden)
         if n == len(poses):
             return self._encoded
         new = np.stack([np.asarray(im) for im in images[n:]])
-        new_hidden = None if hidden is None else np.stack([np.asarray(m, bool) for m in hidden[n:]])
-        masks = {} if new_hidden is None else {"hidden": new_hidden}  # a renderer without masks takes none
+        new_hidden = hidden[n:]
+        # a renderer without masks is asked for none when no new image has any
+        masks = {"hidden": new_hidden} if any(m is not None for m in new_hidden) else {}
         if n == 0:
             enc = self.renderer.encode(new, poses, intrinsics, scene_center, scene_radius, **masks)
             self._images, self._hidden = [], []
         else:
             enc = self.renderer.encode_more(self._encoded, new, poses[n:], **masks)
         self._images += [np.array(im, copy=True) for im in new]
-        self._hidden += [None] * len(new) if new_hidden is None else [m.copy() for m in new_hidden]
+        self._hidden += new_hidden
         self.encoded_images += len(new)
         self._encoded = enc
         return enc
 
-    def _known(self, images, poses, intrinsics, scene_center, scene_radius, hidden=None) -> int:
+    def _known(self, images, poses, intrinsics, scene_center, scene_radius, hidden) -> int:
         """How many leading images are encoded already (0 when the cache does not apply)."""
         enc = self._encoded
         if enc is None or len(enc) > len(poses) or enc.source_intrinsics != as_intrinsics(intrinsics):
@@ -488,9 +490,8 @@ class ReferenceCache:
             return 0
         if not all(np.array_equal(a, np.asarray(b)) for a, b in zip(self._images, images[:n])):
             return 0
-        given = [None] * n if hidden is None else [np.asarray(m, bool) for m in hidden[:n]]
         if not all((a is None and b is None) or (a is not None and b is not None and np.array_equal(a, b))
-                   for a, b in zip(self._hidden, given)):
+                   for a, b in zip(self._hidden, hidden[:n])):
             return 0
         return n
 
