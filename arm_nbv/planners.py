@@ -34,6 +34,10 @@ Beyond the paper:
   ``Σ_j u_j · max(0, θ_j − ∠(c, p_j)) / Σ_j u_j`` [rad] (:func:`probe_gains`).
 - ``probe-coverage``: the same objective with every probe weighted alike: geometry alone,
   the control that tells what the network adds to ``uncertainty-probes``.
+- ``uncertainty-reduction``: the uncertainty a candidate's image would remove at the
+  probes, as the network predicts it from an image it renders there and takes as a
+  reference (:func:`imagined_reductions`), for the best candidates by the probe-coverage
+  score.
 
 Each strategy class declares what it needs (``needs``: ``"renderer"`` for the network);
 :func:`strategy_needs` tells the mission and the comparison which ones to load it for.
@@ -82,10 +86,12 @@ __all__ = [
     "ProbeCoveragePlanner",
     "planner_needs",
     "reachable_probe_poses",
+    "ImaginedReductionPlanner",
+    "imagined_reductions",
 ]
 
 STRATEGIES = ("uncertainty", "max-view-distance", "max-view-distance-paper", "random", "uncertainty-coverage",
-              "uncertainty-probes", "probe-coverage")
+              "uncertainty-probes", "probe-coverage", "uncertainty-reduction")
 
 
 @dataclass(frozen=True)
@@ -138,7 +144,18 @@ class FusionConfig:
     ``elevation_screen`` best by ``max-view-distance``'s angle; the rest follow by the probe
     score. null ranks by the probe score alone."""
 
+    reduction_screen: int = 8
+    """``uncertainty-reduction``: candidates whose image the network imagines, the best this
+    many by the probe-coverage score (the rest follow them in that order)."""
+    imagined_resolution: tuple[int, int] = (32, 32)
+    """``uncertainty-reduction``: (height, width) [px] at which the network renders a
+    candidate's image before it is encoded as a reference."""
+
     def __post_init__(self):
+        if self.reduction_screen < 1:
+            raise ValueError(f"fusion.reduction_screen must be at least 1, got {self.reduction_screen}")
+        if min(self.imagined_resolution) < 1:
+            raise ValueError(f"fusion.imagined_resolution must be positive, got {self.imagined_resolution}")
         if self.elevation_screen is not None and self.elevation_screen < 1:
             raise ValueError(f"fusion.elevation_screen must be at least 1 (or null), got {self.elevation_screen}")
         if self.probe_neighbours < 1:
@@ -162,7 +179,7 @@ class PlannerConfig:
     """One NBV planner preset (``planners/<name>.yaml``); defaults are the paper's setting."""
 
     strategy: Literal["uncertainty", "max-view-distance", "max-view-distance-paper", "random", "uncertainty-coverage",
-                      "uncertainty-probes", "probe-coverage"]
+                      "uncertainty-probes", "probe-coverage", "uncertainty-reduction"]
     """How the next view is chosen among the reachable candidates."""
     name: str = ""
     """Name of the preset (the file stem; filled in by the loader)."""
@@ -664,10 +681,87 @@ class ProbeCoveragePlanner(ProbeErrorReductionPlanner):
         super().__init__(None, hemisphere, config, probe_poses)
 
 
+class ImaginedReductionPlanner(ProbeErrorReductionPlanner):
+    """The uncertainty a candidate's image would remove at the probe views, as the network
+    predicts it from an image it imagines there (:func:`imagined_reductions`).
+
+    The ``fusion.reduction_screen`` best candidates by the probe-coverage score are
+    scored; the rest follow them in that order."""
+
+    name = "uncertainty-reduction"
+    needs: frozenset[str] = frozenset({"renderer"})
+
+    def select(self, candidates: Sequence, collection: Collection, rng: np.random.Generator) -> Ranking:
+        t0 = time.perf_counter()
+        poses = _poses_of(candidates)
+        if len(poses) == 0:
+            return Ranking((), np.zeros(0), "imagined_uncertainty_reduction", None, 0.0)
+        cfg = self.config
+        directions = view_direction(poses, self.hemisphere)
+        geometric = probe_gains(directions, view_direction(collection.pose_array, self.hemisphere), self.probe_dirs,
+                                np.ones(len(self.probe_dirs)), cfg.fusion.probe_neighbours, cfg.fusion.neighbour_decay)
+        gain, sums = self.distance.view_distances(poses, collection.pose_array)
+        fallback = np.argsort(_order_max_then_sum(gain, sums))
+        by_geometry = [int(i) for i in np.lexsort((fallback, -geometric))]
+        screened = by_geometry[: cfg.fusion.reduction_screen]
+        encoded = collection.encoded(self.renderer, np.asarray(self.hemisphere.center, float),
+                                     float(self.hemisphere.radius))
+        reduction = imagined_reductions(self.renderer, encoded, poses[screened], self.probe_poses, cfg)
+        scores = np.full(len(poses), np.nan)  # not imagined: no score
+        scores[screened] = reduction
+        first = [screened[j] for j in np.argsort(-reduction, kind="stable")]
+        order = tuple(first + by_geometry[cfg.fusion.reduction_screen:])
+        return Ranking(order, scores, "imagined_uncertainty_reduction", None, time.perf_counter() - t0)
+
+
+def imagined_reductions(renderer, encoded, candidate_poses: np.ndarray, probe_poses: np.ndarray,
+                        config: PlannerConfig, samples: int = 400) -> np.ndarray:
+    """``(M,)`` the mean uncertainty the network predicts a view at each of
+    ``candidate_poses (M, 4, 4)`` would remove from ``probe_poses (P, 4, 4)``.
+
+    The network renders each candidate's colour (``fusion.imagined_resolution``, from its
+    ``max_references`` nearest images) and takes that image as a reference at the
+    candidate's pose. Each probe ``j`` whose ``max_references`` nearest views the candidate
+    would enter is rendered again from its own nearest images and the imagined one; a
+    candidate scores ``Σ_j (u_j − u_j(c)) / P`` over those probes (the others count 0), the
+    utilities over ``rays_per_view`` rays of ``resolution`` with ``samples`` draws each.
+    An imagined image can raise a probe's uncertainty, so a score can be below 0."""
+    from .nn.render import nearest_references, resize_images
+
+    candidate_poses = np.asarray(candidate_poses, float).reshape(-1, 4, 4)
+    probe_poses = np.asarray(probe_poses, float).reshape(-1, 4, 4)
+    M, P = len(candidate_poses), len(probe_poses)
+    if M == 0:
+        return np.zeros(0)
+    K, N = config.max_references, len(encoded)
+    kwargs = dict(rays_per_view=config.rays_per_view, resolution=tuple(config.resolution), steps=config.steps,
+                  samples=samples)
+    before = np.asarray(renderer.utility(encoded, probe_poses, max_references=K, **kwargs), float)
+    cam = encoded.source_intrinsics
+    h, w = config.fusion.imagined_resolution
+    imagined = renderer.render(encoded, candidate_poses, (h, w), max_references=K, steps=config.steps).rgb
+    grown = renderer.encode_more(encoded, resize_images(imagined, cam.height, cam.width), candidate_poses)
+    own = nearest_references(encoded.camera_to_world, probe_poses, encoded.scene_center, K)  # (P, min(K, N))
+    rows, targets, owner = [], [], []
+    for m in range(M):
+        pool = np.concatenate([encoded.camera_to_world, candidate_poses[m : m + 1]])
+        entered = (nearest_references(pool, probe_poses, encoded.scene_center, K) == N).any(axis=1)
+        for j in np.flatnonzero(entered):
+            rows.append([int(i) for i in own[j]] + [N + m])
+            targets.append(int(j))
+            owner.append(m)
+    reduction = np.zeros(M)
+    if rows:
+        after = np.asarray(renderer.utility(grown, probe_poses[targets], reference_indices=rows, **kwargs), float)
+        np.add.at(reduction, np.asarray(owner), before[targets] - after)
+    return reduction / P
+
+
 _STRATEGY_CLASSES = {"random": RandomPlanner, "max-view-distance": MaxViewDistancePlanner,
                      "max-view-distance-paper": PaperMaxViewDistancePlanner, "uncertainty": UncertaintyPlanner,
                      "uncertainty-coverage": UncertaintyCoveragePlanner,
-                     "uncertainty-probes": ProbeErrorReductionPlanner, "probe-coverage": ProbeCoveragePlanner}
+                     "uncertainty-probes": ProbeErrorReductionPlanner, "probe-coverage": ProbeCoveragePlanner,
+                     "uncertainty-reduction": ImaginedReductionPlanner}
 
 
 def strategy_needs(strategy: str) -> frozenset[str]:
@@ -723,6 +817,8 @@ def make_planner(config: PlannerConfig, hemisphere, renderer: UtilityRenderer | 
         return ProbeErrorReductionPlanner(renderer, hemisphere, config, probe_poses)
     if config.strategy == "probe-coverage":
         return ProbeCoveragePlanner(hemisphere, config, probe_poses)
+    if config.strategy == "uncertainty-reduction":
+        return ImaginedReductionPlanner(renderer, hemisphere, config, probe_poses)
     if config.strategy == "random":
         return RandomPlanner()
     if config.strategy == "max-view-distance":
