@@ -24,7 +24,7 @@ them. Every screened candidate's features and realised gain go to
 to.
 
     python experiments/gain_oracle.py --objects random:950 random:951 --out runs/gain_oracle \
-        --pair-with outputs/val   # an eval planners output with max-view-distance on the same settings
+        --pair-with outputs/val   # eval planners outputs on the same settings (--pair-reference: max-view-distance)
 """
 from __future__ import annotations
 
@@ -158,14 +158,18 @@ def mission_psnr(results_dir: Path, planner_word: str) -> dict:
     return out
 
 
-def report(out: Path, reference_dir: Path, reference: str = "max-view-distance", start: int = 4) -> dict:
+def report(out: Path, reference_dir: Path | list[Path], reference: str = "max-view-distance", start: int = 4) -> dict:
     """The oracle paired against ``reference``'s results in ``reference_dir`` (an ``eval
-    planners`` output with the same settings): the PSNR difference at every number of
-    views and over the mission (the mean over the numbers of views from ``start``)."""
-    ours, theirs = mission_psnr(out / "results", PRESET.stem), mission_psnr(reference_dir / "results", reference)
+    planners`` output with the same settings, or several): the PSNR difference at every
+    number of views and over the mission (the mean over the numbers of views from ``start``)."""
+    dirs = [reference_dir] if isinstance(reference_dir, (str, Path)) else list(reference_dir)
+    ours, theirs = mission_psnr(out / "results", PRESET.stem), {}
+    for d in dirs:
+        theirs.update(mission_psnr(Path(d) / "results", reference))
     keys = sorted(set(ours) & set(theirs))
     if not keys:
-        raise SystemExit(f"no pair of {out}/results and {reference_dir}/results has the same object, seed and test views")
+        raise SystemExit(f"no pair of {out}/results and the {reference} missions of "
+                         f"{', '.join(str(d) for d in dirs)} has the same object, seed and test views")
     n = np.array(ours[keys[0]][0])
     a = np.array([ours[k][1] for k in keys])
     b = np.array([theirs[k][1] for k in keys])
@@ -198,9 +202,11 @@ def main():
                     help="leave the arm's pixels of the references out, in the oracle's renders and in the evaluation "
                          "(as `eval planners --references-without-arm`)")
     ap.add_argument("--out", required=True)
-    ap.add_argument("--pair-with", type=Path,
-                    help="an `arm-nbv eval planners` output with the same settings: print the oracle paired against its "
-                         "max-view-distance missions")
+    ap.add_argument("--pair-with", type=Path, nargs="+",
+                    help="`arm-nbv eval planners` outputs with the same settings: print the oracle paired against their "
+                         "--pair-reference missions")
+    ap.add_argument("--pair-reference", default="max-view-distance",
+                    help="the planner of --pair-with to pair against (its preset's name or file stem)")
     a = ap.parse_args()
     if a.on_test_views:
         a.oracle_views, a.oracle_resolution = a.test_views, a.resolution
@@ -239,7 +245,7 @@ def main():
         print(json.dumps({"object": spec.object, "seed": spec.seed, "psnr_final": round(float(final), 3),
                           "mission_s": result["timings_s"]["mission"]}), flush=True)
     if a.pair_with is not None:
-        print(json.dumps(report(out, a.pair_with)))
+        print(json.dumps(report(out, a.pair_with, a.pair_reference)))
 
 
 if __name__ == "__main__":

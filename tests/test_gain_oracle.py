@@ -116,3 +116,11 @@ def test_the_report_pairs_the_oracle_with_the_reference_on_the_same_test_views(t
     # over the mission: the numbers of views from 4, (2.5 + 1.0) / 2
     assert rows["mission"]["mean"] == pytest.approx(1.75)
     assert "2 pairs" in capsys.readouterr().out
+    # against another planner, its missions spread over two outputs
+    other = tmp_path / "more"
+    write(other, "max-view-distance-paper", "b", "b", [21.0, 21.0, 21.0])
+    rows = oracle.report(ours, [ref, other], "max-view-distance-paper")
+    assert rows["2"]["pairs"] == 2 and rows["2"]["mean"] == pytest.approx((21.0 + (-1.0)) / 2)
+    assert rows["6"]["mean"] == pytest.approx((23.0 + 0.0) / 2)
+    with pytest.raises(SystemExit, match="uncertainty missions"):
+        oracle.report(ours, [ref, other], "uncertainty")
