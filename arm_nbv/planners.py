@@ -144,6 +144,11 @@ class FusionConfig:
     ``elevation_screen`` best by ``max-view-distance``'s angle; the rest follow by the probe
     score. null ranks by the probe score alone."""
 
+    elevation_weight: float | None = None
+    """The probe strategies: rank by ``z(score) + elevation_weight · z(elevation)``, each
+    standardised over the step's candidates (mean 0, standard deviation 1; the elevation
+    about the hemisphere centre), the linear score that :file:`experiments/fit_gain_model.py`
+    fits to the oracle's gains; null ranks by the probe score alone."""
     reduction_screen: int = 8
     """``uncertainty-reduction``: candidates whose image the network imagines, the best this
     many by the probe-coverage score (the rest follow them in that order)."""
@@ -583,6 +588,13 @@ def probe_gains(candidate_dirs: np.ndarray, taken_dirs: np.ndarray, probe_dirs: 
     return gain @ weights
 
 
+def _standardised(values: np.ndarray) -> np.ndarray:
+    """``values`` less their mean, over their standard deviation (0 where they are all alike)."""
+    v = np.asarray(values, float)
+    sd = v.std()
+    return (v - v.mean()) / sd if sd > 1e-12 else np.zeros_like(v)
+
+
 def probe_weights(utility: np.ndarray, exponent: float) -> np.ndarray:
     """``(P,)`` probe weights ``(u / max u) ** exponent`` from the utilities ``u (P,)``
     (negative utilities count as 0; all-zero utilities weigh every probe alike)."""
@@ -656,6 +668,8 @@ class ProbeErrorReductionPlanner:
         directions = view_direction(poses, self.hemisphere)
         scores = probe_gains(directions, view_direction(collection.pose_array, self.hemisphere), self.probe_dirs,
                              utility, cfg.fusion.probe_neighbours, cfg.fusion.neighbour_decay)
+        if cfg.fusion.elevation_weight is not None:
+            scores = _standardised(scores) + cfg.fusion.elevation_weight * _standardised(directions[:, 2])
         gain, sums = self.distance.view_distances(poses, collection.pose_array)
         by_distance = _order_max_then_sum(gain, sums)
         fallback = np.argsort(by_distance)  # position of each candidate in that order

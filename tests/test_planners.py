@@ -303,6 +303,28 @@ def test_elevation_screen_takes_the_highest_of_the_best_by_probe_score_and_by_vi
         load_planner_config("probe-coverage", fusion={"elevation_screen": 0})
 
 
+def test_elevation_weight_adds_the_standardised_elevation_to_the_standardised_probe_score():
+    col = _collection([_direction(0, 30), _direction(120, 30)])
+    dirs = [_direction(a, e) for a, e in ((60, 30), (-120, 40), (0, 80), (200, 15))]
+    cands = _candidates([view_pose(HEMI, d) for d in dirs])
+    plain = make_planner(load_planner_config("probe-coverage"), HEMI).select(cands, col, np.random.default_rng(0))
+
+    def z(v):
+        v = np.asarray(v, float)
+        return (v - v.mean()) / v.std()
+
+    height = np.array([d[2] for d in dirs])
+    for w in (0.0, 0.5, 3.4):
+        got = make_planner(load_planner_config("probe-coverage", fusion={"elevation_weight": w}), HEMI)
+        ranking = got.select(cands, col, np.random.default_rng(0))
+        np.testing.assert_allclose(ranking.scores, z(plain.scores) + w * z(height), atol=1e-12)
+        assert list(ranking.order) == list(np.argsort(-(z(plain.scores) + w * z(height)), kind="stable"))
+    assert list(make_planner(load_planner_config("probe-coverage", fusion={"elevation_weight": 0.0}), HEMI)
+                .select(cands, col, np.random.default_rng(0)).order) == list(plain.order)  # a monotone change
+    assert ranking.best == 2  # weighted 3.4, the view at 80° wins; by the probe score alone it does not
+    assert plain.best != 2
+
+
 def test_probe_coverage_is_uncertainty_probes_with_every_probe_alike_and_no_network():
     from arm_nbv.planners import strategy_needs
 
