@@ -670,10 +670,7 @@ class ProbeErrorReductionPlanner:
                              utility, cfg.fusion.probe_neighbours, cfg.fusion.neighbour_decay)
         if cfg.fusion.elevation_weight is not None:
             scores = _standardised(scores) + cfg.fusion.elevation_weight * _standardised(directions[:, 2])
-        gain, sums = self.distance.view_distances(poses, collection.pose_array)
-        by_distance = _order_max_then_sum(gain, sums)
-        fallback = np.argsort(by_distance)  # position of each candidate in that order
-        order = tuple(int(i) for i in np.lexsort((fallback, -scores)))
+        order, by_distance = self._order(scores, poses, collection)
         screen = cfg.fusion.elevation_screen
         if screen is not None:
             screened = list(dict.fromkeys(order[:screen] + by_distance[:screen]))
@@ -681,6 +678,14 @@ class ProbeErrorReductionPlanner:
             first = [screened[j] for j in np.argsort(-height, kind="stable")]
             order = tuple(first + [i for i in order if i not in screened])
         return Ranking(order, scores, "expected_error_reduction_rad", None, time.perf_counter() - t0)
+
+    def _order(self, scores: np.ndarray, poses: np.ndarray, collection: Collection) -> tuple[tuple[int, ...], tuple[int, ...]]:
+        """The candidates by decreasing ``scores``, exact ties in ``max-view-distance``'s
+        order; and that order."""
+        gain, sums = self.distance.view_distances(poses, collection.pose_array)
+        by_distance = _order_max_then_sum(gain, sums)
+        fallback = np.argsort(by_distance)  # position of each candidate in that order
+        return tuple(int(i) for i in np.lexsort((fallback, -scores))), by_distance
 
 
 class ProbeCoveragePlanner(ProbeErrorReductionPlanner):
@@ -714,9 +719,7 @@ class ImaginedReductionPlanner(ProbeErrorReductionPlanner):
         directions = view_direction(poses, self.hemisphere)
         geometric = probe_gains(directions, view_direction(collection.pose_array, self.hemisphere), self.probe_dirs,
                                 np.ones(len(self.probe_dirs)), cfg.fusion.probe_neighbours, cfg.fusion.neighbour_decay)
-        gain, sums = self.distance.view_distances(poses, collection.pose_array)
-        fallback = np.argsort(_order_max_then_sum(gain, sums))
-        by_geometry = [int(i) for i in np.lexsort((fallback, -geometric))]
+        by_geometry = list(self._order(geometric, poses, collection)[0])
         screened = by_geometry[: cfg.fusion.reduction_screen]
         encoded = collection.encoded(self.renderer, np.asarray(self.hemisphere.center, float),
                                      float(self.hemisphere.radius))
