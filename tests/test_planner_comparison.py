@@ -269,6 +269,19 @@ def test_unknown_protocol_and_reference_list_the_known_ones(capsys):
     assert "unknown reference 'random'" in err and "max-view-distance-paper" in err
 
 
+def test_an_object_range_stands_for_every_random_object_in_it(capsys):
+    from arm_nbv.cli import main
+    from arm_nbv.evaluation.planner_comparison import expand_objects
+
+    assert expand_objects(["random:950..952", "car", "random:7..7"]) == \
+        ["random:950", "random:951", "random:952", "car", "random:007"]
+    assert len(expand_objects(["held-out"])) == 100 and expand_objects(["random:950"]) == ["random:950"]
+    assert main(["eval", "planners", "--objects", "random:960..950", "--planners", "random"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "object range 'random:960..950' runs backwards" in err and "random:950..960" in err
+    assert len(err.splitlines()) == 1
+
+
 def test_the_standard_protocol_holds_forty_held_out_pairs_at_budget_twenty():
     from arm_nbv.evaluation.planner_comparison import PROTOCOLS
 

@@ -121,7 +121,8 @@ def add_planner_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--protocol", default=None, help=f"a named protocol ({', '.join(pc.PROTOCOLS)}) that sets the "
                         "objects, seeds, budget, test views, resolution, evaluation points and planners")
     parser.add_argument("--objects", default=None,
-                        help=f"comma-separated objects ('{pc.HELD_OUT}' = the 100 held-out objects of the data split) "
+                        help=f"comma-separated objects ('{pc.HELD_OUT}' = the 100 held-out objects of the data split, "
+                             "'random:950..985' = random:950 to random:985) "
                              f"(default: the protocol's, else {pc.HELD_OUT},{','.join(pc.DEFAULT_EXTRA_OBJECTS)})")
     parser.add_argument("--object", action="append", default=[], metavar="PATH",
                         help="a .obj/.stl/.urdf (or object name) to use instead of --objects; repeatable")

@@ -823,10 +823,25 @@ DEFAULT_PROTOCOL = Protocol("", "", (HELD_OUT,) + DEFAULT_EXTRA_OBJECTS, 10, 20,
 
 
 def expand_objects(words: Sequence[str]) -> list[str]:
-    """The objects of a protocol: each word, with :data:`HELD_OUT` standing for the held-out objects."""
+    """The objects of a protocol: each word, with :data:`HELD_OUT` standing for the held-out
+    objects and ``random:A..B`` for ``random:A`` to ``random:B``, both included."""
+    import re
+
+    from ..errors import ArmNbvError
+
     objects: list[str] = []
     for w in words:
-        objects += held_out_objects() if w == HELD_OUT else [w]
+        span = re.fullmatch(r"random:(\d{1,3})\.\.(\d{1,3})", w)
+        if w == HELD_OUT:
+            objects += held_out_objects()
+        elif span:
+            lo, hi = int(span[1]), int(span[2])
+            if lo > hi:
+                raise ArmNbvError(f"object range '{w}' runs backwards: write the smaller number first "
+                                  f"(random:{hi:03d}..{lo:03d})")
+            objects += [f"random:{i:03d}" for i in range(lo, hi + 1)]
+        else:
+            objects.append(w)
     return objects
 
 
