@@ -704,30 +704,28 @@ class ImaginedReductionPlanner(ProbeErrorReductionPlanner):
     """The uncertainty a candidate's image would remove at the probe views, as the network
     predicts it from an image it imagines there (:func:`imagined_reductions`).
 
-    The ``fusion.reduction_screen`` best candidates by the probe-coverage score are
-    scored; the rest follow them in that order."""
+    The ``fusion.reduction_screen`` first candidates of ``probe-coverage``'s ranking (this
+    class's probe ranking with every probe alike) are scored; the rest follow them in that
+    order."""
 
     name = "uncertainty-reduction"
     needs: frozenset[str] = frozenset({"renderer"})
+    uniform = True  # the screen is geometry's: the network is asked only about the screened candidates
 
     def select(self, candidates: Sequence, collection: Collection, rng: np.random.Generator) -> Ranking:
         t0 = time.perf_counter()
-        poses = _poses_of(candidates)
-        if len(poses) == 0:
+        by_geometry = list(super().select(candidates, collection, rng).order)
+        if not by_geometry:
             return Ranking((), np.zeros(0), "imagined_uncertainty_reduction", None, 0.0)
-        cfg = self.config
-        directions = view_direction(poses, self.hemisphere)
-        geometric = probe_gains(directions, view_direction(collection.pose_array, self.hemisphere), self.probe_dirs,
-                                np.ones(len(self.probe_dirs)), cfg.fusion.probe_neighbours, cfg.fusion.neighbour_decay)
-        by_geometry = list(self._order(geometric, poses, collection)[0])
-        screened = by_geometry[: cfg.fusion.reduction_screen]
+        poses = _poses_of(candidates)
+        screened = by_geometry[: self.config.fusion.reduction_screen]
         encoded = collection.encoded(self.renderer, np.asarray(self.hemisphere.center, float),
                                      float(self.hemisphere.radius))
-        reduction = imagined_reductions(self.renderer, encoded, poses[screened], self.probe_poses, cfg)
+        reduction = imagined_reductions(self.renderer, encoded, poses[screened], self.probe_poses, self.config)
         scores = np.full(len(poses), np.nan)  # not imagined: no score
         scores[screened] = reduction
         first = [screened[j] for j in np.argsort(-reduction, kind="stable")]
-        order = tuple(first + by_geometry[cfg.fusion.reduction_screen:])
+        order = tuple(first + by_geometry[len(screened):])
         return Ranking(order, scores, "imagined_uncertainty_reduction", None, time.perf_counter() - t0)
 
 

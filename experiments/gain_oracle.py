@@ -158,18 +158,25 @@ def mission_psnr(results_dir: Path, planner_word: str) -> dict:
     return out
 
 
-def report(out: Path, reference_dir: Path | list[Path], reference: str = "max-view-distance", start: int = 4) -> dict:
-    """The oracle paired against ``reference``'s results in ``reference_dir`` (an ``eval
-    planners`` output with the same settings, or several): the PSNR difference at every
-    number of views and over the mission (the mean over the numbers of views from ``start``)."""
-    dirs = [reference_dir] if isinstance(reference_dir, (str, Path)) else list(reference_dir)
-    ours, theirs = mission_psnr(out / "results", PRESET.stem), {}
-    for d in dirs:
-        theirs.update(mission_psnr(Path(d) / "results", reference))
+def _dirs(folders: str | Path | list) -> list[Path]:
+    return [Path(folders)] if isinstance(folders, (str, Path)) else [Path(d) for d in folders]
+
+
+def report(out: Path | list[Path], reference_dir: Path | list[Path], reference: str = "max-view-distance",
+           start: int = 4) -> dict:
+    """The oracle's missions in ``out`` (one output of this script, or several) paired
+    against ``reference``'s results in ``reference_dir`` (an ``eval planners`` output with the
+    same settings, or several): the PSNR difference at every number of views and over the
+    mission (the mean over the numbers of views from ``start``)."""
+    ours, theirs = {}, {}
+    for d in _dirs(out):
+        ours.update(mission_psnr(d / "results", PRESET.stem))
+    for d in _dirs(reference_dir):
+        theirs.update(mission_psnr(d / "results", reference))
     keys = sorted(set(ours) & set(theirs))
     if not keys:
-        raise SystemExit(f"no pair of {out}/results and the {reference} missions of "
-                         f"{', '.join(str(d) for d in dirs)} has the same object, seed and test views")
+        raise SystemExit(f"no pair of the oracle's missions in {', '.join(map(str, _dirs(out)))} and the {reference} "
+                         f"missions of {', '.join(map(str, _dirs(reference_dir)))} has the same object, seed and test views")
     n = np.array(ours[keys[0]][0])
     a = np.array([ours[k][1] for k in keys])
     b = np.array([theirs[k][1] for k in keys])
@@ -207,6 +214,8 @@ def main():
                          "--pair-reference missions")
     ap.add_argument("--pair-reference", default="max-view-distance",
                     help="the planner of --pair-with to pair against (its preset's name or file stem)")
+    ap.add_argument("--also", type=Path, nargs="+", default=[],
+                    help="earlier outputs of this script whose oracle missions join --out's in the pairing")
     a = ap.parse_args()
     if a.on_test_views:
         a.oracle_views, a.oracle_resolution = a.test_views, a.resolution
@@ -245,7 +254,7 @@ def main():
         print(json.dumps({"object": spec.object, "seed": spec.seed, "psnr_final": round(float(final), 3),
                           "mission_s": result["timings_s"]["mission"]}), flush=True)
     if a.pair_with is not None:
-        print(json.dumps(report(out, a.pair_with, a.pair_reference)))
+        print(json.dumps(report([out, *a.also], a.pair_with, a.pair_reference)))
 
 
 if __name__ == "__main__":

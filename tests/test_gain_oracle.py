@@ -124,3 +124,8 @@ def test_the_report_pairs_the_oracle_with_the_reference_on_the_same_test_views(t
     assert rows["6"]["mean"] == pytest.approx((23.0 + 0.0) / 2)
     with pytest.raises(SystemExit, match="uncertainty missions"):
         oracle.report(ours, [ref, other], "uncertainty")
+    # the oracle's missions spread over two outputs as well: c pairs now
+    later = tmp_path / "oracle_c"
+    write(later, "experiments/planner_variants/gain_oracle.yaml", "c", "other test views", [30.0, 30.0, 30.0])
+    rows = oracle.report([ours, later], ref)
+    assert rows["2"]["pairs"] == 3 and rows["2"]["mean"] == pytest.approx((1.0 + 0.0 + 10.0) / 3)

@@ -62,6 +62,7 @@ import json
 import logging
 import math
 import os
+import re
 import shutil
 import tempfile
 import time
@@ -825,10 +826,6 @@ DEFAULT_PROTOCOL = Protocol("", "", (HELD_OUT,) + DEFAULT_EXTRA_OBJECTS, 10, 20,
 def expand_objects(words: Sequence[str]) -> list[str]:
     """The objects of a protocol: each word, with :data:`HELD_OUT` standing for the held-out
     objects and ``random:A..B`` for ``random:A`` to ``random:B``, both included."""
-    import re
-
-    from ..errors import ArmNbvError
-
     objects: list[str] = []
     for w in words:
         span = re.fullmatch(r"random:(\d{1,3})\.\.(\d{1,3})", w)
