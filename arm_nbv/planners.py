@@ -113,9 +113,14 @@ class FusionConfig:
     asked); null: never."""
     probes: int = 48
     """Probe views over the hemisphere's band whose utility ``uncertainty-probes`` weighs."""
-    probe_weights: Literal["utility", "uniform"] = "utility"
-    """``uncertainty-probes``: weigh each probe by the network's utility there, or all
-    alike (geometry alone, a control: the network is not run)."""
+    probe_weights: Literal["utility", "uniform", "reducibility"] = "utility"
+    """``uncertainty-probes``: weigh each probe by the network's utility there; all alike
+    (geometry alone, a control: the network is not run); or by ``reducibility``, how much
+    the network's uncertainty there rises per radian when its nearest view is taken away
+    (:func:`probe_reducibility`)."""
+    reducibility_floor_deg: float = 3.0
+    """``probe_weights: reducibility``: the smallest angle [deg] a probe's nearest view is
+    taken to move when it is left out (the slope's denominator is at least this)."""
     probe_set: Literal["band", "reachable"] = "band"
     """Where the probes lie: ``band``, evenly over the hemisphere's elevation band
     (:func:`probe_directions`); ``reachable``, ``probes`` views drawn uniformly over the band
@@ -126,7 +131,9 @@ class FusionConfig:
     """``uncertainty-probes``: weigh probe ``j`` by ``(u_j / max u) ** probe_exponent``; 1
     is proportional to the utility, larger values put the weight on the probes the network
     finds hardest (its utilities span a narrow range late in a mission while their order
-    still follows the error), 0 weighs every probe alike."""
+    still follows the error), 0 weighs every probe alike, and negative values put it on the
+    probes it finds easiest (a PSNR gain is a relative fall of the error, so the same fall
+    of the uncertainty is worth ``1 / u_j`` as much at probe ``j``: -1)."""
 
     probe_neighbours: int = 1
     """The probe strategies: how many of a probe's nearest views taken its error is taken to
@@ -167,10 +174,12 @@ class FusionConfig:
             raise ValueError(f"fusion.probe_neighbours must be at least 1, got {self.probe_neighbours}")
         if not 0.0 < self.neighbour_decay <= 1.0:
             raise ValueError(f"fusion.neighbour_decay must be within (0, 1], got {self.neighbour_decay}")
+        if not self.reducibility_floor_deg > 0:
+            raise ValueError(f"fusion.reducibility_floor_deg must be > 0, got {self.reducibility_floor_deg}")
         if self.probes < 1:
             raise ValueError(f"fusion.probes must be at least 1, got {self.probes}")
-        if not self.probe_exponent >= 0:
-            raise ValueError(f"fusion.probe_exponent must be >= 0, got {self.probe_exponent}")
+        if not math.isfinite(self.probe_exponent):
+            raise ValueError(f"fusion.probe_exponent must be a finite number, got {self.probe_exponent}")
         if not self.utility_exponent >= 0:
             raise ValueError(f"fusion.utility_exponent must be >= 0, got {self.utility_exponent}")
         if not 0.0 <= self.gate <= 1.0:
@@ -595,14 +604,52 @@ def _standardised(values: np.ndarray) -> np.ndarray:
     return (v - v.mean()) / sd if sd > 1e-12 else np.zeros_like(v)
 
 
+def probe_reducibility(renderer, encoded, probe_poses: np.ndarray, config: PlannerConfig) -> np.ndarray:
+    """``(P,)`` how much the network's uncertainty at each probe view ``(P, 4, 4)`` depends
+    on how near its nearest view is: ``max(0, u_j⁻ − u_j) / max(θ_j2 − θ_j1, floor)``.
+
+    ``u_j`` is the probe's utility from its ``max_references`` nearest images, ``u_j⁻`` the
+    same with the nearest left out (the next one takes its place when there is one), both
+    over the same rays; ``θ_j1 <= θ_j2`` are the angles from the probe to its two nearest
+    views, the angle by which its nearest view moves away, at least
+    ``fusion.reducibility_floor_deg``. The finite difference is a slope of the network's
+    uncertainty in the nearest view's angle, read from the images taken alone: a probe
+    whose error a nearer view would not remove weighs little, however uncertain it is.
+    All zero with fewer than two images."""
+    from .nn.render import nearest_references
+
+    probe_poses = np.asarray(probe_poses, float).reshape(-1, 4, 4)
+    K, N, P = config.max_references, len(encoded), len(probe_poses)
+    if N < 2 or P == 0:
+        return np.zeros(P)
+    kwargs = dict(rays_per_view=config.rays_per_view, resolution=tuple(config.resolution), steps=config.steps)
+    order = nearest_references(encoded.camera_to_world, probe_poses, encoded.scene_center, K + 1)  # (P, min(K+1, N))
+    own = order[:, :K]
+    without = order[:, 1 : K + 1]
+    u = np.asarray(renderer.utility(encoded, probe_poses, reference_indices=own.tolist(), **kwargs), float)
+    u_minus = np.asarray(renderer.utility(encoded, probe_poses, reference_indices=without.tolist(), **kwargs), float)
+    ref = encoded.camera_to_world[:, :3, 3] - encoded.scene_center
+    tgt = probe_poses[:, :3, 3] - encoded.scene_center
+    ref = ref / np.linalg.norm(ref, axis=1, keepdims=True)
+    tgt = tgt / np.linalg.norm(tgt, axis=1, keepdims=True)
+    cos = np.take_along_axis(tgt @ ref.T, order[:, :2], axis=1)
+    theta = np.arccos(np.clip(cos, -1.0, 1.0))
+    moved = np.maximum(theta[:, 1] - theta[:, 0], math.radians(config.fusion.reducibility_floor_deg))
+    return np.clip(u_minus - u, 0.0, None) / moved
+
+
 def probe_weights(utility: np.ndarray, exponent: float) -> np.ndarray:
     """``(P,)`` probe weights ``(u / max u) ** exponent`` from the utilities ``u (P,)``
-    (negative utilities count as 0; all-zero utilities weigh every probe alike)."""
+    (negative utilities count as 0, and as ``1e-6 · max u`` for a negative ``exponent``;
+    all-zero utilities weigh every probe alike)."""
     u = np.clip(np.asarray(utility, float), 0.0, None)
     top = u.max() if len(u) else 0.0
     if top <= 0:
         return np.ones(len(u))
-    return (u / top) ** float(exponent)
+    share = u / top
+    if exponent < 0:
+        share = np.maximum(share, 1e-6)
+    return share ** float(exponent)
 
 
 class ProbeErrorReductionPlanner:
@@ -658,6 +705,10 @@ class ProbeErrorReductionPlanner:
         cfg = self.config
         if self.uniform or cfg.fusion.probe_weights == "uniform":
             utility = np.ones(len(self.probe_dirs))
+        elif cfg.fusion.probe_weights == "reducibility":
+            encoded = collection.encoded(self.renderer, np.asarray(self.hemisphere.center, float),
+                                         float(self.hemisphere.radius))
+            utility = probe_reducibility(self.renderer, encoded, self.probe_poses, cfg)
         else:
             encoded = collection.encoded(self.renderer, np.asarray(self.hemisphere.center, float),
                                          float(self.hemisphere.radius))  # only the images new since the last step

@@ -22,6 +22,8 @@ import numpy as np
 from scipy import stats
 
 FEATURES = ("mvd_rad", "probe_cov_rad", "probe_unc_rad", "utility", "elevation")
+"""The features every ``candidates.jsonl`` holds; newer ones add ``probe_easy_rad`` (the probes
+weighted by ``1 / u``) and ``probe_red_rad`` (by their reducibility), for ``--features``."""
 
 
 def load(paths):
@@ -46,10 +48,10 @@ def fit(steps, alpha=1.0, features=FEATURES):
     return np.linalg.solve(x.T @ x + alpha * np.eye(x.shape[1]), x.T @ y)
 
 
-def evaluate(steps, choose):
+def evaluate(steps, choose, features=FEATURES):
     gains, regrets, hits = [], [], []
     for s in steps:
-        x, y = step_matrix(s)
+        x, y = step_matrix(s, features)
         i = choose(s, x)
         gains.append(y[i])
         regrets.append(y.max() - y[i])
@@ -78,27 +80,34 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("files", nargs="+")
     ap.add_argument("--alpha", type=float, default=1.0)
+    ap.add_argument("--features", nargs="+", default=list(FEATURES),
+                    help="the candidates' features to compare and fit (default: those every file holds)")
     ap.add_argument("--from-views", type=int, default=2, help="only steps with at least this many views taken")
     ap.add_argument("--phases", type=int, nargs="+", default=[2, 6, 12, 20],
                     help="bounds of the phases (views taken) of the correlation table: 2 6 12 20 is 2-5, 6-11, 12-19")
     a = ap.parse_args()
+    features = tuple(a.features)
     steps = [s for s in load(a.files) if s["n_views"] >= a.from_views and len(s["candidates"]) > 1]
+    missing = sorted({f for s in steps for c in s["candidates"] for f in features if f not in c})
+    if missing:
+        raise SystemExit(f"error: the candidates have no feature {', '.join(missing)}; "
+                         f"those of the first: {', '.join(k for k in steps[0]['candidates'][0] if k != 'gain_db')}")
     objects = sorted({s["object"] for s in steps})
     print(f"{len(steps)} steps of {len(objects)} objects, {sum(len(s['candidates']) for s in steps)} candidates")
     phases = [(lo, hi - 1) for lo, hi in zip(a.phases[:-1], a.phases[1:])]
-    print("| views taken | " + " | ".join(FEATURES) + " |")
-    print("| --- |" + " ---: |" * len(FEATURES))
-    for (lo, hi), rho in phase_correlations(steps, phases).items():
-        print(f"| {lo}-{hi} | " + " | ".join(f"{rho[f]:+.2f}" for f in FEATURES) + " |")
+    print("| views taken | " + " | ".join(features) + " |")
+    print("| --- |" + " ---: |" * len(features))
+    for (lo, hi), rho in phase_correlations(steps, phases, features).items():
+        print(f"| {lo}-{hi} | " + " | ".join(f"{rho[f]:+.2f}" for f in features) + " |")
     rules = {"best (oracle)": lambda s, x: int(np.argmax([c["gain_db"] for c in s["candidates"]]))}
-    for k in FEATURES:
+    for k in features:
         rules[k] = (lambda k: lambda s, x: int(np.argmax([c[k] for c in s["candidates"]])))(k)
-    rows = {name: evaluate(steps, rule) for name, rule in rules.items()}
+    rows = {name: evaluate(steps, rule, features) for name, rule in rules.items()}
     # the fitted score, leave one object out
     chosen_gain, regret, hit = [], [], []
     for obj in objects:
-        w = fit([s for s in steps if s["object"] != obj], a.alpha)
-        g, r, h = evaluate([s for s in steps if s["object"] == obj], lambda s, x: int(np.argmax(x @ w)))
+        w = fit([s for s in steps if s["object"] != obj], a.alpha, features)
+        g, r, h = evaluate([s for s in steps if s["object"] == obj], lambda s, x: int(np.argmax(x @ w)), features)
         n = sum(s["object"] == obj for s in steps)
         chosen_gain += [g] * n
         regret += [r] * n
@@ -108,8 +117,8 @@ def main():
     print("| --- | ---: | ---: | ---: |")
     for name, (g, r, h) in rows.items():
         print(f"| {name} | {g:+.3f} | {r:.3f} | {100 * h:.0f} % |")
-    w = fit(steps, a.alpha)
-    print(json.dumps({"features": list(FEATURES), "weights": [round(float(v), 5) for v in w],
+    w = fit(steps, a.alpha, features)
+    print(json.dumps({"features": list(features), "weights": [round(float(v), 5) for v in w],
                       **{f"gain_{k.split(' ')[0]}": round(float(v[0]), 4) for k, v in rows.items()}}))
 
 

@@ -15,6 +15,10 @@ With ``--on-test-views`` the gain is scored on the evaluation's test views thems
 ceiling of any greedy choice among the screened candidates on the very metric reported.
 With ``--references-without-arm`` the arm's pixels of the references are left out of the
 oracle's renders and of the evaluation alike (``eval planners --references-without-arm``).
+With ``--follow probe-coverage`` the screened candidates are scored alike but the mission
+takes ``probe-coverage``'s choice (the preset's candidates, the arm bound included): the
+gains are then measured on the states that planner reaches itself, the data a gain
+predictor for it is fitted to (its missions are ``probe-coverage``'s, a check).
 
 The missions are evaluated as ``arm-nbv eval planners`` evaluates them (the same test
 views, points and metrics), and their result files go to ``OUT/results/`` in the same
@@ -43,13 +47,17 @@ from arm_nbv.evaluation.planner_comparison import (TEST_VIEW_STREAM, PlannerMiss
                                                    mission_specs)
 from arm_nbv.nn import Renderer, load_model
 from arm_nbv.nn.render import nearest_references
-from arm_nbv.planners import MaxViewDistancePlanner, Ranking, probe_directions, probe_gains
+from arm_nbv.planners import (MaxViewDistancePlanner, ProbeCoveragePlanner, Ranking, load_planner_config,
+                              probe_directions, probe_gains, probe_reducibility, probe_weights)
 from arm_nbv.sim import World
 from arm_nbv.views import _poses, view_direction
 
 ORACLE_STREAM = 7_100_004
 """Second word of the seed sequence of the oracle views (apart from the test views')."""
 PRESET = Path(__file__).with_name("planner_variants") / "gain_oracle.yaml"
+FOLLOWED = {"probe-coverage": Path(__file__).with_name("planner_variants") / "gain_oracle_follow_pc.yaml"}
+"""The planners ``--follow`` takes the choice of: the preset (a copy of the planner's, under the name the
+oracle replaces)."""
 
 
 class GainOracle:
@@ -59,8 +67,10 @@ class GainOracle:
     needs: frozenset[str] = frozenset()
 
     def __init__(self, mission, oracle_views: int, screen: int, resolution: tuple[int, int], log: list,
-                 on_test_views: bool = False, by_elevation: bool = False, without_arm: bool = False):
+                 on_test_views: bool = False, by_elevation: bool = False, without_arm: bool = False,
+                 follow: bool = False):
         self.m = mission
+        self.follow = ProbeCoveragePlanner(mission.hemisphere, mission.planner_config) if follow else None
         self.without_arm = without_arm
         if without_arm:  # the arm left out of the images taken and of each candidate's
             mission.collection.use_hidden = True
@@ -75,6 +85,8 @@ class GainOracle:
         self.distance = MaxViewDistancePlanner(h)
         self.band = probe_directions(h, 48)
         self.band_poses = _poses(h, self.band)
+        self._reducibility = load_planner_config("uncertainty-probes", rays_per_view=64, resolution=(60, 60),
+                                                 fusion={"probe_weights": "reducibility"})
         self.world = World(mission.robot, mission.scene, camera=mission.camera, noise_std=0.0,
                            seed=int(mission.config.seed))
         # the test views themselves (the ceiling on the metric), or views of a stream of their own
@@ -111,6 +123,9 @@ class GainOracle:
             u_probe = np.asarray(self.renderer.utility(encoded, self.band_poses, max_references=5, rays_per_view=64,
                                                        resolution=(60, 60)), float)
             up = probe_gains(cdirs, tdirs, self.band, np.clip(u_probe, 0, None))
+            easy = probe_gains(cdirs, tdirs, self.band, probe_weights(u_probe, -1.0))
+            reducible = probe_gains(cdirs, tdirs, self.band,
+                                    probe_reducibility(self.renderer, encoded, self.band_poses, self._reducibility))
             u_cand = np.asarray(self.renderer.utility(encoded, poses[screened], max_references=5, rays_per_view=64,
                                                       resolution=(60, 60)), float)
             gains = []
@@ -126,15 +141,19 @@ class GainOracle:
                     delta[changed] = self._psnr(more, everything[changed], idx[changed]) - base[changed]
                 gains.append(float(np.nanmean(delta)))
         gains = np.array(gains)
-        order = [screened[j] for j in np.argsort(-gains, kind="stable")]
-        order += [int(i) for i in np.argsort(-pc, kind="stable") if int(i) not in order]
+        if self.follow is not None:
+            order = list(self.follow.select(candidates, collection, rng).order)
+        else:
+            order = [screened[j] for j in np.argsort(-gains, kind="stable")]
+            order += [int(i) for i in np.argsort(-pc, kind="stable") if int(i) not in order]
         scores = np.full(len(candidates), -10.0)
         scores[screened] = gains
         self.log.append({
             "object": self.m.config.object, "seed": int(self.m.config.seed), "n_views": len(collection),
             "base_psnr": float(np.nanmean(base)), "candidates": [
                 {"gain_db": float(g), "mvd_rad": float(gain_mvd[i]), "mvd_sum_rad": float(sums[i]),
-                 "probe_cov_rad": float(pc[i]), "probe_unc_rad": float(up[i]), "utility": float(u),
+                 "probe_cov_rad": float(pc[i]), "probe_unc_rad": float(up[i]), "probe_easy_rad": float(easy[i]),
+                 "probe_red_rad": float(reducible[i]), "utility": float(u),
                  "elevation": float(math.degrees(math.asin(np.clip(cdirs[i, 2], -1, 1)))),
                  "rank_mvd": int(np.sum(gain_mvd > gain_mvd[i])), "rank_pc": int(np.sum(pc > pc[i]))}
                 for i, g, u in zip(screened, gains, u_cand)],
@@ -163,14 +182,14 @@ def _dirs(folders: str | Path | list) -> list[Path]:
 
 
 def report(out: Path | list[Path], reference_dir: Path | list[Path], reference: str = "max-view-distance",
-           start: int = 4) -> dict:
+           start: int = 4, ours_word: str = PRESET.stem) -> dict:
     """The oracle's missions in ``out`` (one output of this script, or several) paired
     against ``reference``'s results in ``reference_dir`` (an ``eval planners`` output with the
     same settings, or several): the PSNR difference at every number of views and over the
     mission (the mean over the numbers of views from ``start``)."""
     ours, theirs = {}, {}
     for d in _dirs(out):
-        ours.update(mission_psnr(d / "results", PRESET.stem))
+        ours.update(mission_psnr(d / "results", ours_word))
     for d in _dirs(reference_dir):
         theirs.update(mission_psnr(d / "results", reference))
     keys = sorted(set(ours) & set(theirs))
@@ -208,6 +227,8 @@ def main():
     ap.add_argument("--references-without-arm", action="store_true",
                     help="leave the arm's pixels of the references out, in the oracle's renders and in the evaluation "
                          "(as `eval planners --references-without-arm`)")
+    ap.add_argument("--follow", choices=sorted(FOLLOWED),
+                    help="score the screened candidates but take this planner's choice (its own states)")
     ap.add_argument("--out", required=True)
     ap.add_argument("--pair-with", type=Path, nargs="+",
                     help="`arm-nbv eval planners` outputs with the same settings: print the oracle paired against their "
@@ -228,13 +249,15 @@ def main():
 
     def init(self, config, *args, **kwargs):
         original_init(self, config, *args, **kwargs)
-        if config.planner.name == PRESET.stem:
+        if config.planner.name == preset.stem:
             self.planner = GainOracle(self, a.oracle_views, a.screen, tuple(a.oracle_resolution), log,
-                                      a.on_test_views, a.screen_elevation, a.references_without_arm)
+                                      a.on_test_views, a.screen_elevation, a.references_without_arm,
+                                      follow=a.follow is not None)
             oracles.append(self.planner)
 
+    preset = FOLLOWED[a.follow] if a.follow else PRESET
     mission_module.Mission.__init__ = init
-    specs = mission_specs(a.objects, ["ur5"], [str(PRESET)], a.seeds, a.budget, test_views=a.test_views,
+    specs = mission_specs(a.objects, ["ur5"], [str(preset)], a.seeds, a.budget, test_views=a.test_views,
                           resolution=tuple(a.resolution), eval_every=a.eval_every, eval_from=a.eval_from,
                           references_without_arm=a.references_without_arm)
     for spec in specs:
@@ -254,7 +277,7 @@ def main():
         print(json.dumps({"object": spec.object, "seed": spec.seed, "psnr_final": round(float(final), 3),
                           "mission_s": result["timings_s"]["mission"]}), flush=True)
     if a.pair_with is not None:
-        print(json.dumps(report([out, *a.also], a.pair_with, a.pair_reference)))
+        print(json.dumps(report([out, *a.also], a.pair_with, a.pair_reference, ours_word=preset.stem)))
 
 
 if __name__ == "__main__":

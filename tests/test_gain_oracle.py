@@ -61,6 +61,54 @@ def test_the_command_prints_the_rules_then_the_weights(tmp_path, capsys, monkeyp
     assert any(line.startswith("| elevation |") for line in out)
 
 
+def test_the_fit_takes_the_features_it_is_given_and_refuses_a_missing_one(tmp_path, capsys, monkeypatch):
+    steps = _steps(np.random.default_rng(2), weights=(0.0, 0.0, 0.0, 0.0, 0.0), noise=1.0)  # gains from no feature
+    for s in steps:  # but a newer feature that is the gain
+        for c in s["candidates"]:
+            c["probe_easy_rad"] = c["gain_db"]
+    path = tmp_path / "candidates.jsonl"
+    path.write_text("".join(json.dumps(s) + "\n" for s in steps))
+    monkeypatch.setattr("sys.argv", ["fit_gain_model.py", str(path), "--features", "probe_cov_rad", "probe_easy_rad"])
+    fit.main()
+    last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert last["features"] == ["probe_cov_rad", "probe_easy_rad"]
+    assert last["gain_probe_easy_rad"] == pytest.approx(last["gain_best"])
+    assert last["gain_best"] > last["gain_probe_cov_rad"] + 0.5
+    monkeypatch.setattr("sys.argv", ["fit_gain_model.py", str(path), "--features", "probe_red_rad"])
+    with pytest.raises(SystemExit, match="no feature probe_red_rad"):
+        fit.main()
+
+
+@pytest.mark.slow
+def test_following_probe_coverage_scores_its_screen_on_its_own_missions(tmp_path, monkeypatch):
+    """``--follow probe-coverage``: the mission is that planner's own, view for view, and
+    every step's screen holds its choice, with the network's features beside the gain."""
+    from arm_nbv.evaluation.planner_comparison import PlannerMission, mission_specs
+
+    oracle = _module("gain_oracle")
+    settings = ["--budget", "4", "--test-views", "4", "--resolution", "12", "12", "--eval-every", "1",
+                "--eval-from", "2"]
+    out = tmp_path / "follow"
+    monkeypatch.setattr("sys.argv", ["gain_oracle.py", "--objects", "random:950", *settings, "--oracle-views", "4",
+                                     "--oracle-resolution", "12", "12", "--screen", "2", "--follow", "probe-coverage",
+                                     "--out", str(out)])
+    oracle.main()
+    (followed,) = [json.loads(p.read_text())["result"] for p in (out / "results").glob("*.json")]
+    (spec,) = mission_specs(["random:950"], ["ur5"], ["probe-coverage"], [0], 4, test_views=4, resolution=(12, 12),
+                            eval_every=1, eval_from=2)
+    own = PlannerMission()(spec)
+    np.testing.assert_array_equal(followed["collected_camera_to_world"], own["collected_camera_to_world"])
+    assert followed["test_views_sha"] == own["test_views_sha"]
+    steps = [json.loads(line) for line in (out / "candidates.jsonl").read_text().splitlines()]
+    assert [s["n_views"] for s in steps] == [2, 3]
+    for s in steps:
+        ranks = [c["rank_pc"] for c in s["candidates"]]
+        assert 0 in ranks  # probe-coverage's choice was scored
+        for c in s["candidates"]:
+            assert c["probe_easy_rad"] >= 0 and c["probe_red_rad"] >= 0 and np.isfinite(c["gain_db"])
+    assert len({c["gain_db"] for s in steps for c in s["candidates"]}) > 2
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("without_arm", [False, True])
 def test_the_oracle_takes_the_candidate_whose_image_raises_the_test_views_most(tmp_path, monkeypatch, without_arm):

@@ -364,8 +364,13 @@ def test_probe_exponent_sharpens_the_probe_weights_towards_the_hardest_probes():
                                np.radians([80 / 5, (30 + 4 * 30) / 5]), atol=1e-12)
     np.testing.assert_allclose(probe_gains(cands, taken, probes, probe_weights(u, 0.0)),
                                np.radians([80 / 2, 60 / 2]), atol=1e-12)
+    # a negative exponent weighs the easiest probes most: 1/u for -1, the floor bounds a zero utility
+    np.testing.assert_allclose(probe_weights(np.array([0.1, 0.2, 0.4]), -1.0), [4.0, 2.0, 1.0], rtol=1e-12)
+    np.testing.assert_allclose(probe_weights(np.array([0.0, 0.4]), -1.0), [1e6, 1.0], rtol=1e-12)
+    np.testing.assert_allclose(probe_gains(cands, taken, probes, probe_weights(u, -1.0)),
+                               np.radians([80 * 1.0 / 1.25, (30 + 0.25 * 30) / 1.25]), atol=1e-12)
     with pytest.raises(ValueError, match="probe_exponent"):
-        load_planner_config("uncertainty-probes", fusion={"probe_exponent": -1.0})
+        load_planner_config("uncertainty-probes", fusion={"probe_exponent": float("nan")})
 
 
 def test_reachable_probe_set_scores_over_the_given_probe_views():
