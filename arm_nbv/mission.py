@@ -44,7 +44,7 @@ from .errors import ArmNbvError, ConfigError, RunDirectoryError
 from .export import transforms_json
 from .geometry import angle_between_rotations
 from .motion import load_motion_settings
-from .planners import (Collection, PlannerConfig, RandomPlanner, Ranking, load_planner_config, make_planner,
+from .planners import (Collection, PlannerConfig, RandomPlanner, Ranking, load_planner_config, make_planner, per_second,
                        planner_needs, reachable_probe_poses, strategy_needs)
 from .plots import write_gif, write_summary
 from .recorder import RunRecorder, quantize, read_arm_pixels, read_image
@@ -606,6 +606,11 @@ class Mission:
             ranking = planner.select(reachable, self.collection, rngs["planner"])
         if ranking.score_s > 0:  # the planner's own measure, without its set-up
             times["score"] = ranking.score_s
+        if kind == "planned" and cfg.motion_cost_s is not None:
+            with timer(times, "score"):
+                durations = motion.straight_durations(self.q_now, np.stack([c.q for c in reachable]), self.robot,
+                                                      self.motion_settings)
+                ranking = per_second(ranking, durations, cfg.motion_cost_s)
         moved = self._attempt_motion(k, reachable, ranking, rngs["motion"], times)
         u_map = self._predicted_uncertainty(reachable[moved.pos], times)
         q_final = np.asarray(moved.execution.q_final, float)

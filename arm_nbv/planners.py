@@ -88,6 +88,8 @@ __all__ = [
     "reachable_probe_poses",
     "ImaginedReductionPlanner",
     "imagined_reductions",
+    "probe_reducibility",
+    "per_second",
 ]
 
 STRATEGIES = ("uncertainty", "max-view-distance", "max-view-distance-paper", "random", "uncertainty-coverage",
@@ -227,6 +229,12 @@ class PlannerConfig:
     """Cap on candidates sampled per step while fewer than ``candidates`` are reachable."""
     motion_attempts: int = 5
     """Ranked candidates tried in turn when motion planning finds no path to the best one."""
+    motion_cost_s: float | None = None
+    """Rank the planned steps' candidates by score per second, ``score / (motion_cost_s + d)``,
+    ``d`` the Ruckig duration [s] of the straight joint-space move from the arm's
+    configuration to the candidate's, at rest at both ends (the time a move takes at the
+    least; :func:`per_second`): ``motion_cost_s`` is the time a view costs besides the
+    move (capture, settling). null ranks by the score alone."""
     max_arm_fraction: float | None = None
     """Drop the candidates where the arm would hide more than this share of the object's
     pixels (:class:`arm_nbv.arm_occlusion.ArmOcclusion`, by FK and projection, before
@@ -272,6 +280,8 @@ class PlannerConfig:
         if (self.prescreen_rays is not None and self.prescreen_rays < 1) or self.refine_top < 1:
             raise ValueError(f"prescreen_rays (or null) and refine_top must be at least 1, got {self.prescreen_rays} "
                              f"and {self.refine_top}")
+        if self.motion_cost_s is not None and not self.motion_cost_s > 0:
+            raise ValueError(f"motion_cost_s must be > 0 [s] (or null), got {self.motion_cost_s}")
         if self.max_samples < self.candidates:
             raise ValueError(f"max_samples ({self.max_samples}) must be at least candidates ({self.candidates})")
         if self.motion_attempts < 1:
@@ -595,6 +605,22 @@ def probe_gains(candidate_dirs: np.ndarray, taken_dirs: np.ndarray, probe_dirs: 
     total = u.sum()
     weights = u / total if total > 0 else np.full(len(u), 1.0 / max(len(u), 1))
     return gain @ weights
+
+
+def per_second(ranking: Ranking, durations: np.ndarray, cost_s: float) -> Ranking:
+    """``ranking`` ordered by ``score / (cost_s + duration)``, ``durations (M,)`` [s] the
+    time of the move to each candidate; exact ties (a score of 0 among them) keep
+    ``ranking``'s order, and candidates without a score (NaN) follow in that order."""
+    scores = np.asarray(ranking.scores, float)
+    d = np.asarray(durations, float)
+    if scores.shape != d.shape:
+        raise ValueError(f"need one duration per candidate ({scores.shape[0]}), got {d.shape[0]}")
+    rate = scores / (float(cost_s) + d)
+    rate = np.where(np.isfinite(rate), rate, -np.inf)
+    position = np.empty(len(scores), int)
+    position[list(ranking.order)] = np.arange(len(scores))
+    order = tuple(int(i) for i in np.lexsort((position, -rate)))
+    return Ranking(order, rate, f"{ranking.score_name}_per_s", ranking.uncertainty, ranking.score_s)
 
 
 def _standardised(values: np.ndarray) -> np.ndarray:

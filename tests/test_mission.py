@@ -692,3 +692,45 @@ def test_references_without_arm_give_the_renderer_each_images_arm_pixels_and_res
     assert len(given) >= 3 and given[2].mean() > 0.3  # re-read from the run's masks
     assert [s["choice"]["candidate"] for s in _steps(cut)] == [s["choice"]["candidate"] for s in steps]
     assert [s["choice"]["utility"] for s in _steps(cut)] == [s["choice"]["utility"] for s in steps]
+
+
+PER_SECOND = """\
+strategy: probe-coverage
+initial_views: 2
+budget: 3
+candidates: 8
+max_angle_deg: 60.0
+max_samples: 40
+motion_attempts: 5
+save_uncertainty: false
+"""
+
+
+def test_motion_cost_ranks_the_candidates_by_score_per_second_of_the_move(tmp_path: Path):
+    """The first planned step of the same mission, by score and by score per second: the
+    candidates and their scores are the same, each divided by ``1 s + d``, ``d`` the Ruckig
+    duration of the straight move to it, and the ranking follows the quotient."""
+    from arm_nbv.motion import straight_durations
+    from arm_nbv.robot import Robot
+
+    plain, timed = tmp_path / "plain.yaml", tmp_path / "timed.yaml"
+    plain.write_text(PER_SECOND)
+    timed.write_text(PER_SECOND + "motion_cost_s: 1.0\n")
+    for name, planner in (("a", plain), ("b", timed)):
+        assert _run(tmp_path / name, "--no-gif", "--no-summary", planner=planner) == 0
+    a, b = _steps(tmp_path / "a")[2], _steps(tmp_path / "b")[2]
+    assert a["q_start"] == b["q_start"] and b["score_name"].endswith("_per_s")
+    cands_a = {c["index"]: c for c in a["candidates"] if c.get("score") is not None}
+    cands_b = {c["index"]: c for c in b["candidates"] if c.get("score") is not None}
+    assert set(cands_a) == set(cands_b) and len(cands_a) >= 2
+    index = sorted(cands_b)
+    d = straight_durations(np.array(b["q_start"]), np.array([cands_b[i]["q"] for i in index]), Robot("ur5"))
+    assert (d > 0).all() and np.ptp(d) > 0.1  # the moves differ
+    raw = np.array([cands_a[i]["score"] for i in index])
+    np.testing.assert_allclose([cands_b[i]["score"] for i in index], raw / (1.0 + d), rtol=1e-5, atol=1e-9)
+    rates = {i: cands_b[i]["score"] for i in index}
+    ranked = [rates[i] for i in b["ranking"] if i in rates]
+    assert ranked == sorted(ranked, reverse=True)
+    # the executed move is no quicker than the straight one to the same candidate
+    pick = index.index(b["choice"]["candidate"])
+    assert b["motion"]["duration_s"] >= d[pick] - 1e-6

@@ -493,3 +493,15 @@ def test_check_samples_include_the_sim_instants_and_keep_every_point_within_reso
         p0, pm, p1 = points(qs[k]), points(mids[k]), points(qs[k + 1])
         worst = max(worst, np.max(np.linalg.norm(pm - p0, axis=1) + np.linalg.norm(p1 - pm, axis=1)))
     assert worst <= 0.01
+
+
+def test_straight_durations_time_the_move_as_the_trajectory_does(ur5):
+    settings = motion.load_motion_settings()
+    q0 = np.zeros(ur5.nq)
+    goals = np.stack([q0, q0 + 0.3, q0 - np.linspace(0.1, 0.6, ur5.nq)])
+    d = motion.straight_durations(q0, goals, ur5, settings)
+    assert d[0] == 0.0 and d[1] > 0 and d[2] > d[1] * 0.5
+    for q, t in zip(goals[1:], d[1:]):
+        assert motion.time_parametrize(np.stack([q0, q]), ur5, settings).duration == pytest.approx(t, rel=1e-9)
+    slow = motion.load_motion_settings(velocity_scale=0.25, acceleration_scale=0.25, jerk_scale=0.25)
+    assert (motion.straight_durations(q0, goals[1:], ur5, slow) > d[1:] * 1.5).all()  # slower limits, longer moves

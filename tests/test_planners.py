@@ -401,3 +401,20 @@ def test_reachable_probe_set_scores_over_the_given_probe_views():
 
 def _poses_of_list(cands):
     return np.stack([c.camera_to_world for c in cands])
+
+
+def test_per_second_ranks_by_score_over_the_time_a_view_costs():
+    from arm_nbv.planners import Ranking, per_second
+
+    # scores 1, 2, 0, 0, nan; moves 0, 3, 1, 0, 0 s; 1 s a view: 1, 0.5, 0, 0 and no score
+    ranking = Ranking((3, 1, 0, 2, 4), np.array([1.0, 2.0, 0.0, 0.0, np.nan]), "g")
+    got = per_second(ranking, np.array([0.0, 3.0, 1.0, 0.0, 0.0]), 1.0)
+    np.testing.assert_allclose(got.scores[:4], [1.0, 0.5, 0.0, 0.0])
+    assert got.scores[4] == -np.inf and got.score_name == "g_per_s"
+    assert got.order == (0, 1, 3, 2, 4)  # the two zeros keep the ranking's order, the unscored one is last
+    # a large cost per view ranks by the score alone again
+    assert per_second(ranking, np.array([0.0, 3.0, 1.0, 0.0, 0.0]), 1e9).order[:2] == (1, 0)
+    with pytest.raises(ValueError, match="one duration per candidate"):
+        per_second(ranking, np.zeros(4), 1.0)
+    with pytest.raises(ValueError, match="motion_cost_s"):
+        load_planner_config("probe-coverage", motion_cost_s=0.0)

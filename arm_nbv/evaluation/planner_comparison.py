@@ -362,6 +362,7 @@ class PlannerMission:
             "resolution": list(resolution),
             "collected_camera_to_world": np.round(poses, 6).tolist(),
             "views_reached": summary.reached_fraction,
+            "arm_motion_s": round(float(sum(st.motion.duration_s for st in summary.steps)), 3),
             "timings_s": {"test_views": round(t_test, 2), "mission": round(t_mission, 2), "coverage": round(t_cov, 2),
                           "render": round(t_eval, 2), "total": round(time.perf_counter() - t0, 2)},
         }

@@ -31,7 +31,7 @@ from .planning import PlanResult, PlanStatus, plan
 from .settings import PLANNERS, SIM_DT, MotionInputError, MotionSettings, load_motion_settings
 from .sweep import first_collision_on_segment, segment_steps, sweep_radii
 from .timing import BLEND_FRACTIONS
-from .trajectory import Trajectory, time_parametrize
+from .trajectory import Trajectory, straight_durations, time_parametrize
 
 __all__ = [
     "MotionSettings",
@@ -45,6 +45,7 @@ __all__ = [
     "first_collision_on_segment",
     "Trajectory",
     "time_parametrize",
+    "straight_durations",
     "FailureKind",
     "CheckFailure",
     "CheckReport",

@@ -27,7 +27,7 @@ from ..errors import AssetError
 from .planning import PlanResult
 from .settings import SIM_DT, MotionInputError, MotionSettings, _limits, load_motion_settings
 from .sweep import _EdgeValidator, _sweep_times
-from .timing import _Segment, _blend_velocities, _ruckig_segment
+from .timing import _Segment, _blend_velocities, _ruckig_segment, rest_to_rest_duration
 
 log = logging.getLogger(__name__)
 
@@ -241,6 +241,16 @@ def _assemble(w, v, segments, limits, joint_names) -> Trajectory:
         starts.append(table[:, 0])
         coefs.append(table[:, 1:])
     return Trajectory(starts, coefs, offsets[-1], w, offsets, v, *limits, joint_names=joint_names)
+
+
+def straight_durations(q_start, q_goals, robot, settings: MotionSettings | None = None) -> np.ndarray:
+    """``(M,)`` [s] of the straight, rest-to-rest joint-space move from ``q_start (nq,)`` to
+    each of ``q_goals (M, nq)`` as :func:`time_parametrize` would time it: the shortest a
+    move there can take (a path around an obstacle is longer)."""
+    settings = settings or load_motion_settings()
+    limits = _limits(robot, settings)
+    q0 = np.asarray(q_start, float)
+    return np.array([rest_to_rest_duration(q0, np.asarray(q, float), limits) for q in np.atleast_2d(q_goals)])
 
 
 def time_parametrize(path, robot, settings: MotionSettings | None = None, obstacles=()) -> Trajectory:
