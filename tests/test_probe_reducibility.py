@@ -3,41 +3,19 @@ there rises per radian when its nearest view is left out (a real, small network)
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
 import pytest
-import torch
 
-from arm_nbv.camera import Intrinsics
-from arm_nbv.nn import Renderer, UncertaintyNetwork
 from arm_nbv.planners import (Collection, load_planner_config, make_planner, planner_needs, probe_directions,
                               probe_gains, probe_reducibility)
-from arm_nbv.views import Hemisphere, view_direction, view_pose
+from arm_nbv.views import view_direction, view_pose
 
-from test_backends import SMALL, _images
+from test_backends import _images
+from test_imagined_reduction import CAM, HEMI, _candidates, _direction, _renderer
 
-HEMI = Hemisphere(center=(0.5, 0.0, 0.1), radius=0.4, min_elevation_deg=10.0)
-CAM = Intrinsics.from_fov(32, 32, 60.0)
 VARIANT = "experiments/planner_variants/uncertainty-probes_reducible.yaml"
-
-
-def _direction(azimuth_deg, elevation_deg):
-    a, e = math.radians(azimuth_deg), math.radians(elevation_deg)
-    return np.array([math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e)])
-
-
-def _renderer():
-    torch.manual_seed(5)
-    return Renderer(UncertaintyNetwork(dataclasses.replace(SMALL, steps=3)).eval(), backend="eager")
-
-
-def _candidates(poses):
-    from arm_nbv.reach import Reason, ReachResult
-
-    return [ReachResult(index=i, target=p, reason=Reason.REACHABLE, q=np.zeros(6), roll=0.0, camera_to_world=p)
-            for i, p in enumerate(poses)]
 
 
 def _config(max_references=1, **fusion):
