@@ -610,7 +610,9 @@ def probe_gains(candidate_dirs: np.ndarray, taken_dirs: np.ndarray, probe_dirs: 
 def per_second(ranking: Ranking, durations: np.ndarray, cost_s: float) -> Ranking:
     """``ranking`` ordered by ``score / (cost_s + duration)``, ``durations (M,)`` [s] the
     time of the move to each candidate; exact ties (a score of 0 among them) keep
-    ``ranking``'s order, and candidates without a score (NaN) follow in that order."""
+    ``ranking``'s order, and candidates without a score (NaN) follow in that order. The
+    quotient is a rate for scores that are gains (>= 0); a negative score is raised by a
+    longer move."""
     scores = np.asarray(ranking.scores, float)
     d = np.asarray(durations, float)
     if scores.shape != d.shape:
@@ -630,14 +632,16 @@ def _standardised(values: np.ndarray) -> np.ndarray:
     return (v - v.mean()) / sd if sd > 1e-12 else np.zeros_like(v)
 
 
-def probe_reducibility(renderer, encoded, probe_poses: np.ndarray, config: PlannerConfig) -> np.ndarray:
+def probe_reducibility(renderer, encoded, probe_poses: np.ndarray, config: PlannerConfig,
+                       utility: np.ndarray | None = None) -> np.ndarray:
     """``(P,)`` how much the network's uncertainty at each probe view ``(P, 4, 4)`` depends
     on how near its nearest view is: ``max(0, u_j⁻ − u_j) / max(θ_j2 − θ_j1, floor)``.
 
-    ``u_j`` is the probe's utility from its ``max_references`` nearest images, ``u_j⁻`` the
-    same with the nearest left out (the next one takes its place when there is one), both
-    over the same rays; ``θ_j1 <= θ_j2`` are the angles from the probe to its two nearest
-    views, the angle by which its nearest view moves away, at least
+    ``u_j`` is the probe's utility from its ``max_references`` nearest images (``utility``
+    when given: ``renderer.utility`` of the probes with those settings), ``u_j⁻`` the same
+    with the nearest left out (the next one takes its place when there is one), both over
+    the same rays; ``θ_j1 <= θ_j2`` are the angles from the probe to its two nearest views,
+    the angle by which its nearest view moves away, at least
     ``fusion.reducibility_floor_deg``. The finite difference is a slope of the network's
     uncertainty in the nearest view's angle, read from the images taken alone: a probe
     whose error a nearer view would not remove weighs little, however uncertain it is.
@@ -650,16 +654,14 @@ def probe_reducibility(renderer, encoded, probe_poses: np.ndarray, config: Plann
         return np.zeros(P)
     kwargs = dict(rays_per_view=config.rays_per_view, resolution=tuple(config.resolution), steps=config.steps)
     order = nearest_references(encoded.camera_to_world, probe_poses, encoded.scene_center, K + 1)  # (P, min(K+1, N))
-    own = order[:, :K]
-    without = order[:, 1 : K + 1]
-    u = np.asarray(renderer.utility(encoded, probe_poses, reference_indices=own.tolist(), **kwargs), float)
-    u_minus = np.asarray(renderer.utility(encoded, probe_poses, reference_indices=without.tolist(), **kwargs), float)
-    ref = encoded.camera_to_world[:, :3, 3] - encoded.scene_center
-    tgt = probe_poses[:, :3, 3] - encoded.scene_center
-    ref = ref / np.linalg.norm(ref, axis=1, keepdims=True)
-    tgt = tgt / np.linalg.norm(tgt, axis=1, keepdims=True)
-    cos = np.take_along_axis(tgt @ ref.T, order[:, :2], axis=1)
-    theta = np.arccos(np.clip(cos, -1.0, 1.0))
+    if utility is None:
+        utility = renderer.utility(encoded, probe_poses, max_references=K, **kwargs)
+    u = np.asarray(utility, float)
+    u_minus = np.asarray(renderer.utility(encoded, probe_poses, reference_indices=order[:, 1 : K + 1].tolist(),
+                                          **kwargs), float)
+    angle = np.asarray(angular_distance(probe_poses[:, None, :3, 3] - encoded.scene_center,
+                                        encoded.camera_to_world[None, :, :3, 3] - encoded.scene_center))  # (P, N)
+    theta = np.take_along_axis(angle, order[:, :2], axis=1)
     moved = np.maximum(theta[:, 1] - theta[:, 0], math.radians(config.fusion.reducibility_floor_deg))
     return np.clip(u_minus - u, 0.0, None) / moved
 
@@ -731,17 +733,16 @@ class ProbeErrorReductionPlanner:
         cfg = self.config
         if self.uniform or cfg.fusion.probe_weights == "uniform":
             utility = np.ones(len(self.probe_dirs))
-        elif cfg.fusion.probe_weights == "reducibility":
-            encoded = collection.encoded(self.renderer, np.asarray(self.hemisphere.center, float),
-                                         float(self.hemisphere.radius))
-            utility = probe_reducibility(self.renderer, encoded, self.probe_poses, cfg)
         else:
             encoded = collection.encoded(self.renderer, np.asarray(self.hemisphere.center, float),
                                          float(self.hemisphere.radius))  # only the images new since the last step
             utility = np.asarray(self.renderer.utility(encoded, self.probe_poses, max_references=cfg.max_references,
                                                        rays_per_view=cfg.rays_per_view,
                                                        resolution=tuple(cfg.resolution), steps=cfg.steps), float)
-            utility = probe_weights(utility, cfg.fusion.probe_exponent)
+            if cfg.fusion.probe_weights == "reducibility":
+                utility = probe_reducibility(self.renderer, encoded, self.probe_poses, cfg, utility)
+            else:
+                utility = probe_weights(utility, cfg.fusion.probe_exponent)
         directions = view_direction(poses, self.hemisphere)
         scores = probe_gains(directions, view_direction(collection.pose_array, self.hemisphere), self.probe_dirs,
                              utility, cfg.fusion.probe_neighbours, cfg.fusion.neighbour_decay)

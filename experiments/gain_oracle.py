@@ -124,8 +124,9 @@ class GainOracle:
                                                        resolution=(60, 60)), float)
             up = probe_gains(cdirs, tdirs, self.band, np.clip(u_probe, 0, None))
             easy = probe_gains(cdirs, tdirs, self.band, probe_weights(u_probe, -1.0))
-            reducible = probe_gains(cdirs, tdirs, self.band,
-                                    probe_reducibility(self.renderer, encoded, self.band_poses, self._reducibility))
+            reducible = probe_gains(cdirs, tdirs, self.band,  # u_probe: the same render as the reducibility's own
+                                    probe_reducibility(self.renderer, encoded, self.band_poses, self._reducibility,
+                                                       u_probe))
             u_cand = np.asarray(self.renderer.utility(encoded, poses[screened], max_references=5, rays_per_view=64,
                                                       resolution=(60, 60)), float)
             gains = []

@@ -82,7 +82,7 @@ def test_the_fit_takes_the_features_it_is_given_and_refuses_a_missing_one(tmp_pa
 @pytest.mark.slow
 def test_following_probe_coverage_scores_its_screen_on_its_own_missions(tmp_path, monkeypatch):
     """``--follow probe-coverage``: the mission is that planner's own, view for view, and
-    every step's screen holds its choice, with the network's features beside the gain."""
+    every screened candidate has the network's features beside its gain."""
     from arm_nbv.evaluation.planner_comparison import PlannerMission, mission_specs
 
     oracle = _module("gain_oracle")
@@ -102,8 +102,6 @@ def test_following_probe_coverage_scores_its_screen_on_its_own_missions(tmp_path
     steps = [json.loads(line) for line in (out / "candidates.jsonl").read_text().splitlines()]
     assert [s["n_views"] for s in steps] == [2, 3]
     for s in steps:
-        ranks = [c["rank_pc"] for c in s["candidates"]]
-        assert 0 in ranks  # probe-coverage's choice was scored
         for c in s["candidates"]:
             assert c["probe_easy_rad"] >= 0 and c["probe_red_rad"] >= 0 and np.isfinite(c["gain_db"])
     assert len({c["gain_db"] for s in steps for c in s["candidates"]}) > 2

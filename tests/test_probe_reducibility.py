@@ -42,6 +42,9 @@ def test_a_probe_weighs_the_rise_of_its_uncertainty_without_its_nearest_view_ove
     want = np.clip(without - with_nearest, 0, None) / moved
     np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-12)
     assert (without != with_nearest).all()  # the nearest view changes what the network predicts there
+    # the probes' own utility, rendered already by the caller, gives the same weights
+    given = renderer.utility(encoded, probes, max_references=1, **kwargs)
+    np.testing.assert_array_equal(probe_reducibility(renderer, encoded, probes, config, given), got)
 
 
 def test_the_floor_bounds_the_angle_and_one_image_gives_no_weight():

@@ -115,14 +115,6 @@ def _segment_duration(q0, v0, q1, v1, vmax, amax, jmax) -> float:
     return math.inf if solved is None else float(solved[0].duration)
 
 
-def rest_to_rest_duration(q0, q1, limits) -> float:
-    """[s] of Ruckig's time-optimal jerk-limited move from ``q0`` to ``q1`` along the
-    straight joint-space line, at rest at both ends, within ``limits`` (velocity,
-    acceleration and jerk per joint; inf when Ruckig fails)."""
-    z = np.zeros(len(q0))
-    return _segment_duration(np.asarray(q0, float), z, np.asarray(q1, float), z, *limits)
-
-
 BLEND_FRACTIONS = (0.0, 0.25, 0.5, 0.75, 1.0)
 """Fractions of the largest admissible pass-through velocity tried at each waypoint."""
 

@@ -27,7 +27,7 @@ from ..errors import AssetError
 from .planning import PlanResult
 from .settings import SIM_DT, MotionInputError, MotionSettings, _limits, load_motion_settings
 from .sweep import _EdgeValidator, _sweep_times
-from .timing import _Segment, _blend_velocities, _ruckig_segment, rest_to_rest_duration
+from .timing import _Segment, _blend_velocities, _estimated_duration, _ruckig_segment
 
 log = logging.getLogger(__name__)
 
@@ -250,7 +250,8 @@ def straight_durations(q_start, q_goals, robot, settings: MotionSettings | None 
     settings = settings or load_motion_settings()
     limits = _limits(robot, settings)
     q0 = np.asarray(q_start, float)
-    return np.array([rest_to_rest_duration(q0, np.asarray(q, float), limits) for q in np.atleast_2d(q_goals)])
+    return np.array([_estimated_duration(np.stack([q0, np.asarray(q, float)]), limits, blend=False)
+                     for q in np.atleast_2d(q_goals)])
 
 
 def time_parametrize(path, robot, settings: MotionSettings | None = None, obstacles=()) -> Trajectory:
