@@ -30,7 +30,9 @@ import logging
 import multiprocessing
 import os
 import re
+import signal
 import socket
+import time
 import traceback
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -154,11 +156,13 @@ def _where() -> str:
 def _call(fn: Callable[[MissionSpec], dict], spec: MissionSpec) -> dict[str, Any]:
     """Run ``fn(spec)`` and turn an exception into a plain record (exceptions of native
     libraries may not pickle; a string always travels)."""
+    global _unwinding
+    _unwinding = False
     try:
         result = fn(spec)
         json.dumps(result)  # a result that cannot be written is a failure of the mission
         return {"ok": True, "result": result, "worker": _where()}
-    except Exception as exc:  # noqa: BLE001 - a failed mission is recorded, never raised
+    except (Exception, SystemExit) as exc:  # noqa: BLE001 - a failed (or terminated) mission is recorded, never raised
         return {"ok": False, "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(),
                 "worker": _where()}
 
@@ -180,7 +184,22 @@ class Executor(Protocol):
     def close(self) -> None: ...
 
 
+_unwinding = False  # a pool worker's mission is being ended by SIGTERM
+
+
+def _exit_on_sigterm(signum, frame) -> None:  # noqa: ARG001 - a signal handler's signature
+    global _unwinding
+    if _unwinding:  # a second SIGTERM while the first one's clean-up runs: let it finish
+        return
+    _unwinding = True
+    raise SystemExit(128 + signal.SIGTERM)
+
+
 def _worker_init(threads: int) -> None:
+    # SIGTERM (``timeout``, a scheduler, ``kill`` of the process group) exits through the
+    # mission's ``finally`` blocks, so that its temporary folder is removed; the mission is
+    # recorded as failed and runs again in the next sweep.
+    signal.signal(signal.SIGTERM, _exit_on_sigterm)
     os.environ["OMP_NUM_THREADS"] = str(threads)
     os.environ["MKL_NUM_THREADS"] = str(threads)
     try:
@@ -189,6 +208,23 @@ def _worker_init(threads: int) -> None:
         torch.set_num_threads(threads)
     except ImportError:  # pragma: no cover - torch is a dependency
         pass
+
+
+def _stop_workers(pool: cf.ProcessPoolExecutor, grace_s: float = 30.0) -> None:
+    """Start no new mission and end the running ones through their clean-up: SIGTERM to
+    every live worker (see :func:`_worker_init`), again each second, since a worker may
+    take up a mission the pool had queued ahead, until all are gone or ``grace_s`` passed."""
+    workers = list((getattr(pool, "_processes", None) or {}).values())  # shutdown() forgets them
+    pool.shutdown(wait=False, cancel_futures=True)
+    deadline = time.monotonic() + grace_s
+    while time.monotonic() < deadline:
+        alive = [w for w in workers if w.is_alive()]
+        if not alive:
+            return
+        for w in alive:
+            w.terminate()
+        for w in alive:
+            w.join(timeout=max(0.0, min(1.0, deadline - time.monotonic())) / len(alive))
 
 
 class LocalExecutor:
@@ -209,12 +245,16 @@ class LocalExecutor:
         with cf.ProcessPoolExecutor(self.processes, mp_context=context, initializer=_worker_init,
                                     initargs=(self.threads_per_process,)) as pool:
             futures = {pool.submit(_call, fn, spec): spec for spec in specs}
-            for future in cf.as_completed(futures):
-                spec = futures[future]
-                try:
-                    yield _to_outcome(spec, future.result())
-                except Exception as exc:  # noqa: BLE001 - a worker that died (BrokenProcessPool...)
-                    yield Outcome(spec, False, error=f"{type(exc).__name__}: {exc}", worker="process pool")
+            try:
+                for future in cf.as_completed(futures):
+                    spec = futures[future]
+                    try:
+                        yield _to_outcome(spec, future.result())
+                    except Exception as exc:  # noqa: BLE001 - a worker that died (BrokenProcessPool...)
+                        yield Outcome(spec, False, error=f"{type(exc).__name__}: {exc}", worker="process pool")
+            except BaseException:  # Ctrl-C or SIGTERM on the driver, or the caller stopped early
+                _stop_workers(pool)
+                raise
 
     def close(self) -> None:
         pass

@@ -3,7 +3,7 @@
 :func:`run_command` is the one place where an error of arm-nbv becomes the command's end:
 an :class:`~arm_nbv.errors.ArmNbvError` (an :class:`~arm_nbv.validation.InputError`
 included) is one line ``arm-nbv: error: MESSAGE`` on stderr and exit code 2, never a
-traceback; Ctrl-C is ``arm-nbv: interrupted`` and exit code 130.
+traceback; Ctrl-C is ``arm-nbv: interrupted`` and exit code 130, SIGTERM the same with 143.
 
 :func:`emit` prints a result table, then the figures as the last line (one JSON object),
 as every benchmark and evaluation ends.
@@ -17,9 +17,9 @@ import sys
 from collections.abc import Callable, Mapping, Sequence
 
 from ..bench._report import Report, table
-from ..errors import ArmNbvError
+from ..errors import ArmNbvError, Terminated
 
-__all__ = ["run_command", "emit", "print_report"]
+__all__ = ["run_command", "interrupt_exit_code", "emit", "print_report"]
 
 
 def run_command(main: Callable[[argparse.Namespace], int | None], args: argparse.Namespace) -> int:
@@ -29,9 +29,14 @@ def run_command(main: Callable[[argparse.Namespace], int | None], args: argparse
     except ArmNbvError as exc:
         print(f"arm-nbv: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         print("arm-nbv: interrupted", file=sys.stderr)
-        return 130
+        return interrupt_exit_code(exc)
+
+
+def interrupt_exit_code(exc: KeyboardInterrupt) -> int:
+    """130 for Ctrl-C, 143 for SIGTERM (:class:`~arm_nbv.errors.Terminated`)."""
+    return exc.exit_code if isinstance(exc, Terminated) else 130
 
 
 def emit(rows: Sequence[Mapping[str, object]], figures: Mapping[str, object], title: str = "") -> None:

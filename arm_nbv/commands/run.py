@@ -33,6 +33,7 @@ from ..recorder import RunRecorder
 from ..robot import known_robots
 from ..scene import known_objects
 from ..validation import check_positive_int, check_seed
+from ._common import interrupt_exit_code
 from ._flags import DataclassFlags
 
 MISSION = DataclassFlags(MissionConfig)
@@ -298,13 +299,13 @@ def main(args: argparse.Namespace) -> int:
             except OSError:
                 pass
         raise
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         if bar is not None:
             bar.close()
             bar = None
         print(f"\narm-nbv run: interrupted after {len(mission.steps)} finished views; continue with\n"
               f"  arm-nbv run --resume {run_dir}", file=sys.stderr)
-        return 130
+        return interrupt_exit_code(exc)
     finally:
         if bar is not None:
             bar.close()
