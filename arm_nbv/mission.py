@@ -105,6 +105,9 @@ class MissionConfig:
     """Seeds every random choice of the mission."""
     motion: str = "motion"
     """Motion settings preset (``planners/motion.yaml``) or YAML path."""
+    camera: str = "camera"
+    """Wrist camera: ``camera`` (``sim/camera.yaml``) or a YAML path of its keys (width,
+    height [px], fov_deg vertical, near, far [m], noise_std)."""
     execution: Literal["kinematic", "physics"] = "kinematic"
     """How PyBullet executes trajectories: set joint states, or position-controlled physics."""
     model: str | None = None
@@ -302,7 +305,7 @@ class Mission:
         self.obstacles = planning_obstacles(self.scene.obstacles, config.execution,
                                             self.execution_settings.tracking_margin)
         self.hemisphere = self.scene.hemisphere
-        camera = load_camera_config()
+        camera = load_camera_config(config.camera)
         if config.noise_std is not None:
             camera = dataclasses.replace(camera, noise_std=float(config.noise_std))
         self.camera = camera

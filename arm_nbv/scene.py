@@ -254,13 +254,15 @@ class SceneConfig:
 
 @dataclass(frozen=True)
 class CameraConfig:
-    """The wrist camera's image (``sim/camera.yaml``); its mount is in the robot YAML."""
+    """The wrist camera's image (``sim/camera.yaml``); its mount is in the robot YAML. The
+    defaults are the shipped camera's, so a camera file of one's own need only give the keys
+    that differ."""
 
     width: int = 200
     """Image width [px]."""
     height: int = 200
     """Image height [px]."""
-    fov_deg: float = 60.0
+    fov_deg: float = 50.0
     """Vertical field of view [deg]."""
     near: float = 0.02
     """Near clipping distance [m]."""

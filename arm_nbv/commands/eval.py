@@ -150,6 +150,10 @@ def add_planner_arguments(parser: argparse.ArgumentParser) -> None:
                         "(default: the planner presets', 50)")
     parser.add_argument("--model", default=None, help="renderer checkpoint for planning and evaluation "
                         "(default: the shipped model)")
+    parser.add_argument("--camera", default=None, metavar="YAML",
+                        help="wrist camera of every mission and test view: a YAML of sim/camera.yaml's keys "
+                             "(width, height, fov_deg, near, far, noise_std; the rest keep the shipped camera's) "
+                             "(default: the shipped camera)")
     parser.add_argument("--out", default="runs/eval_planners", help="output folder (results/, CSV, table, plots) "
                         "(default: runs/eval_planners)")
     parser.add_argument("--processes", type=int, default=1, help="local worker processes (default: 1)")
@@ -210,7 +214,8 @@ def planners(args: argparse.Namespace) -> int:
                              protocol.test_views, tuple(protocol.resolution), protocol.eval_every, args.max_references,
                              args.model, args.candidates, offline_field=args.offline_field,
                              field_iterations=args.field_iterations, field_seeds=args.field_seeds,
-                             eval_from=protocol.eval_from, references_without_arm=args.references_without_arm)
+                             eval_from=protocol.eval_from, references_without_arm=args.references_without_arm,
+                             camera=args.camera)
     out = Path(args.out)
     task = pc.PlannerMission(str(out / "runs") if args.keep_runs and args.ray is None else None)
     executor = make_executor(args.ray, args.processes)
@@ -235,7 +240,8 @@ def planners(args: argparse.Namespace) -> int:
                 "references": f"<= {args.max_references} nearest"
                               + (", the arm's pixels left out" if args.references_without_arm else ""),
                 "evaluated": f"every {protocol.eval_every} views from {protocol.eval_from}",
-                "reference planner": reference, "model": args.model or "shipped default"}
+                "reference planner": reference, "model": args.model or "shipped default",
+                "camera": args.camera or "shipped default"}
     paths = pc.write_outputs(comp, out, settings, reference)
     print(paths["table"].read_text())
     print(f"{report.summary()}\nwrote {paths['csv']}, {paths['missions']}, {paths['table']} and {out / 'plots'}/ "

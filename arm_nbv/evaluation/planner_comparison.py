@@ -67,7 +67,7 @@ import shutil
 import tempfile
 import time
 from collections import defaultdict
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -288,13 +288,13 @@ class PlannerMission:
         from ..recorder import read_arm_pixels, read_depth
         from .coverage import coverage_curve, sample_scene_surface
         from ..robot import Robot
-        from ..scene import load_camera_config, load_scene
+        from ..scene import load_scene
 
         s = spec.settings_dict
         t0 = time.perf_counter()
         robot = Robot(spec.robot)
         scene = load_scene(spec.object)
-        camera = load_camera_config()
+        camera = mission_camera(s)
         resolution = tuple(int(v) for v in s["resolution"])
         test = capture_test_views(robot, scene, camera, spec.seed, int(s["test_views"]), resolution)
         t_test = time.perf_counter() - t0
@@ -304,7 +304,9 @@ class PlannerMission:
             overrides["candidates"] = int(s["candidates"])
         planner = load_planner_config(spec.planner, **overrides)
         cfg = MissionConfig(robot=spec.robot, object=spec.object, planner=planner, seed=spec.seed,
-                            model=s.get("model"), third_person=False, gif=False, summary=False)
+                            camera=s["camera"]["source"] if s.get("camera") else "camera",
+                            model=s.get("model"), third_person=False, gif=False,
+                            summary=False)
         tmp = None
         if self.runs_dir is None:
             tmp = tempfile.mkdtemp(prefix="arm-nbv-mission-")
@@ -373,10 +375,11 @@ def mission_specs(objects: Sequence[str], robots: Sequence[str], planners: Seque
                   max_references: int = 5, model: str | None = None, candidates: int | None = None,
                   offline_field: bool = False, eval_from: int | None = None,
                   field_iterations: int | None = None, field_seeds: int | None = None,
-                  references_without_arm: bool = False) -> list[MissionSpec]:
+                  references_without_arm: bool = False, camera: str | None = None) -> list[MissionSpec]:
     """Every (object, robot, planner, seed) of a comparison; the evaluation settings, the
-    model (by content) and the planner preset (by its resolved settings,
-    :func:`planner_digest`) are part of each mission's id, so an edited preset is run again."""
+    model (by content), the planner preset (by its resolved settings,
+    :func:`planner_digest`) and a camera other than the shipped one (by its values) are part
+    of each mission's id, so an edited preset is run again."""
     from ..nn import DEFAULT_CHECKPOINT
 
     model_path = Path(model) if model else DEFAULT_CHECKPOINT
@@ -403,9 +406,37 @@ def mission_specs(objects: Sequence[str], robots: Sequence[str], planners: Seque
         settings["eval_from"] = int(eval_from)
     if references_without_arm:
         settings["references_without_arm"] = True
+    if camera is not None:
+        settings["camera"] = camera_settings(camera)
     presets = {p: planner_digest(p) for p in planners}
     return [MissionSpec(o, r, p, int(seed), int(budget), {**settings, "planner_sha": presets[p]})
             for o in objects for r in robots for p in planners for seed in seeds]
+
+
+def camera_settings(camera: str) -> dict:
+    """A mission's record of its wrist camera (a preset name or YAML path): the file, made
+    absolute, and every value it resolves to."""
+    import dataclasses
+
+    from ..scene import load_camera_config
+
+    config = dataclasses.asdict(load_camera_config(camera))
+    return {**config, "source": str(Path(config["source"]).resolve())}
+
+
+def mission_camera(settings: Mapping):
+    """The wrist camera of a mission's settings: the shipped one, or the recorded file, which
+    must still hold the values the mission's id was made from."""
+    from ..scene import load_camera_config
+
+    recorded = settings.get("camera")
+    if recorded is None:
+        return load_camera_config()
+    camera = load_camera_config(recorded["source"])
+    if camera_settings(recorded["source"]) != dict(recorded):
+        raise ArmNbvError(f"{recorded['source']}: the camera file changed after its missions were listed; "
+                          "run the comparison again to list them with its new values")
+    return camera
 
 
 def planner_digest(planner: str) -> str:
