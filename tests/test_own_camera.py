@@ -122,3 +122,30 @@ def test_the_comparison_judges_with_the_camera_given(tmp_path: Path):
     (run,) = (tmp_path / "runs").iterdir()
     steps = [json.loads(line) for line in (run / "steps.jsonl").read_text().splitlines()]
     assert read_image(run / steps[0]["image"]).shape == (72, 96, 3)
+
+
+def test_the_offline_field_is_scored_on_views_of_the_runs_own_camera(tmp_path: Path, monkeypatch):
+    import arm_nbv.evaluation.planner_comparison as comparison
+    from arm_nbv.field.config import FieldConfig
+    from arm_nbv.field.runs import fit_run, load_run
+
+    camera, out = tmp_path / "wide.yaml", tmp_path / "run"
+    camera.write_text(OWN)
+    assert cli.main(["run", "--planner", "random", "--budget", "3", "--camera", str(camera), "--out", str(out),
+                     "--no-progress", "--no-gif", "--no-summary"]) == 0
+    run = load_run(out)
+    assert (run.camera.width, run.camera.height, run.camera.fov_deg) == (96, 72, 45.0)
+    assert run.intrinsics == run.camera.intrinsics
+    captured = []
+    real = comparison.capture_test_views
+
+    def spy(robot, scene, cam, *args, **kwargs):  # the real capture, its camera noted
+        captured.append(cam)
+        return real(robot, scene, cam, *args, **kwargs)
+
+    monkeypatch.setattr(comparison, "capture_test_views", spy)
+    config = FieldConfig(iterations=3, rays_per_batch=256, inner_samples=16, outer_samples=4, resolutions=(16,),
+                         grow_at=())
+    report = fit_run(out, run, config, test_views=2, test_resolution=(9, 12), gif=False)
+    assert [c.intrinsics for c in captured] == [run.intrinsics]  # not the shipped 200 x 200 at 50 degrees
+    assert np.isfinite(report.figures["psnr"])

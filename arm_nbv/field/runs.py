@@ -18,13 +18,14 @@ from __future__ import annotations
 import json
 import logging
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import numpy as np
 
 from ..camera import Intrinsics
 from ..errors import AssetError
+from ..scene import CameraConfig
 from ..recorder import arm_pixels  # the label rule of masks/NNN.png (0 the arm), kept in one place
 from .config import FieldConfig
 
@@ -56,6 +57,9 @@ class RunImages:
     """The camera's clipping planes [m]."""
     masked: bool
     """Whether ``masks/`` was read."""
+    camera: CameraConfig | None = None
+    """The run's wrist camera (``config.yaml``'s ``camera``); ``None`` for a run that does
+    not record it (the shipped camera)."""
 
 
 def load_run(run_dir: str | Path) -> RunImages:
@@ -89,10 +93,14 @@ def load_run(run_dir: str | Path) -> RunImages:
         raise AssetError(root / "masks", "every pixel of every image is the arm's; there is nothing to fit")
     intrinsics = Intrinsics(**cfg["intrinsics"])
     cam = cfg.get("camera", {})
+    camera = None
+    if cam:
+        camera = CameraConfig(**{f.name: cam[f.name] for f in fields(CameraConfig) if f.name in cam})
     return RunImages(np.stack(images), np.stack(poses),
                      None if any(d is None for d in depth) else np.stack(depth), np.stack(valid), intrinsics,
                      cfg["mission"]["robot"], cfg["mission"]["object"], np.asarray(cfg["object_center"], float),
-                     float(cfg["object_radius"]), float(cam.get("near", 0.02)), float(cam.get("far", 3.0)), masked)
+                     float(cfg["object_radius"]), float(cam.get("near", 0.02)), float(cam.get("far", 3.0)), masked,
+                     camera)
 
 
 def _valid_pixels(root: Path, image_path: Path, shape: tuple[int, int]) -> np.ndarray:
@@ -148,8 +156,8 @@ def fit_run(run_dir: str | Path, run: RunImages, config: FieldConfig, test_views
     out = Path(run_dir) / "field"
     t0 = time.perf_counter()
     scene = load_scene(run.object)
-    test = capture_test_views(Robot(run.robot), scene, load_camera_config(), test_seed, test_views,
-                              tuple(test_resolution))
+    test = capture_test_views(Robot(run.robot), scene, run.camera or load_camera_config(), test_seed, test_views,
+                              tuple(test_resolution))  # held out from the run's own camera
     t_test = time.perf_counter() - t0
     fitted = fit(run.images, run.camera_to_world, run.intrinsics, run.object_center,
                  config.inner_scale * run.object_radius, config, valid=run.valid, depth=run.depth, near=run.near,
