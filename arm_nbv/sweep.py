@@ -32,6 +32,7 @@ import os
 import re
 import signal
 import socket
+import threading
 import time
 import traceback
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
@@ -156,15 +157,17 @@ def _where() -> str:
 def _call(fn: Callable[[MissionSpec], dict], spec: MissionSpec) -> dict[str, Any]:
     """Run ``fn(spec)`` and turn an exception into a plain record (exceptions of native
     libraries may not pickle; a string always travels)."""
-    global _unwinding
-    _unwinding = False
+    global _in_mission, _unwinding
+    _in_mission, _unwinding = True, False
     try:
         result = fn(spec)
         json.dumps(result)  # a result that cannot be written is a failure of the mission
         return {"ok": True, "result": result, "worker": _where()}
-    except (Exception, SystemExit) as exc:  # noqa: BLE001 - a failed (or terminated) mission is recorded, never raised
+    except (Exception, _MissionTerminated) as exc:  # noqa: BLE001 - a failed (or terminated) mission is recorded
         return {"ok": False, "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(),
                 "worker": _where()}
+    finally:
+        _in_mission = False
 
 
 def _to_outcome(spec: MissionSpec, raw: Mapping[str, Any]) -> Outcome:
@@ -184,15 +187,31 @@ class Executor(Protocol):
     def close(self) -> None: ...
 
 
-_unwinding = False  # a pool worker's mission is being ended by SIGTERM
+class _MissionTerminated(SystemExit):
+    """SIGTERM in a pool worker's mission (see :func:`_worker_init`)."""
+
+
+_in_mission = False  # this pool worker runs a mission (inside _call)
+_unwinding = False  # ... and SIGTERM is ending it
 
 
 def _exit_on_sigterm(signum, frame) -> None:  # noqa: ARG001 - a signal handler's signature
     global _unwinding
+    if not _in_mission:  # idle: nothing to clean up
+        raise SystemExit(128 + signal.SIGTERM)
     if _unwinding:  # a second SIGTERM while the first one's clean-up runs: let it finish
         return
     _unwinding = True
-    raise SystemExit(128 + signal.SIGTERM)
+    raise _MissionTerminated(128 + signal.SIGTERM)
+
+
+def _end_with_parent(parent: int, period_s: float = 1.0) -> None:
+    """A pool worker whose driver died (even by SIGKILL) would wait for work forever: it
+    SIGTERMs itself instead, once a period, until it has ended its mission and exited."""
+    while True:
+        time.sleep(period_s)
+        if os.getppid() != parent:
+            os.kill(os.getpid(), signal.SIGTERM)
 
 
 def _worker_init(threads: int) -> None:
@@ -200,6 +219,7 @@ def _worker_init(threads: int) -> None:
     # mission's ``finally`` blocks, so that its temporary folder is removed; the mission is
     # recorded as failed and runs again in the next sweep.
     signal.signal(signal.SIGTERM, _exit_on_sigterm)
+    threading.Thread(target=_end_with_parent, args=(os.getppid(),), daemon=True, name="arm-nbv-parent-watch").start()
     os.environ["OMP_NUM_THREADS"] = str(threads)
     os.environ["MKL_NUM_THREADS"] = str(threads)
     try:
@@ -213,18 +233,24 @@ def _worker_init(threads: int) -> None:
 def _stop_workers(pool: cf.ProcessPoolExecutor, grace_s: float = 30.0) -> None:
     """Start no new mission and end the running ones through their clean-up: SIGTERM to
     every live worker (see :func:`_worker_init`), again each second, since a worker may
-    take up a mission the pool had queued ahead, until all are gone or ``grace_s`` passed."""
+    take up a mission the pool had queued ahead; a worker still alive after ``grace_s``, or
+    when a second interrupt comes, is killed."""
     workers = list((getattr(pool, "_processes", None) or {}).values())  # shutdown() forgets them
     pool.shutdown(wait=False, cancel_futures=True)
     deadline = time.monotonic() + grace_s
-    while time.monotonic() < deadline:
-        alive = [w for w in workers if w.is_alive()]
-        if not alive:
-            return
-        for w in alive:
-            w.terminate()
-        for w in alive:
-            w.join(timeout=max(0.0, min(1.0, deadline - time.monotonic())) / len(alive))
+    try:
+        while time.monotonic() < deadline:
+            alive = [w for w in workers if w.is_alive()]
+            if not alive:
+                return
+            for w in alive:
+                w.terminate()
+            for w in alive:
+                w.join(timeout=max(0.0, min(1.0, deadline - time.monotonic())) / len(alive))
+    finally:
+        for w in workers:
+            if w.is_alive():
+                w.kill()
 
 
 class LocalExecutor:
@@ -288,10 +314,14 @@ class RayExecutor:
                 kwargs["address"] = address
                 kwargs.pop("include_dashboard")
                 kwargs["runtime_env"] = {"env_vars": {"OMP_NUM_THREADS": str(threads_per_task)}}
+            on_sigterm = signal.getsignal(signal.SIGTERM)
             try:
                 ray.init(**kwargs)
             except Exception as exc:  # noqa: BLE001 - connection errors of every kind
                 raise ArmNbvError(f"cannot start or join the Ray cluster at {address or 'local'}: {exc}") from None
+            if on_sigterm is not signal.getsignal(signal.SIGTERM) and callable(on_sigterm) \
+                    and threading.current_thread() is threading.main_thread():
+                signal.signal(signal.SIGTERM, on_sigterm)  # ray.init sets its own; the caller's (the CLI's) stays
             self._owns = True
         self._task = ray.remote(num_cpus=cpus_per_task, max_retries=0)(_call)
 
@@ -299,14 +329,19 @@ class RayExecutor:
         ray = self._ray
         fn_ref = ray.put(fn)
         pending = {self._task.remote(fn_ref, spec): spec for spec in specs}
-        while pending:
-            done, _ = ray.wait(list(pending), num_returns=1)
-            for ref in done:
-                spec = pending.pop(ref)
-                try:
-                    yield _to_outcome(spec, ray.get(ref))
-                except Exception as exc:  # noqa: BLE001 - a worker that crashed or was lost
-                    yield Outcome(spec, False, error=f"{type(exc).__name__}: {exc}", worker="ray")
+        try:
+            while pending:
+                done, _ = ray.wait(list(pending), num_returns=1)
+                for ref in done:
+                    spec = pending.pop(ref)
+                    try:
+                        yield _to_outcome(spec, ray.get(ref))
+                    except Exception as exc:  # noqa: BLE001 - a worker that crashed or was lost
+                        yield Outcome(spec, False, error=f"{type(exc).__name__}: {exc}", worker="ray")
+        except BaseException:  # Ctrl-C or SIGTERM on the driver, or the caller stopped early
+            for ref in pending:  # queued tasks never start; running ones get KeyboardInterrupt
+                ray.cancel(ref)
+            raise
 
     def close(self) -> None:
         if self._owns and self._ray.is_initialized():

@@ -57,10 +57,13 @@ def test_a_run_takes_its_images_with_the_camera_given_and_resumes_with_it(tmp_pa
     assert (frames["w"], frames["h"]) == (96, 72)
     assert frames["fl_y"] == pytest.approx(36.0 / math.tan(math.radians(22.5)))
     assert frames["fl_x"] == pytest.approx(frames["fl_y"])  # square pixels
-    # resume reads the camera from the run's configuration
+    # resume takes the camera the run recorded, even where its file has changed since
+    camera.write_text(OWN.replace("45.0", "70.0"))
     assert cli.main(["run", "--resume", str(out), "--budget", "4", "--no-progress"]) == 0
     steps = [json.loads(line) for line in (out / "steps.jsonl").read_text().splitlines()]
     assert len(steps) == 4 and read_image(out / steps[-1]["image"]).shape == (72, 96, 3)
+    resumed = json.loads((out / "transforms.json").read_text())
+    assert resumed["fl_y"] == pytest.approx(frames["fl_y"])  # still 45 degrees
 
 
 @pytest.mark.parametrize("content, says", [
@@ -106,11 +109,20 @@ def test_the_comparison_records_a_camera_by_its_values_and_refuses_an_edited_one
         mission_camera(own.settings_dict)
 
 
-def test_the_comparison_judges_with_the_camera_given(tmp_path: Path):
+def test_the_comparison_judges_with_the_camera_given(tmp_path: Path, monkeypatch):
     """One mission of the comparison, end to end, with a 4:3 camera: its test views and
     its collection are that camera's, and the judge's renders take its intrinsics."""
+    import arm_nbv.evaluation.planner_comparison as comparison
     from arm_nbv.evaluation.planner_comparison import PlannerMission, mission_specs
 
+    captured = []
+    real = comparison.capture_test_views
+
+    def spy(robot, scene, cam, *args, **kwargs):  # the real capture, its camera noted
+        captured.append(cam)
+        return real(robot, scene, cam, *args, **kwargs)
+
+    monkeypatch.setattr(comparison, "capture_test_views", spy)
     camera = tmp_path / "wide.yaml"
     camera.write_text(OWN)
     (spec,) = mission_specs(["car"], ["ur5"], ["max-view-distance"], [0], 3, test_views=3, resolution=(9, 12),
@@ -119,6 +131,7 @@ def test_the_comparison_judges_with_the_camera_given(tmp_path: Path):
     assert result["n_views"] == [2, 3] and result["test_views"] == 3
     psnr = np.asarray(result["psnr"], float)
     assert psnr.shape == (2, 3) and np.all(np.isfinite(psnr)) and 5.0 < psnr.mean() < 40.0
+    assert [(c.width, c.height, c.fov_deg) for c in captured] == [(96, 72, 45.0)]  # the test views' camera
     (run,) = (tmp_path / "runs").iterdir()
     steps = [json.loads(line) for line in (run / "steps.jsonl").read_text().splitlines()]
     assert read_image(run / steps[0]["image"]).shape == (72, 96, 3)

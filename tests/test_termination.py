@@ -99,6 +99,49 @@ def test_sigterm_to_the_driver_alone_starts_no_new_mission(tmp_path: Path):
     assert not results.exists() or len(list(results.glob("*.json"))) == 0  # nothing after the signal
 
 
+def test_workers_whose_driver_was_killed_end_their_missions_and_exit(tmp_path: Path):
+    # SIGKILL gives the driver no chance to stop its pool: the workers notice on their own.
+    proc, scratch, results = _start(tmp_path, mission_s=600)
+    workers = _pool_workers(proc.pid)
+    assert len(workers) == 2
+    proc.kill()
+    proc.wait(timeout=30)
+    deadline = time.monotonic() + 30
+    try:
+        while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not any(_alive(w) for w in workers)
+        assert list(scratch.iterdir()) == []
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)  # the resource tracker, and anything left
+        except ProcessLookupError:
+            pass
+
+
+def _pool_workers(parent: int) -> list[int]:
+    """The spawn workers among ``parent``'s children, from /proc."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().split(")")[-1].split()
+            cmdline = (stat.parent / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if int(fields[1]) == parent and b"spawn_main" in cmdline:
+            found.append(int(stat.parent.name))
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    with open(f"/proc/{pid}/stat") as f:  # a zombie has exited
+        return f.read().split(")")[-1].split()[0] != "Z"
+
+
 def test_sigterm_ends_a_run_as_ctrl_c_does_and_it_resumes(tmp_path: Path):
     out = tmp_path / "run"
     argv = [sys.executable, "-m", "arm_nbv.cli", "run", "--robot", "ur5", "--object", "car", "--planner", "random",
