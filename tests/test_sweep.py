@@ -80,13 +80,23 @@ def test_ray_executor_runs_a_tiny_sweep_on_a_local_instance(tmp_path):
     ray = pytest.importorskip("ray")
     from arm_nbv.sweep import RayExecutor
 
+    import signal
+
+    from arm_nbv.errors import terminate_as_interrupt
+
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])  # this test module is not installed
     specs = _specs()
-    executor = RayExecutor(num_cpus=1)
+    previous = terminate_as_interrupt()  # as the CLI runs a command
     try:
-        report = run_sweep(specs, square_mission, tmp_path, executor=executor)
+        ours = signal.getsignal(signal.SIGTERM)
+        executor = RayExecutor(num_cpus=1)
+        assert signal.getsignal(signal.SIGTERM) is ours  # ray.init's own handler does not replace the CLI's
+        try:
+            report = run_sweep(specs, square_mission, tmp_path, executor=executor)
+        finally:
+            executor.close()
     finally:
-        executor.close()
+        signal.signal(signal.SIGTERM, previous)
     assert not ray.is_initialized()
     assert (report.succeeded, report.failed) == (4, 4)
     records = {r["id"]: r for r in load_results(tmp_path)}
