@@ -34,6 +34,21 @@ motion_attempts: 5
 OWN = "width: 96\nheight: 72\nfov_deg: 45.0\n"
 
 
+@pytest.fixture
+def captured(monkeypatch) -> list:
+    """The cameras the test views are captured with: the real capture, its camera noted."""
+    import arm_nbv.evaluation.planner_comparison as comparison
+
+    cameras, real = [], comparison.capture_test_views
+
+    def spy(robot, scene, cam, *args, **kwargs):
+        cameras.append(cam)
+        return real(robot, scene, cam, *args, **kwargs)
+
+    monkeypatch.setattr(comparison, "capture_test_views", spy)
+    return cameras
+
+
 def test_the_camera_configs_defaults_are_the_shipped_camera():
     # so a camera file need only give the keys that differ
     shipped = dataclasses.replace(load_camera_config(), source="")
@@ -109,20 +124,11 @@ def test_the_comparison_records_a_camera_by_its_values_and_refuses_an_edited_one
         mission_camera(own.settings_dict)
 
 
-def test_the_comparison_judges_with_the_camera_given(tmp_path: Path, monkeypatch):
+def test_the_comparison_judges_with_the_camera_given(tmp_path: Path, captured):
     """One mission of the comparison, end to end, with a 4:3 camera: its test views and
     its collection are that camera's, and the judge's renders take its intrinsics."""
-    import arm_nbv.evaluation.planner_comparison as comparison
     from arm_nbv.evaluation.planner_comparison import PlannerMission, mission_specs
 
-    captured = []
-    real = comparison.capture_test_views
-
-    def spy(robot, scene, cam, *args, **kwargs):  # the real capture, its camera noted
-        captured.append(cam)
-        return real(robot, scene, cam, *args, **kwargs)
-
-    monkeypatch.setattr(comparison, "capture_test_views", spy)
     camera = tmp_path / "wide.yaml"
     camera.write_text(OWN)
     (spec,) = mission_specs(["car"], ["ur5"], ["max-view-distance"], [0], 3, test_views=3, resolution=(9, 12),
@@ -137,8 +143,7 @@ def test_the_comparison_judges_with_the_camera_given(tmp_path: Path, monkeypatch
     assert read_image(run / steps[0]["image"]).shape == (72, 96, 3)
 
 
-def test_the_offline_field_is_scored_on_views_of_the_runs_own_camera(tmp_path: Path, monkeypatch):
-    import arm_nbv.evaluation.planner_comparison as comparison
+def test_the_offline_field_is_scored_on_views_of_the_runs_own_camera(tmp_path: Path, captured):
     from arm_nbv.field.config import FieldConfig
     from arm_nbv.field.runs import fit_run, load_run
 
@@ -149,14 +154,6 @@ def test_the_offline_field_is_scored_on_views_of_the_runs_own_camera(tmp_path: P
     run = load_run(out)
     assert (run.camera.width, run.camera.height, run.camera.fov_deg) == (96, 72, 45.0)
     assert run.intrinsics == run.camera.intrinsics
-    captured = []
-    real = comparison.capture_test_views
-
-    def spy(robot, scene, cam, *args, **kwargs):  # the real capture, its camera noted
-        captured.append(cam)
-        return real(robot, scene, cam, *args, **kwargs)
-
-    monkeypatch.setattr(comparison, "capture_test_views", spy)
     config = FieldConfig(iterations=3, rays_per_batch=256, inner_samples=16, outer_samples=4, resolutions=(16,),
                          grow_at=())
     report = fit_run(out, run, config, test_views=2, test_resolution=(9, 12), gif=False)

@@ -65,16 +65,21 @@ def _start(tmp_path: Path, mission_s: float) -> tuple[subprocess.Popen, Path, Pa
     return proc, scratch, results
 
 
+def _stderr_at_exit(proc: subprocess.Popen, timeout_s: float = 60) -> str:
+    """The driver's stderr once it has exited (its group killed if it has not by then)."""
+    try:
+        return proc.communicate(timeout=timeout_s)[1]
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+
+
 def test_sigterm_to_the_process_group_removes_the_running_missions_folders(tmp_path: Path):
     # `timeout` and a terminal's job control signal the whole group: driver and workers.
     proc, scratch, results = _start(tmp_path, mission_s=600)
     t0 = time.monotonic()
     os.killpg(proc.pid, signal.SIGTERM)
-    try:
-        out, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
+    err = _stderr_at_exit(proc)
     assert proc.returncode == 143, err
     assert time.monotonic() - t0 < 60  # the 600 s missions were cut short
     assert list(scratch.iterdir()) == []  # without the workers' handler both folders stay
@@ -85,11 +90,7 @@ def test_sigterm_to_the_driver_alone_starts_no_new_mission(tmp_path: Path):
     # `kill PID` of the driver: the running missions end, the four waiting never start.
     proc, scratch, results = _start(tmp_path, mission_s=3)
     proc.send_signal(signal.SIGTERM)
-    try:
-        out, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
+    err = _stderr_at_exit(proc)
     assert proc.returncode == 143, err
     assert list(scratch.iterdir()) == []
     started = (tmp_path / "started").read_text().split()
