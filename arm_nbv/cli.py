@@ -14,12 +14,10 @@ import atexit
 import importlib
 import logging
 import os
-import signal
 import sys
 
 from .commands._common import run_command
 from .commands.bench import BENCHES
-from .errors import terminate_as_interrupt
 
 COMMANDS = {
     "run": "run a next-best-view mission: robot, object, planner, budget",
@@ -103,12 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     from .sim import import_pybullet_quietly  # imports pybullet: after parsing, so --help stays light
 
     import_pybullet_quietly()  # pybullet's import banner is not arm-nbv's output
-    previous = terminate_as_interrupt()  # SIGTERM ends a command as Ctrl-C does, exit code 143
-    try:
-        return run_command(importlib.import_module(args._module).main, args)
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+    return run_command(importlib.import_module(args._module).main, args)
 
 
 if __name__ == "__main__":

@@ -8,8 +8,6 @@ data that explains it, and says what would be right. Expected outcomes of planni
 
 from __future__ import annotations
 
-import signal
-import threading
 from collections.abc import Iterable
 
 
@@ -119,16 +117,3 @@ class Terminated(KeyboardInterrupt):
 
     exit_code = 143  # 128 + SIGTERM, as a shell reports a process that SIGTERM ended
 
-
-def _raise_terminated(signum, frame) -> None:  # noqa: ARG001 - a signal handler's signature
-    raise Terminated()
-
-
-def terminate_as_interrupt():
-    """Make SIGTERM raise :class:`Terminated` in this process's main thread (by default
-    SIGTERM ends a process at once, without its ``finally`` blocks). Returns the handler it
-    replaced, for ``signal.signal(signal.SIGTERM, previous)``; outside the main thread,
-    where no handler can be set, it does nothing and returns ``None``."""
-    if threading.current_thread() is not threading.main_thread():
-        return None
-    return signal.signal(signal.SIGTERM, _raise_terminated)

@@ -51,7 +51,7 @@ from .recorder import RunRecorder, quantize, read_arm_pixels, read_image
 from .records import (Candidate, Choice, Execution, Motion, MotionAttempt, StepRecord, Timings, TrajectoryCheck,
                       finite_or_none, matrix, vector)
 from .robot import Robot
-from .scene import CameraConfig, load_camera_config, load_scene
+from .scene import load_camera_config, load_scene, recorded_camera
 from .scorer import UtilityRenderer
 from .validation import check_checkpoint_file
 from .sim import ExecutionStatus, World, import_pybullet_quietly  # import_pybullet_quietly: re-exported
@@ -84,18 +84,6 @@ class MissionError(ArmNbvError):
         self.run_dir = run_dir
         super().__init__(f"step {step}: {message} (finished steps are kept in {run_dir}; "
                          f"'arm-nbv run --resume {run_dir}' retries from here)")
-
-
-def _saved_camera(run_dir: str | os.PathLike) -> CameraConfig | None:
-    """The camera a run directory's ``config.yaml`` records (its values, whatever its file
-    holds now); ``None`` where it records none."""
-    path = Path(run_dir) / "config.yaml"
-    if not path.is_file():
-        return None
-    saved = config_io.load_yaml(path).get("camera")
-    if not isinstance(saved, dict):
-        return None
-    return config_io.from_dict(CameraConfig, saved, source=str(path), prefix="camera.")
 
 
 @dataclass(frozen=True)
@@ -317,7 +305,10 @@ class Mission:
         self.obstacles = planning_obstacles(self.scene.obstacles, config.execution,
                                             self.execution_settings.tracking_margin)
         self.hemisphere = self.scene.hemisphere
-        camera = _saved_camera(run_dir) if resume else None  # a resumed run keeps the camera it was taken with
+        camera = None
+        if resume:  # a resumed run keeps the camera it was taken with
+            run = RunRecorder(run_dir, create=False)
+            camera = recorded_camera(run.read_config(), str(run.root / "config.yaml"))
         if camera is None:
             camera = load_camera_config(config.camera)
             if config.noise_std is not None:

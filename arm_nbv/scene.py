@@ -537,6 +537,16 @@ def load_camera_config(path: str | os.PathLike | None = None, **overrides) -> Ca
     return load_preset(CameraConfig, "camera", path, overrides)
 
 
+def recorded_camera(run_config: dict, source: str = "config.yaml") -> CameraConfig | None:
+    """The camera a run's ``config.yaml`` (``run_config``, read from ``source``) records in
+    its ``camera`` section, whatever the camera's file holds now; ``None`` where it records
+    none."""
+    data = run_config.get("camera")
+    if not isinstance(data, dict):
+        return None
+    return config_io.from_dict(CameraConfig, data, source=source, prefix="camera.")
+
+
 def load_scene(name_or_path: str | os.PathLike | SceneConfig = "car", **overrides) -> Scene:
     """Resolve a scene (see :func:`load_scene_config` for what ``name_or_path`` may be)."""
     cfg = name_or_path if isinstance(name_or_path, SceneConfig) else load_scene_config(name_or_path, **overrides)

@@ -13,7 +13,7 @@ from arm_nbv import cli
 from arm_nbv.bench._report import Report
 from arm_nbv.commands import run as run_command_module
 from arm_nbv.commands._common import print_report, run_command
-from arm_nbv.errors import ConfigError, InputError, UnknownNameError
+from arm_nbv.errors import ConfigError, InputError, Terminated, UnknownNameError
 
 
 # ----------------------------------------------------------------------------- errors
@@ -23,6 +23,7 @@ from arm_nbv.errors import ConfigError, InputError, UnknownNameError
      "arm-nbv: error: a.yaml, key 'seed': expected an integer, got 'x'", 2),
     (UnknownNameError("robot", "ur55", ["panda", "ur5"]), "arm-nbv: error: unknown robot 'ur55'; known robots: panda, ur5", 2),
     (KeyboardInterrupt(), "arm-nbv: interrupted", 130),
+    (Terminated(), "arm-nbv: interrupted", 143),
 ])
 def test_every_error_of_a_command_ends_it_with_one_line_and_its_exit_code(error, line, code, capsys):
     def main(args):
@@ -32,6 +33,26 @@ def test_every_error_of_a_command_ends_it_with_one_line_and_its_exit_code(error,
     assert run_command(main, argparse.Namespace()) == code
     out = capsys.readouterr()
     assert out.err == line + "\n" and out.out == "started\n"
+
+
+def test_sigterm_raises_an_interrupt_only_while_a_command_runs():
+    import signal
+
+    def before(signum, frame):
+        pass
+
+    during = []
+    previous = signal.signal(signal.SIGTERM, before)
+    try:
+        assert run_command(lambda args: during.append(signal.getsignal(signal.SIGTERM)), argparse.Namespace()) == 0
+        with pytest.raises(ZeroDivisionError):
+            run_command(lambda args: 1 / 0, argparse.Namespace())
+        assert signal.getsignal(signal.SIGTERM) is before  # restored, after an escaping error too
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    (handler,) = during
+    with pytest.raises(Terminated):
+        handler(signal.SIGTERM, None)
 
 
 def test_a_command_returns_its_own_exit_code_and_other_exceptions_pass(capsys):

@@ -45,6 +45,11 @@ def test_a_probe_weighs_the_rise_of_its_uncertainty_without_its_nearest_view_ove
     # the probes' own utility, rendered already by the caller, gives the same weights
     given = renderer.utility(encoded, probes, max_references=1, **kwargs)
     np.testing.assert_array_equal(probe_reducibility(renderer, encoded, probes, config, given), got)
+    # ... and the weights are taken from the utility given, not from a render of their own
+    lower = np.asarray(given) - 0.01
+    shifted = probe_reducibility(renderer, encoded, probes, config, lower)
+    np.testing.assert_allclose(shifted, np.clip(without - lower, 0, None) / moved, rtol=1e-6, atol=1e-12)
+    assert not np.allclose(shifted, got)
 
 
 def test_the_floor_bounds_the_angle_and_one_image_gives_no_weight():

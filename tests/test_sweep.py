@@ -82,7 +82,7 @@ def test_ray_executor_runs_a_tiny_sweep_on_a_local_instance(tmp_path):
 
     import signal
 
-    from arm_nbv.errors import terminate_as_interrupt
+    from arm_nbv.commands._common import terminate_as_interrupt
 
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])  # this test module is not installed
     specs = _specs()

@@ -22,8 +22,7 @@ DRIVER = r'''
 import os, shutil, sys, tempfile, time
 from pathlib import Path
 
-from arm_nbv.commands._common import interrupt_exit_code
-from arm_nbv.errors import terminate_as_interrupt
+from arm_nbv.commands._common import run_command
 from arm_nbv.sweep import LocalExecutor, MissionSpec, run_sweep
 
 
@@ -38,13 +37,13 @@ def mission(spec):
     return {"seed": spec.seed}
 
 
-if __name__ == "__main__":
-    terminate_as_interrupt()
+def sweep(args):
     specs = [MissionSpec("car", "ur5", "random", seed, 4, {}) for seed in range(6)]
-    try:
-        run_sweep(specs, mission, Path(sys.argv[1]), executor=LocalExecutor(processes=2))
-    except KeyboardInterrupt as exc:
-        sys.exit(interrupt_exit_code(exc))
+    run_sweep(specs, mission, Path(sys.argv[1]), executor=LocalExecutor(processes=2))
+
+
+if __name__ == "__main__":
+    sys.exit(run_command(sweep, None))  # as the CLI runs a command
 '''
 
 

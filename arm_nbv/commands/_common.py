@@ -13,17 +13,22 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
+import threading
 from collections.abc import Callable, Mapping, Sequence
 
 from ..bench._report import Report, table
 from ..errors import ArmNbvError, Terminated
 
-__all__ = ["run_command", "interrupt_exit_code", "emit", "print_report"]
+__all__ = ["run_command", "interrupt_exit_code", "terminate_as_interrupt", "emit", "print_report"]
 
 
 def run_command(main: Callable[[argparse.Namespace], int | None], args: argparse.Namespace) -> int:
-    """``main(args)``'s exit code; an error of arm-nbv or Ctrl-C ends it with one line on stderr."""
+    """``main(args)``'s exit code; an error of arm-nbv, Ctrl-C or SIGTERM ends it with one
+    line on stderr. While it runs, SIGTERM raises :class:`~arm_nbv.errors.Terminated` (see
+    :func:`terminate_as_interrupt`); the handler before it is restored after."""
+    previous = terminate_as_interrupt()
     try:
         return int(main(args) or 0)
     except ArmNbvError as exc:
@@ -32,6 +37,23 @@ def run_command(main: Callable[[argparse.Namespace], int | None], args: argparse
     except KeyboardInterrupt as exc:
         print("arm-nbv: interrupted", file=sys.stderr)
         return interrupt_exit_code(exc)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _raise_terminated(signum, frame) -> None:  # noqa: ARG001 - a signal handler's signature
+    raise Terminated()
+
+
+def terminate_as_interrupt():
+    """Make SIGTERM raise :class:`~arm_nbv.errors.Terminated` in this process's main thread
+    (by default SIGTERM ends a process at once, without its ``finally`` blocks). Returns the
+    handler it replaced, for ``signal.signal(signal.SIGTERM, previous)``; outside the main
+    thread, where no handler can be set, it does nothing and returns ``None``."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGTERM, _raise_terminated)
 
 
 def interrupt_exit_code(exc: KeyboardInterrupt) -> int:

@@ -416,12 +416,15 @@ def mission_specs(objects: Sequence[str], robots: Sequence[str], planners: Seque
 def camera_settings(camera: str) -> dict:
     """A mission's record of its wrist camera (a preset name or YAML path): the file, made
     absolute, and every value it resolves to."""
-    import dataclasses
-
     from ..scene import load_camera_config
 
-    config = dataclasses.asdict(load_camera_config(camera))
-    return {**config, "source": str(Path(config["source"]).resolve())}
+    return _camera_record(load_camera_config(camera))
+
+
+def _camera_record(camera) -> dict:
+    import dataclasses
+
+    return {**dataclasses.asdict(camera), "source": str(Path(camera.source).resolve())}
 
 
 def mission_camera(settings: Mapping):
@@ -433,7 +436,7 @@ def mission_camera(settings: Mapping):
     if recorded is None:
         return load_camera_config()
     camera = load_camera_config(recorded["source"])
-    if camera_settings(recorded["source"]) != dict(recorded):
+    if _camera_record(camera) != dict(recorded):
         raise ArmNbvError(f"{recorded['source']}: the camera file changed after its missions were listed; "
                           "run the comparison again to list them with its new values")
     return camera

@@ -18,14 +18,14 @@ from __future__ import annotations
 import json
 import logging
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..camera import Intrinsics
 from ..errors import AssetError
-from ..scene import CameraConfig
+from ..scene import CameraConfig, recorded_camera
 from ..recorder import arm_pixels  # the label rule of masks/NNN.png (0 the arm), kept in one place
 from .config import FieldConfig
 
@@ -52,14 +52,11 @@ class RunImages:
     """``(3,)`` [m]."""
     object_radius: float
     """[m]."""
-    near: float
-    far: float
-    """The camera's clipping planes [m]."""
+    camera: CameraConfig
+    """The run's wrist camera (``config.yaml``'s ``camera``; the shipped camera's values for
+    a run that records none): its image, its clipping planes."""
     masked: bool
     """Whether ``masks/`` was read."""
-    camera: CameraConfig | None = None
-    """The run's wrist camera (``config.yaml``'s ``camera``); ``None`` for a run that does
-    not record it (the shipped camera)."""
 
 
 def load_run(run_dir: str | Path) -> RunImages:
@@ -92,15 +89,11 @@ def load_run(run_dir: str | Path) -> RunImages:
     if not any(v.any() for v in valid):
         raise AssetError(root / "masks", "every pixel of every image is the arm's; there is nothing to fit")
     intrinsics = Intrinsics(**cfg["intrinsics"])
-    cam = cfg.get("camera", {})
-    camera = None
-    if cam:
-        camera = CameraConfig(**{f.name: cam[f.name] for f in fields(CameraConfig) if f.name in cam})
+    camera = recorded_camera(cfg, str(root / "config.yaml")) or CameraConfig()
     return RunImages(np.stack(images), np.stack(poses),
                      None if any(d is None for d in depth) else np.stack(depth), np.stack(valid), intrinsics,
                      cfg["mission"]["robot"], cfg["mission"]["object"], np.asarray(cfg["object_center"], float),
-                     float(cfg["object_radius"]), float(cam.get("near", 0.02)), float(cam.get("far", 3.0)), masked,
-                     camera)
+                     float(cfg["object_radius"]), camera, masked)
 
 
 def _valid_pixels(root: Path, image_path: Path, shape: tuple[int, int]) -> np.ndarray:
@@ -150,18 +143,18 @@ def fit_run(run_dir: str | Path, run: RunImages, config: FieldConfig, test_views
     from ..evaluation.planner_comparison import capture_test_views
     from ..recorder import atomic_write_bytes, atomic_write_text, image_to_uint8, side_by_side
     from ..robot import Robot
-    from ..scene import load_camera_config, load_scene
+    from ..scene import load_scene
     from .fit import fit, score
 
     out = Path(run_dir) / "field"
     t0 = time.perf_counter()
     scene = load_scene(run.object)
-    test = capture_test_views(Robot(run.robot), scene, run.camera or load_camera_config(), test_seed, test_views,
+    test = capture_test_views(Robot(run.robot), scene, run.camera, test_seed, test_views,
                               tuple(test_resolution))  # held out from the run's own camera
     t_test = time.perf_counter() - t0
     fitted = fit(run.images, run.camera_to_world, run.intrinsics, run.object_center,
-                 config.inner_scale * run.object_radius, config, valid=run.valid, depth=run.depth, near=run.near,
-                 far=run.far, progress=progress)
+                 config.inner_scale * run.object_radius, config, valid=run.valid, depth=run.depth, near=run.camera.near,
+                 far=run.camera.far, progress=progress)
     fitted.save(out / "checkpoint.pt")
     t1 = time.perf_counter()
     p, s, rendered = score(fitted, test.camera_to_world, test.rgb, run.intrinsics, test.arm_mask)
